@@ -1,0 +1,203 @@
+"""The `dnbv` command line. User errors: one line on stderr, exit code 2, no traceback."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from planner.errors import InputError
+
+EXIT_USER_ERROR = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own usage errors: one line, exit 2
+        print(f"dnbv: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR)
+
+
+def _int_list(text: str, what: str) -> list[int]:
+    try:
+        return [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise InputError(f"{what}: expected comma-separated integers, got {text!r}") from None
+
+
+def parse_weights(text: str):
+    from planner.objective import Weights
+
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        raise InputError(f"--weights: expected NOCC,VIS,DIST,JT as four numbers, got {text!r}") from None
+    if len(values) != 4:
+        raise InputError(f"--weights: expected 4 numbers NOCC,VIS,DIST,JT, got {len(values)}")
+    try:
+        return Weights.from_array(values).validated()
+    except ValueError as error:
+        raise InputError(f"--weights: {error}") from None
+
+
+def load_scene_argument(name: str, clean: bool = False):
+    """'demo' → the built-in demo scene; otherwise a spec file path."""
+    if name == "demo":
+        from planner.synth import demo_scene
+
+        return demo_scene()
+    from planner.scene import load_scene
+
+    return load_scene(Path(name), clean=clean or None)
+
+
+def plan_json(frame, decision) -> dict:
+    """The `dnbv plan --json` object (1-based view indices, angles in rad, lengths in m)."""
+    from planner.robot import TOOL_FRAME, URDF_NAME
+
+    dome, kin, terms = frame.dome, frame.kinematics, decision.terms
+
+    def number(value):
+        return None if value is None or not np.isfinite(value) else float(value)
+
+    views = []
+    for i in range(dome.n_views):
+        reachable = bool(kin.reachable[i])
+        views.append({
+            "index": i + 1,
+            "position": dome.positions_in_world[i].tolist(),
+            "direction": dome.directions[i].tolist(),
+            "theta": float(dome.theta[i]),
+            "occluders": int(decision.occluders[i]),
+            "occluded": bool(decision.occluded[i]),
+            "reachable": reachable,
+            "unreachable_reason": None if reachable else kin.reasons[i],
+            "joints": kin.joints[i].tolist() if reachable else None,
+            "geodesic_distance": float(frame.geodesic[decision.start, i] * dome.radius),
+            "joint_distance": number(kin.joint_distance_from(decision.start)[i]),
+            "p_vis": float(terms.p_vis[i]),
+            "p_nocc": float(terms.p_nocc[i]),
+            "p_dist": float(terms.p_dist[i]),
+            "p_jt": float(terms.p_jt[i]),
+            "p_total": float(terms.p_total[i]),
+        })
+    return {
+        "scene": frame.scene.name,
+        "start": decision.start + 1,
+        "next": decision.next + 1,
+        "m0": decision.m0,
+        "weights": decision.weights.as_dict(),
+        "theta_lim": dome.theta_lim,
+        "radius": dome.radius,
+        "subdivisions": dome.subdivisions,
+        "target": dome.target_in_world.tolist(),
+        "sigma_jt": float(kin.sigma_jt),
+        "all_occluded": bool(decision.all_occluded),
+        "unreachable": [int(i) + 1 for i in np.flatnonzero(~kin.reachable)],
+        "robot": {
+            "urdf": URDF_NAME,
+            "tool_frame": TOOL_FRAME,
+            "base_pose": frame.scene.mount.transform_base_to_world.tolist(),
+            "camera_mount": frame.scene.mount.transform_camera_to_tool.tolist(),
+        },
+        "views": views,
+    }
+
+
+def plan_text(frame, decision, top: int = 8) -> str:
+    dome, kin, terms = frame.dome, frame.kinematics, decision.terms
+    lines = [f"scene {frame.scene.name}: {dome.n_views} views, {int(kin.reachable.sum())} reachable, "
+             f"{int(decision.occluded.sum())} occluded (m0 = {decision.m0})"]
+    if decision.all_occluded:
+        lines.append("warning: every reachable view is occluded; answering with the best of the bad")
+    stay = decision.next == decision.start
+    lines.append(f"start {decision.start + 1} -> next {decision.next + 1}" + (" (stay)" if stay else
+                 f" (move {frame.geodesic[decision.start, decision.next] * dome.radius * 100:.1f} cm on the dome)"))
+    lines.append(f"{'view':>4} {'theta':>6} {'m':>4} {'occ':>3} {'P_vis':>6} {'P_nocc':>6} {'P_dist':>6} {'P_jt':>6} {'P_total':>7}")
+    for i in decision.ranking()[:top]:
+        lines.append(f"{i + 1:>4} {math.degrees(dome.theta[i]):>5.1f}° {decision.occluders[i]:>4} "
+                     f"{'yes' if decision.occluded[i] else 'no':>3} {terms.p_vis[i]:6.3f} {terms.p_nocc[i]:6.3f} "
+                     f"{terms.p_dist[i]:6.3f} {terms.p_jt[i]:6.3f} {terms.p_total[i]:7.4f}")
+    unreachable = np.flatnonzero(~kin.reachable)
+    if len(unreachable):
+        lines.append("unreachable: " + ", ".join(f"{i + 1} ({kin.reasons[i]})" for i in unreachable))
+    return "\n".join(lines)
+
+
+def command_plan(args) -> int:
+    from planner.objective import Weights
+    from planner.tracking import next_view, prepare_frame
+
+    weights = parse_weights(args.weights) if args.weights else Weights.paper()
+    if args.m0 < 1:
+        raise InputError(f"--m0: expected an integer ≥ 1, got {args.m0}")
+    occlude = _int_list(args.occlude, "--occlude") if args.occlude else []
+    scene = load_scene_argument(args.scene, args.clean)
+    frame = prepare_frame(scene)
+    n = frame.dome.n_views
+    if not 1 <= args.start <= n:
+        raise InputError(f"--start {args.start}: expected a view index in 1..{n}")
+    for k in occlude:
+        if not 1 <= k <= n:
+            raise InputError(f"--occlude {k}: no such view (expected 1..{n})")
+    decision = next_view(frame, args.start - 1, weights, args.m0, tuple(k - 1 for k in occlude))
+    if args.json:
+        print(json.dumps(plan_json(frame, decision)))
+    else:
+        print(plan_text(frame, decision))
+    return 0
+
+
+def command_demo_scene(args) -> int:
+    from planner.scene import write_scene
+    from planner.synth import demo_scene
+
+    path = write_scene(demo_scene(), Path(args.directory))
+    print(path)
+    return 0
+
+
+def command_bench(args) -> int:
+    from benchmarks.run import main as bench_main  # type: ignore[import-not-found]
+
+    return bench_main(quick=args.quick)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="dnbv", description="Dynamic Next Best View planner (Maniatis et al., 3DV 2017)")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    plan = sub.add_parser("plan", help="next best view for one scene and start view")
+    plan.add_argument("scene", help="scene spec (JSON/TOML) or 'demo' for the built-in demo scene")
+    plan.add_argument("--start", type=int, required=True, help="current view, 1-based")
+    plan.add_argument("--weights", help="NOCC,VIS,DIST,JT (≥ 0, summing to 1); default: the paper's")
+    plan.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    plan.add_argument("--occlude", help="views to force occluded, e.g. 1,2,5")
+    plan.add_argument("--clean", action="store_true", help="drop NaN/inf/zero points and crop clouds to the workcell")
+    plan.add_argument("--json", action="store_true", help="print one JSON object")
+    plan.set_defaults(run=command_plan)
+
+    demo = sub.add_parser("demo-scene", help="write the built-in demo scene (spec + PLY clouds) to a folder")
+    demo.add_argument("directory")
+    demo.set_defaults(run=command_demo_scene)
+
+    bench = sub.add_parser("bench", help="print the speed benchmarks (medians)")
+    bench.add_argument("--quick", action="store_true", help="fewer repeats")
+    bench.set_defaults(run=command_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except InputError as error:
+        print(f"dnbv: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,667 @@
+"""UR10 arm for the dome views: model, mount, one IK configuration per view, σ_jt (paper sec. 5.4).
+
+The paper's state carries the arm's joint parameters j_t (sec. 5) and scores a move by the
+joint-space step between the current and the next view, P_jt ∝ exp(-½ Δjᵀ Σ⁻¹ Δj) with
+Σ = σ_jt² I, σ_jt² being "the variance of the distances in joint space between all camera
+positions" (eq. 12). That needs one joint configuration per dome view. This module builds the
+UR10 of example-robot-data with Pinocchio, mounts it top-down above the table (sec. 7.1), solves
+one configuration per view with a damped-least-squares (DLS) IK on the 5-DOF "look at" task, and
+classifies each view as reachable or not (joint limits, self-collision, table collision).
+
+Frames (all transforms are 4×4 homogeneous, metres):
+
+* ``world``: the scene frame; the table top is the plane z = ``table_top_z``, normal +z.
+* ``base_link``: the URDF root. ``RobotMount.transform_base_to_world`` maps base_link
+  coordinates to world. The model itself stays in base_link coordinates; world quantities are
+  mapped into base_link once per call (the look-at task is invariant to a rigid change of frame).
+* ``base``: the UR controller base, base_link rotated by π about z. ur-analytic-ik works in it.
+* ``tool0``: the flange. ``camera``: ``tool0 ← camera`` is ``RobotMount.transform_camera_to_tool``;
+  the optical axis is the camera frame's +z.
+
+Method notes
+------------
+* **Mount (sec. 7.1, "top-mounted above the center of the table").** Default base_link origin
+  1.4 m above the table top, z axis pointing down (rotation R_x(π)), above the table centre.
+  The table is a box of half extents ``table_half_extents_xy`` (default 0.8 × 0.6 m) in x, y,
+  5 cm thick, top face at ``table_top_z``, centred at ``table_centre_xy`` (default under the base).
+  The ceiling/mounting structure and the camera body are not modelled (no geometry given).
+* **Task.** 5 DOF: camera origin at the view position, optical axis through the target; roll
+  about the axis is free (the dome only fixes where the camera is and what it looks at).
+* **DLS.** Error e = [p_des − p ; θ·u] with u θ the rotation taking the current axis z onto the
+  desired one (u ∥ z × z_des, θ = angle, so |e_rot| is the axis error in rad, not its sine).
+  The rotation rows of the LOCAL_WORLD_ALIGNED camera Jacobian are projected onto the plane ⊥ z,
+  i.e. (I − z zᵀ) J_ω, written in the camera's own x, y axes so the task Jacobian is 5×6 with no
+  structurally zero row. Step dq = Jᵀ(J Jᵀ + λ² I)⁻¹ e with λ² = ½‖e‖² + λ₀² (Sugihara's
+  error-dependent damping: strong far away, nearly Gauss-Newton near the solution, so it
+  converges quadratically), step norm clipped to 0.5 rad. Converged when the position error is
+  < ``POSITION_TOLERANCE`` (1e-6 m) and the axis error < ``AXIS_TOLERANCE`` (1e-6 rad); at most
+  ``MAX_ITERATIONS`` (100) steps, and a solve stops early when the error has stopped decreasing
+  (< 1 % in 10 steps) since then the view is out of reach from that seed.
+* **Joint limits.** From the URDF: ±2π for all joints except the elbow (±π). A converged q is
+  first shifted by multiples of 2π per joint to the representative inside the limits nearest to
+  the seed (same pose, keeps the sweep continuous); only if none exists the view fails with
+  "joint_limits". With this URDF every pose has such a representative, so in practice the
+  reasons are "ik" and "collision".
+* **Collision (coal via pinocchio.computeCollisions, meshes = the URDF collision STLs).**
+  Self-collision pairs follow MoveIt's setup-assistant rule: a pair is *not* checked if the links
+  are adjacent in the chain (incl. ee_link fixed on wrist_3), or in contact at the home
+  configuration, or never in contact in 20 000 uniformly sampled configurations (seed 0). That
+  leaves the 14 pairs of ``SELF_COLLISION_PAIRS`` (checking the overlapping adjacent meshes is
+  also what made the naive all-pairs check 6 ms per configuration; the pruned check is ~40 µs).
+  Every moving link (not base_link, which is fixed) is checked against the table box. Collisions
+  are only checked for converged, in-limit solutions.
+* **One consistent branch.** Views are visited in a nearest-neighbour (Prim) sweep: first the
+  view closest to the table normal through the target (the highest), seeded from the fixed
+  ``HOME_CONFIGURATION`` (elbow up i.e. towards the mount, wrist pointing down, smallest singular
+  value of the tool Jacobian 0.17) with the pan turned towards the view; then always the unvisited
+  view nearest (Euclidean, camera positions) to an already reachable one, warm-started from it.
+  Only when a view fails it is retried from the turned home and the next two nearest reachable
+  views. With ``order`` given, views are visited in that order instead, each still warm-started
+  from the nearest reachable view solved so far. Joints are never normalised to [-π, π].
+* **Joint distance.** Per joint difference wrapped to (-π, π] for the joints whose range is
+  ±2π (a revolute joint with a 4π range reaches either representation of an angle, so the short
+  way round is available), not for the elbow: its range is [-π, π] and it cannot pass through
+  ±π, so its difference is the plain one. Then the Euclidean norm, in rad.
+* **σ_jt (eq. 12).** Population standard deviation (ddof = 0) of the joint distances over all
+  pairs i < j of reachable views; NaN with fewer than two reachable views.
+* **Cache.** ``solve_views`` results are kept per (mount.key(), positions, target, order) bytes
+  in an explicit LRU (`clear_caches`); the UR10 model is kept per mount. Returned arrays are
+  read-only so a cached result cannot be corrupted by a caller.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import pathlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+URDF_NAME = "ur10_robot.urdf"
+TOOL_FRAME = "tool0"
+BASE_FRAME = "base_link"
+CAMERA_FRAME = "camera"
+
+POSITION_TOLERANCE = 1e-6  # m, DLS convergence on the camera position
+AXIS_TOLERANCE = 1e-6  # rad, DLS convergence on the optical axis direction
+MAX_ITERATIONS = 100
+MAX_STEP = 0.5  # rad, clip of ‖dq‖ per DLS step (keeps far-from-solution steps in the linear regime)
+DAMPING_FLOOR = 1e-6  # λ₀², keeps J Jᵀ + λ² I invertible at singularities
+TABLE_THICKNESS = 0.05  # m
+
+#: Fixed home (rad): pan 0, upper arm horizontal, elbow up (towards the mount), wrist pointing
+#: down (q2 + q3 + q4 = -3π/2, q5 = -π/2 puts tool0 +z along base_link +z, i.e. to the table).
+HOME_CONFIGURATION = np.array([0.0, 0.0, -2.0, -1.5 * np.pi + 2.0, -0.5 * np.pi, 0.0])
+HOME_CONFIGURATION.setflags(write=False)
+
+#: Joints whose difference is wrapped in `joint_distance` (range ±2π); the elbow (±π) is not.
+WRAPPED_JOINTS = np.array([True, True, False, True, True, True])
+WRAPPED_JOINTS.setflags(write=False)
+
+#: Self-collision pairs kept by the rule in "Method notes" (URDF link names).
+SELF_COLLISION_PAIRS: tuple[tuple[str, str], ...] = (
+    ("base_link", "forearm_link"),
+    ("base_link", "wrist_2_link"),
+    ("base_link", "wrist_3_link"),
+    ("base_link", "ee_link"),
+    ("shoulder_link", "forearm_link"),
+    ("shoulder_link", "wrist_3_link"),
+    ("shoulder_link", "ee_link"),
+    ("upper_arm_link", "wrist_1_link"),
+    ("upper_arm_link", "wrist_2_link"),
+    ("upper_arm_link", "wrist_3_link"),
+    ("upper_arm_link", "ee_link"),
+    ("forearm_link", "wrist_2_link"),
+    ("forearm_link", "wrist_3_link"),
+    ("forearm_link", "ee_link"),
+)
+#: Links checked against the table (all moving links).
+TABLE_COLLISION_LINKS: tuple[str, ...] = (
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+    "ee_link",
+)
+TABLE_GEOMETRY = "table"
+
+_RIGID_MESSAGE = "expected a rigid 4x4 transform (orthonormal rotation, det +1, last row 0 0 0 1)"
+
+
+def ur10_urdf_path() -> pathlib.Path:
+    """Path of example-robot-data's ``ur10_robot.urdf`` (joint limits ±2π, elbow ±π)."""
+    from example_robot_data import robots_loader
+
+    folder = pathlib.Path(robots_loader.getModelPath(f"ur_description/urdf/{URDF_NAME}"))
+    path = folder / "ur_description" / "urdf" / URDF_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"UR10 URDF not found at {path}")
+    return path
+
+
+def _package_dirs(urdf_path: pathlib.Path) -> list[str]:
+    """Folders that resolve ``package://example-robot-data/...`` mesh URIs."""
+    for parent in urdf_path.resolve().parents:
+        if (parent / "example-robot-data").is_dir():
+            return [str(parent)]
+    raise FileNotFoundError(f"no 'example-robot-data' share folder above {urdf_path}")
+
+
+def validate_rigid(transform, name: str, atol: float = 1e-6) -> None:
+    """Raise ValueError naming ``name`` unless ``transform`` is a finite rigid (4, 4) transform.
+
+    Rigid: rotation block orthonormal (‖RᵀR − I‖∞ ≤ atol), det R = +1 (within atol), last row
+    exactly 0 0 0 1 (within atol).
+    """
+    try:
+        matrix = np.asarray(transform, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: {_RIGID_MESSAGE}; got a non-numeric value") from None
+    if matrix.shape != (4, 4):
+        raise ValueError(f"{name}: {_RIGID_MESSAGE}; got shape {matrix.shape}")
+    if not np.all(np.isfinite(matrix)):
+        raise ValueError(f"{name}: {_RIGID_MESSAGE}; got non-finite entries")
+    rotation = matrix[:3, :3]
+    if np.abs(rotation.T @ rotation - np.eye(3)).max() > atol:
+        raise ValueError(f"{name}: {_RIGID_MESSAGE}; rotation is not orthonormal")
+    if abs(np.linalg.det(rotation) - 1.0) > atol:
+        raise ValueError(f"{name}: {_RIGID_MESSAGE}; det = {np.linalg.det(rotation):+.6f}")
+    if np.abs(matrix[3] - np.array([0.0, 0.0, 0.0, 1.0])).max() > atol:
+        raise ValueError(f"{name}: {_RIGID_MESSAGE}; last row = {matrix[3].tolist()}")
+
+
+def _default_transform_base_to_world() -> np.ndarray:
+    # Top-down mount: base_link 1.4 m above the table, its z axis pointing down (R_x(π)).
+    transform = np.diag([1.0, -1.0, -1.0, 1.0])
+    transform[:3, 3] = (0.0, 0.0, 1.4)
+    return transform
+
+
+def _float_pair(value, name: str, positive: bool) -> tuple[float, float]:
+    try:
+        pair = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected two numbers, got {value!r}") from None
+    if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or (positive and min(pair) <= 0.0):
+        kind = "two positive finite numbers (m)" if positive else "two finite numbers (m)"
+        raise ValueError(f"{name}: expected {kind}, got {value!r}")
+    return pair
+
+
+@dataclass(frozen=True, eq=False)
+class RobotMount:
+    """Where the arm, the camera and the table are.
+
+    transform_base_to_world: (4, 4) world ← base_link. Default: base 1.4 m above the table
+        centre, z down (translation (0, 0, 1.4), rotation R_x(π)).
+    transform_camera_to_tool: (4, 4) tool0 ← camera; optical axis = camera +z. Default identity
+        (camera on the flange axis, looking out of the flange).
+    table_top_z: world z of the table top (m).
+    table_half_extents_xy: (m) half sizes in world x, y of the table box (5 cm thick, top face at
+        ``table_top_z``).
+    table_centre_xy: (m) world x, y of the table box centre (default under the default base).
+    """
+
+    transform_base_to_world: np.ndarray = field(default_factory=_default_transform_base_to_world)
+    transform_camera_to_tool: np.ndarray = field(default_factory=lambda: np.eye(4))
+    table_top_z: float = 0.0
+    table_half_extents_xy: tuple[float, float] = (0.8, 0.6)
+    table_centre_xy: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for name in ("transform_base_to_world", "transform_camera_to_tool"):
+            validate_rigid(getattr(self, name), name)
+            matrix = np.array(getattr(self, name), dtype=np.float64)  # private read-only copy
+            matrix.setflags(write=False)
+            object.__setattr__(self, name, matrix)
+        try:
+            table_top_z = float(self.table_top_z)
+        except (TypeError, ValueError):
+            raise ValueError(f"table_top_z: expected a finite number (m), got {self.table_top_z!r}") from None
+        if not math.isfinite(table_top_z):
+            raise ValueError(f"table_top_z: expected a finite number (m), got {self.table_top_z!r}")
+        object.__setattr__(self, "table_top_z", table_top_z)
+        object.__setattr__(
+            self, "table_half_extents_xy", _float_pair(self.table_half_extents_xy, "table_half_extents_xy", True)
+        )
+        object.__setattr__(self, "table_centre_xy", _float_pair(self.table_centre_xy, "table_centre_xy", False))
+
+    def key(self) -> bytes:
+        """Bytes identifying this mount exactly (cache key)."""
+        scalars = np.array([self.table_top_z, *self.table_half_extents_xy, *self.table_centre_xy])
+        return self.transform_base_to_world.tobytes() + self.transform_camera_to_tool.tobytes() + scalars.tobytes()
+
+    @property
+    def transform_table_to_world(self) -> np.ndarray:
+        """(4, 4) world ← table-box centre (axis aligned)."""
+        transform = np.eye(4)
+        transform[:3, 3] = (*self.table_centre_xy, self.table_top_z - 0.5 * TABLE_THICKNESS)
+        return transform
+
+
+def default_mount() -> RobotMount:
+    """The paper's setup: UR10 top-mounted 1.4 m above the table centre, camera on the flange."""
+    return RobotMount()
+
+
+def _wrap_to_pi(angles: np.ndarray) -> np.ndarray:
+    """Wrap angles (rad) to (-π, π]."""
+    return np.pi - np.mod(np.pi - angles, 2.0 * np.pi)
+
+
+def joint_distance(q_a, q_b) -> float | np.ndarray:
+    """Wrap-aware joint-space distance (rad) between configurations, broadcast over leading axes.
+
+    q_a, q_b: (..., 6) rad. Differences of the ±2π joints are wrapped to (-π, π] (such a joint
+    reaches either representation of an angle, so the short way round exists); the elbow (±π, it
+    cannot pass through ±π) is not wrapped. Returns the Euclidean norm of the differences: a float
+    for two (6,) inputs, else an array of the broadcast leading shape.
+    """
+    delta = np.asarray(q_a, dtype=np.float64) - np.asarray(q_b, dtype=np.float64)
+    if delta.shape[-1:] != (6,):
+        raise ValueError(f"joint_distance: expected (..., 6) configurations, got shape {delta.shape}")
+    delta = np.where(WRAPPED_JOINTS, _wrap_to_pi(delta), delta)
+    distance = np.sqrt(np.sum(delta * delta, axis=-1))
+    return float(distance) if distance.ndim == 0 else distance
+
+
+def sigma_jt(joint_distances: np.ndarray, reachable: np.ndarray) -> float:
+    """σ_jt of eq. 12 (rad): sqrt of the variance of the joint distances d_ij, i < j reachable.
+
+    joint_distances: (N, N) rad; reachable: (N,) bool. Population variance (ddof = 0). NaN when
+    fewer than two views are reachable (no pair).
+    """
+    distances = np.asarray(joint_distances, dtype=np.float64)
+    mask = np.asarray(reachable, dtype=bool)
+    if distances.ndim != 2 or distances.shape[0] != distances.shape[1] or mask.shape != distances.shape[:1]:
+        raise ValueError(f"sigma_jt: expected (N, N) distances and (N,) reachable, got {distances.shape}, {mask.shape}")
+    indices = np.flatnonzero(mask)
+    if len(indices) < 2:
+        return float("nan")
+    rows, cols = np.triu_indices(len(indices), k=1)
+    pairs = distances[indices[rows], indices[cols]]
+    return float(np.sqrt(np.var(pairs)))
+
+
+def _as_point(value, name: str) -> np.ndarray:
+    point = np.asarray(value, dtype=np.float64).reshape(-1)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise ValueError(f"{name}: expected a finite 3-vector (m), got {value!r}")
+    return point
+
+
+class UR10:
+    """Pinocchio model + data + collision geometry (coal) of the mounted UR10, built once.
+
+    Not thread-safe (one ``pinocchio.Data`` is reused). All joint vectors are (6,) rad in URDF
+    order: shoulder_pan, shoulder_lift, elbow, wrist_1, wrist_2, wrist_3.
+    """
+
+    def __init__(self, mount: RobotMount | None = None):
+        self.mount = default_mount() if mount is None else mount
+        urdf_path = ur10_urdf_path()
+        package_dirs = _package_dirs(urdf_path)
+        self.model = pin.buildModelFromUrdf(str(urdf_path))
+        tool_id = self.model.getFrameId(TOOL_FRAME)
+        tool = self.model.frames[tool_id]
+        # The camera is a frame on the wrist_3 joint, so its Jacobian comes straight from Pinocchio.
+        camera_placement = tool.placement * pin.SE3(self.mount.transform_camera_to_tool)
+        self.camera_frame_id = self.model.addFrame(
+            pin.Frame(CAMERA_FRAME, tool.parentJoint, tool_id, camera_placement, pin.FrameType.OP_FRAME)
+        )
+        self.tool_frame_id = tool_id
+        self.base_frame_id = self.model.getFrameId("base")
+        self.data = self.model.createData()
+        self.lower_limits = self.model.lowerPositionLimit.copy()
+        self.upper_limits = self.model.upperPositionLimit.copy()
+
+        self.collision_model = pin.buildGeomFromUrdf(
+            self.model, str(urdf_path), pin.GeometryType.COLLISION, package_dirs=package_dirs
+        )
+        self._add_table()
+        self._add_collision_pairs()
+        self.collision_data = pin.GeometryData(self.collision_model)
+
+        self._transform_world_to_base = np.linalg.inv(self.mount.transform_base_to_world)
+
+    # -- construction helpers -------------------------------------------------------------
+    def _add_table(self) -> None:
+        import coal
+
+        half_x, half_y = self.mount.table_half_extents_xy
+        box = coal.Box(2.0 * half_x, 2.0 * half_y, TABLE_THICKNESS)
+        # The model lives in base_link coordinates, so the table is placed there (universe joint).
+        placement = pin.SE3(np.linalg.inv(self.mount.transform_base_to_world) @ self.mount.transform_table_to_world)
+        self.collision_model.addGeometryObject(pin.GeometryObject(TABLE_GEOMETRY, 0, 0, placement, box))
+
+    def _geometry_id(self, link: str) -> int:
+        return self.collision_model.getGeometryId(link if link == TABLE_GEOMETRY else f"{link}_0")
+
+    def _add_collision_pairs(self) -> None:
+        pairs = list(SELF_COLLISION_PAIRS) + [(link, TABLE_GEOMETRY) for link in TABLE_COLLISION_LINKS]
+        for first, second in pairs:
+            ids = self._geometry_id(first), self._geometry_id(second)
+            if max(ids) >= len(self.collision_model.geometryObjects):
+                raise RuntimeError(f"collision geometry missing for pair {first}, {second}")
+            self.collision_model.addCollisionPair(pin.CollisionPair(*ids))
+
+    # -- kinematics -----------------------------------------------------------------------
+    def camera_pose(self, q) -> np.ndarray:
+        """(4, 4) world ← camera at configuration q (6,) rad."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=np.float64))
+        return self.mount.transform_base_to_world @ self.data.oMf[self.camera_frame_id].homogeneous
+
+    def tool_pose_in_ur_base(self, q) -> np.ndarray:
+        """(4, 4) base ← tool0 (the UR controller's base frame, as ur-analytic-ik)."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=np.float64))
+        return (self.data.oMf[self.base_frame_id].inverse() * self.data.oMf[self.tool_frame_id]).homogeneous
+
+    def within_limits(self, q) -> bool:
+        q = np.asarray(q, dtype=np.float64)
+        return bool(np.all(q >= self.lower_limits) and np.all(q <= self.upper_limits))
+
+    def in_collision(self, q) -> bool:
+        """True if q (6,) rad puts two checked links, or a link and the table, in contact.
+
+        Pairs: ``SELF_COLLISION_PAIRS`` (MoveIt-style pruning: adjacent / in contact at home /
+        never in contact are skipped) and every moving link against the table box.
+        """
+        return bool(
+            pin.computeCollisions(
+                self.model, self.data, self.collision_model, self.collision_data, np.asarray(q, dtype=np.float64), True
+            )
+        )
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        """Names of the checked geometry pairs in contact at q (diagnostics)."""
+        pin.computeCollisions(
+            self.model, self.data, self.collision_model, self.collision_data, np.asarray(q, dtype=np.float64), False
+        )
+        names = [g.name for g in self.collision_model.geometryObjects]
+        return [
+            (names[pair.first], names[pair.second])
+            for pair, result in zip(self.collision_model.collisionPairs, self.collision_data.collisionResults)
+            if result.isCollision()
+        ]
+
+    def _look_at_in_base(self, position_in_world, target_in_world) -> tuple[np.ndarray, np.ndarray]:
+        """Desired camera position and unit optical axis in base_link coordinates."""
+        rotation = self._transform_world_to_base[:3, :3]
+        position_in_base = rotation @ position_in_world + self._transform_world_to_base[:3, 3]
+        target_in_base = rotation @ target_in_world + self._transform_world_to_base[:3, 3]
+        axis = target_in_base - position_in_base
+        norm = np.linalg.norm(axis)
+        if norm < 1e-9:
+            raise ValueError("solve_view: camera position and target coincide")
+        return position_in_base, axis / norm
+
+    def solve_view(self, position_in_world, target_in_world, q_seed) -> tuple[np.ndarray, bool, float, float]:
+        """DLS IK for the look-at task: camera at ``position_in_world``, axis through the target.
+
+        position_in_world, target_in_world: (3,) m, world frame; q_seed: (6,) rad.
+        Returns (q (6,) rad, converged, position error (m), axis error (rad)). q is the last
+        iterate (not wrapped, not limit- or collision-checked; see `solve_views`).
+        """
+        position_in_base, axis_in_base = self._look_at_in_base(
+            _as_point(position_in_world, "position_in_world"), _as_point(target_in_world, "target_in_world")
+        )
+        q = np.array(q_seed, dtype=np.float64).reshape(6)
+        return self._solve(position_in_base, axis_in_base, q)
+
+    def _solve(self, position_des: np.ndarray, axis_des: np.ndarray, q: np.ndarray):
+        model, data, frame_id = self.model, self.data, self.camera_frame_id
+        error = np.empty(5)
+        history: list[float] = []
+        for iteration in range(MAX_ITERATIONS + 1):
+            # computeFrameJacobian runs the forward kinematics of q; the frame placement follows.
+            jacobian = pin.computeFrameJacobian(model, data, q, frame_id, pin.LOCAL_WORLD_ALIGNED)
+            placement = pin.updateFramePlacement(model, data, frame_id)
+            rotation = placement.rotation
+            axis = rotation[:, 2]
+            position_error = position_des - placement.translation
+            cross = np.cross(axis, axis_des)
+            sine = math.sqrt(cross @ cross)
+            angle = math.atan2(sine, float(axis @ axis_des))
+            position_norm = math.sqrt(position_error @ position_error)
+            if position_norm < POSITION_TOLERANCE and angle < AXIS_TOLERANCE:
+                return q, True, position_norm, angle
+            if iteration == MAX_ITERATIONS:
+                break
+            history.append(position_norm + angle)
+            if len(history) > 10 and history[-1] > 0.99 * history[-11]:
+                break  # stagnated: a local minimum of the error, the view is out of reach from here
+            if sine > 1e-12:
+                rotation_error = cross * (angle / sine)
+            else:  # aligned, or exactly opposite: rotate about the camera x axis
+                rotation_error = rotation[:, 0] * angle
+            tangent = rotation[:, :2].T  # camera x, y: (I − z zᵀ) projection, roll left free
+            task = np.vstack((jacobian[:3], tangent @ jacobian[3:]))
+            error[:3] = position_error
+            error[3:] = tangent @ rotation_error
+            damping = 0.5 * float(error @ error) + DAMPING_FLOOR
+            step = task.T @ np.linalg.solve(task @ task.T + damping * np.eye(5), error)
+            step_norm = math.sqrt(step @ step)
+            if step_norm > MAX_STEP:
+                step *= MAX_STEP / step_norm
+            q = q + step
+        return q, False, position_norm, angle
+
+    def limit_representative(self, q, q_reference) -> np.ndarray | None:
+        """Shift each joint of q by a multiple of 2π (same pose) to the value within the limits
+        nearest to q_reference; None if some joint has no representative within the limits."""
+        q = np.asarray(q, dtype=np.float64)
+        turns = np.round((np.asarray(q_reference, dtype=np.float64) - q) / (2.0 * np.pi))
+        candidate = q + 2.0 * np.pi * turns
+        for _ in range(2):  # a nearest representative outside the limits: step one turn inwards
+            candidate = np.where(candidate > self.upper_limits, candidate - 2.0 * np.pi, candidate)
+            candidate = np.where(candidate < self.lower_limits, candidate + 2.0 * np.pi, candidate)
+        return candidate if self.within_limits(candidate) else None
+
+    def home_towards(self, position_in_world) -> np.ndarray:
+        """HOME_CONFIGURATION with the pan turned so the arm faces ``position_in_world``."""
+        position_in_base = self._transform_world_to_base[:3, :3] @ _as_point(
+            position_in_world, "position_in_world"
+        ) + self._transform_world_to_base[:3, 3]
+        home_in_base = self.camera_pose(HOME_CONFIGURATION)
+        home_in_base = (self._transform_world_to_base @ home_in_base)[:3, 3]
+        q = HOME_CONFIGURATION.copy()
+        q[0] += math.atan2(position_in_base[1], position_in_base[0]) - math.atan2(home_in_base[1], home_in_base[0])
+        return q
+
+
+@dataclass(frozen=True, eq=False)
+class ViewKinematics:
+    """One arm configuration per dome view, and what the paper needs from them (sec. 5.4).
+
+    joints: (N, 6) float64 rad, NaN rows where unreachable.
+    reachable: (N,) bool.
+    reasons: per view "" if reachable, else "ik" (did not converge), "joint_limits" or "collision".
+    position_error: (N,) m, of the best attempt (also for unreachable views).
+    axis_error: (N,) rad, of the best attempt.
+    joint_distances: (N, N) rad, wrap-aware (`joint_distance`), NaN where either view is unreachable.
+    sigma_jt: rad, σ_jt of eq. 12 (`sigma_jt`), Σ = σ_jt² I.
+    """
+
+    joints: np.ndarray
+    reachable: np.ndarray
+    reasons: tuple[str, ...]
+    position_error: np.ndarray
+    axis_error: np.ndarray
+    joint_distances: np.ndarray
+    sigma_jt: float
+
+    @property
+    def n_views(self) -> int:
+        return len(self.reachable)
+
+    def joint_distance_from(self, index0: int) -> np.ndarray:
+        """(N,) rad: joint distance from view ``index0`` (0-based) to every view (NaN if unreachable)."""
+        return self.joint_distances[int(index0)].copy()
+
+
+class _LRU:
+    """A small explicit least-recently-used cache."""
+
+    def __init__(self, maxsize: int):
+        self.maxsize = maxsize
+        self._items: collections.OrderedDict = collections.OrderedDict()
+
+    def get(self, key):
+        value = self._items.get(key)
+        if value is not None:
+            self._items.move_to_end(key)
+        return value
+
+    def put(self, key, value) -> None:
+        self._items[key] = value
+        self._items.move_to_end(key)
+        while len(self._items) > self.maxsize:
+            self._items.popitem(last=False)
+
+    def clear(self) -> None:
+        self._items.clear()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+_ROBOTS = _LRU(maxsize=4)  # UR10 per mount.key(): building it loads meshes (~40 ms)
+_VIEW_KINEMATICS = _LRU(maxsize=32)  # ViewKinematics per (mount, positions, target, order)
+
+
+def clear_caches() -> None:
+    """Forget cached robots and view solutions (benchmarks, tests)."""
+    _ROBOTS.clear()
+    _VIEW_KINEMATICS.clear()
+
+
+def robot_for(mount: RobotMount) -> UR10:
+    """The UR10 of ``mount``, built once per mount key."""
+    robot = _ROBOTS.get(mount.key())
+    if robot is None:
+        robot = UR10(mount)
+        _ROBOTS.put(mount.key(), robot)
+    return robot
+
+
+_REASON_RANK = {"ik": 0, "joint_limits": 1, "collision": 2}  # report the failure that got furthest
+
+
+def _attempt(robot: UR10, position_in_base, axis_in_base, seed):
+    """One IK attempt: (q or None, reason, position error, axis error)."""
+    q, converged, position_error, axis_error = robot._solve(position_in_base, axis_in_base, seed.copy())
+    if not converged:
+        return None, "ik", position_error, axis_error
+    q = robot.limit_representative(q, seed)
+    if q is None:
+        return None, "joint_limits", position_error, axis_error
+    if robot.in_collision(q):
+        return None, "collision", position_error, axis_error
+    return q, "", position_error, axis_error
+
+
+def solve_views(
+    positions_in_world: np.ndarray,
+    target_in_world: np.ndarray,
+    mount: RobotMount | None = None,
+    order: np.ndarray | None = None,
+) -> ViewKinematics:
+    """One IK configuration per view, reachability, joint distances and σ_jt (sec. 5.4).
+
+    positions_in_world: (N, 3) m, camera positions (dome view centres), world frame.
+    target_in_world: (3,) m, the point every view looks at.
+    mount: the arm's mount (default `default_mount`).
+    order: optional (N,) permutation, the sweep order; default: nearest-neighbour sweep from the
+        highest view (see "Method notes").
+    Reachable = DLS converged (1e-6 m, 1e-6 rad) and within joint limits and collision-free.
+    Cached per (mount.key(), positions bytes, target bytes, order bytes); arrays are read-only.
+    """
+    mount = default_mount() if mount is None else mount
+    positions = np.ascontiguousarray(positions_in_world, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3 or not np.all(np.isfinite(positions)):
+        raise ValueError(f"positions_in_world: expected a finite (N, 3) array (m), got shape {positions.shape}")
+    target = _as_point(target_in_world, "target_in_world")
+    n_views = len(positions)
+    if order is not None:
+        order = np.asarray(order, dtype=np.int64).reshape(-1)
+        if not np.array_equal(np.sort(order), np.arange(n_views)):
+            raise ValueError(f"order: expected a permutation of 0..{n_views - 1}")
+    key = (mount.key(), positions.shape, positions.tobytes(), target.tobytes(), None if order is None else order.tobytes())
+    cached = _VIEW_KINEMATICS.get(key)
+    if cached is not None:
+        return cached
+    result = _solve_views(robot_for(mount), positions, target, order)
+    _VIEW_KINEMATICS.put(key, result)
+    return result
+
+
+def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: np.ndarray | None) -> ViewKinematics:
+    n_views = len(positions)
+    joints = np.full((n_views, 6), np.nan)
+    reachable = np.zeros(n_views, dtype=bool)
+    reasons = [""] * n_views
+    position_error = np.full(n_views, np.nan)
+    axis_error = np.full(n_views, np.nan)
+    # Highest first: smallest angle between (view − target) and the table normal (+z).
+    offsets = positions - target
+    elevation = offsets[:, 2] / np.maximum(np.linalg.norm(offsets, axis=1), 1e-12)
+    by_height = np.lexsort((np.arange(n_views), -elevation))
+
+    # Prim's sweep: nearest[j] = distance from j to the closest reachable solved view, source[j] its index.
+    nearest = np.full(n_views, np.inf)
+    source = np.full(n_views, -1)
+    visited = np.zeros(n_views, dtype=bool)
+    solved: list[int] = []
+    for step in range(n_views):
+        if order is not None:
+            view = int(order[step])
+        elif np.isfinite(nearest[~visited]).any():
+            candidates = np.flatnonzero(~visited)
+            view = int(candidates[np.argmin(nearest[candidates])])
+        else:  # nothing reachable yet: the highest unvisited view, from home
+            view = int(by_height[~visited[by_height]][0])
+        visited[view] = True
+        position_in_base, axis_in_base = robot._look_at_in_base(positions[view], target)
+        home_seed = robot.home_towards(positions[view])
+        if solved:
+            distances = np.linalg.norm(positions[solved] - positions[view], axis=1)
+            neighbours = [solved[i] for i in np.argsort(distances, kind="stable")[:3]]
+            seeds = [joints[neighbours[0]], home_seed] + [joints[i] for i in neighbours[1:]]
+        else:
+            seeds = [home_seed]
+        best = None
+        for seed in seeds:
+            q, reason, p_err, a_err = _attempt(robot, position_in_base, axis_in_base, seed)
+            if q is not None:
+                best = (q, reason, p_err, a_err)
+                break
+            if best is None or _REASON_RANK[reason] > _REASON_RANK[best[1]] or (
+                reason == best[1] and p_err + a_err < best[2] + best[3]
+            ):
+                best = (q, reason, p_err, a_err)
+        q, reasons[view], position_error[view], axis_error[view] = best
+        if q is not None:
+            joints[view] = q
+            reachable[view] = True
+            solved.append(view)
+            distance = np.linalg.norm(positions - positions[view], axis=1)
+            closer = distance < nearest
+            nearest[closer] = distance[closer]
+            source[closer] = view
+
+    joint_distances = joint_distance(joints[:, None, :], joints[None, :, :])
+    for array in (joints, reachable, position_error, axis_error, joint_distances):
+        array.setflags(write=False)
+    return ViewKinematics(
+        joints=joints,
+        reachable=reachable,
+        reasons=tuple(reasons),
+        position_error=position_error,
+        axis_error=axis_error,
+        joint_distances=joint_distances,
+        sigma_jt=sigma_jt(joint_distances, reachable),
+    )

@@ -1,0 +1,137 @@
+"""One frame of the planner: scene → occluder counts → next view (paper sec. 4–6.2, eq. 15).
+
+`prepare_frame` does the per-frame work (voxel map, projection onto the dome) and looks up the
+robot's per-view configurations (cached per mount); `next_view` is the cheap part that the app
+calls on every slider change: score the views for a start view, weights and m0, and take the
+argmax over the reachable views.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.dome import Dome, build_dome
+from planner.errors import InputError
+from planner.objective import Terms, Weights, argmax_view, occluded, score
+from planner.projection import count_occluders
+from planner.robot import ViewKinematics, solve_views
+from planner.scene import Scene
+from planner.voxels import VoxelGrid, VoxelLabel, label_voxels, seen_voxel_indices
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Everything the argmax needs for one frame of one scene.
+
+    occluders: (N,) int64 m_t from the clouds (before forced occlusions).
+    labels: the voxel map (nx, ny, nz) uint8 when it was computed (count_unseen), else None.
+    """
+
+    scene: Scene
+    dome: Dome
+    grid: VoxelGrid
+    kinematics: ViewKinematics
+    occluders: np.ndarray
+    geodesic: np.ndarray  # (N, N) rad
+    labels: np.ndarray | None = None
+
+
+def dome_of(scene: Scene) -> Dome:
+    return build_dome(scene.target_in_world, scene.table_normal, scene.dome.radius, scene.dome.theta_lim,
+                      scene.dome.subdivisions)
+
+
+def occluder_counts(scene: Scene, dome: Dome, grid: VoxelGrid) -> tuple[np.ndarray, np.ndarray | None]:
+    """m_t (N,) from the scene's clouds: seen voxels (plus unseen ones with count_unseen) inside
+    the dome, projected onto its facets (sec. 4.2). Returns the counts and the labels if built."""
+    if scene.projection.count_unseen:
+        labels = label_voxels(grid, scene.sensor_rays())
+        # Clouds without a sensor have no rays, but their points are still seen.
+        seen = seen_voxel_indices(grid, scene.fused_points())
+        labels[tuple(seen.T)] = VoxelLabel.SEEN
+        occupied = np.argwhere((labels == VoxelLabel.SEEN) | (labels == VoxelLabel.UNSEEN))
+        return count_occluders(dome, grid.voxel_centres(occupied), scene.projection), labels
+    seen = seen_voxel_indices(grid, scene.fused_points())
+    return count_occluders(dome, grid.voxel_centres(seen), scene.projection), None
+
+
+def prepare_frame(scene: Scene) -> Frame:
+    dome = dome_of(scene)
+    grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, scene.voxel_size)
+    occluders, labels = occluder_counts(scene, dome, grid)
+    kinematics = solve_views(dome.positions_in_world, scene.target_in_world, scene.mount)
+    return Frame(scene, dome, grid, kinematics, occluders, dome.geodesic_angles(), labels)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The planner's answer for one start view. Indices here are 0-based (rows of the arrays)."""
+
+    start: int
+    next: int
+    terms: Terms
+    occluders: np.ndarray  # (N,) counts used, forced occlusions included
+    occluded: np.ndarray  # (N,) bool
+    m0: int
+    weights: Weights
+
+    @property
+    def all_occluded(self) -> bool:
+        return self.terms.all_occluded
+
+    def ranking(self) -> np.ndarray:
+        """0-based candidate views, best first (ties by index)."""
+        order = np.lexsort((np.arange(len(self.terms.p_total)), -self.terms.p_total))
+        return order[self.terms.candidates[order]]
+
+
+def forced_counts(occluders: np.ndarray, forced: np.ndarray, m0: int) -> np.ndarray:
+    """Counts with the ``forced`` views (0-based) raised to at least m0, so they read occluded."""
+    counts = np.array(occluders, dtype=np.int64, copy=True)
+    counts[forced] = np.maximum(counts[forced], m0)
+    return counts
+
+
+def next_view(frame: Frame, start: int, weights: Weights = Weights.paper(), m0: int = 3,
+              occlude: tuple[int, ...] = ()) -> Decision:
+    """s*_{t+1} = argmax P_total(s_{t+1} | s_t) over the reachable views (eq. 15).
+
+    start: 0-based current view (must be reachable); occlude: extra 0-based views forced
+    occluded on top of the scene's own forced occlusions and the clouds.
+    """
+    n = frame.dome.n_views
+    if not 0 <= start < n:
+        raise InputError(f"start view {start + 1}: expected an index in 1..{n}")
+    kin = frame.kinematics
+    if not kin.reachable[start]:
+        raise InputError(f"start view {start + 1} is unreachable ({kin.reasons[start]}); reachable views: "
+                         f"{_ranges(np.flatnonzero(kin.reachable) + 1)}")
+    if isinstance(m0, bool) or int(m0) != m0 or m0 < 1:
+        raise InputError(f"m0: expected an integer ≥ 1, got {m0!r}")
+    weights.validated()
+    forced = [i - 1 for i in frame.scene.forced_occlusions] + list(occlude)
+    for i in forced:
+        if not 0 <= i < n:
+            raise InputError(f"occluded view {i + 1}: expected an index in 1..{n}")
+    counts = forced_counts(frame.occluders, np.array(forced, dtype=np.int64), int(m0))
+    terms = score(
+        theta=frame.dome.theta, theta_lim=frame.dome.theta_lim, occluders=counts, m0=int(m0),
+        angle_from_current=frame.geodesic[start], joint_distance_from_current=kin.joint_distance_from(start),
+        sigma_jt=kin.sigma_jt, candidates=kin.reachable, weights=weights,
+    )
+    chosen = argmax_view(terms.p_total, terms.candidates, start)
+    return Decision(start, chosen, terms, counts, occluded(counts, int(m0)), int(m0), weights)
+
+
+def _ranges(indices) -> str:
+    """'1-5, 9, 12-14' for sorted integers."""
+    out, run = [], []
+    for i in list(indices) + [None]:
+        if run and (i is None or i != run[-1] + 1):
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else f"{run[0]}")
+            run = []
+        if i is not None:
+            run.append(int(i))
+    return ", ".join(out)
