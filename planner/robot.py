@@ -78,6 +78,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv as _dposv
 
 URDF_NAME = "ur10_robot.urdf"
 TOOL_FRAME = "tool0"
@@ -87,9 +88,11 @@ CAMERA_FRAME = "camera"
 POSITION_TOLERANCE = 1e-6  # m, DLS convergence on the camera position
 AXIS_TOLERANCE = 1e-6  # rad, DLS convergence on the optical axis direction
 MAX_ITERATIONS = 100
+STALL_WINDOW, STALL_RATIO = 5, 0.98  # stop when the error fell < 2 % over 5 steps (a local minimum)
 MAX_STEP = 0.5  # rad, clip of ‖dq‖ per DLS step (keeps far-from-solution steps in the linear regime)
 DAMPING_FLOOR = 1e-6  # λ₀², keeps J Jᵀ + λ² I invertible at singularities
 TABLE_THICKNESS = 0.05  # m
+SEED_SPACING = 0.3  # rad, retry seeds closer than this to a tried one are skipped
 
 #: Fixed home (rad): pan 0, upper arm horizontal, elbow up (towards the mount), wrist pointing
 #: down (q2 + q3 + q4 = -3π/2, q5 = -π/2 puts tool0 +z along base_link +z, i.e. to the table).
@@ -327,6 +330,9 @@ class UR10:
         self.collision_data = pin.GeometryData(self.collision_model)
 
         self._transform_world_to_base = np.linalg.inv(self.mount.transform_base_to_world)
+        pin.framesForwardKinematics(self.model, self.data, HOME_CONFIGURATION)
+        home_camera_in_base = self.data.oMf[self.camera_frame_id].translation
+        self._home_camera_azimuth = math.atan2(home_camera_in_base[1], home_camera_in_base[0])
 
     # -- construction helpers -------------------------------------------------------------
     def _add_table(self) -> None:
@@ -413,38 +419,49 @@ class UR10:
         return self._solve(position_in_base, axis_in_base, q)
 
     def _solve(self, position_des: np.ndarray, axis_des: np.ndarray, q: np.ndarray):
+        # Hot loop (~20 µs per step): plain floats and LAPACK's dposv instead of np.cross and
+        # np.linalg.solve, whose per-call overhead on 3- and 5-vectors dominated the step.
         model, data, frame_id = self.model, self.data, self.camera_frame_id
+        local_world_aligned = pin.LOCAL_WORLD_ALIGNED
+        zx, zy, zz = (float(v) for v in axis_des)
         error = np.empty(5)
+        task = np.empty((5, 6))
+        identity = np.eye(5)
         history: list[float] = []
         for iteration in range(MAX_ITERATIONS + 1):
             # computeFrameJacobian runs the forward kinematics of q; the frame placement follows.
-            jacobian = pin.computeFrameJacobian(model, data, q, frame_id, pin.LOCAL_WORLD_ALIGNED)
+            jacobian = pin.computeFrameJacobian(model, data, q, frame_id, local_world_aligned)
             placement = pin.updateFramePlacement(model, data, frame_id)
             rotation = placement.rotation
-            axis = rotation[:, 2]
+            ax, ay, az = rotation[0, 2], rotation[1, 2], rotation[2, 2]
             position_error = position_des - placement.translation
-            cross = np.cross(axis, axis_des)
-            sine = math.sqrt(cross @ cross)
-            angle = math.atan2(sine, float(axis @ axis_des))
-            position_norm = math.sqrt(position_error @ position_error)
+            cx, cy, cz = ay * zz - az * zy, az * zx - ax * zz, ax * zy - ay * zx  # z × z_des
+            sine = math.sqrt(cx * cx + cy * cy + cz * cz)
+            angle = math.atan2(sine, ax * zx + ay * zy + az * zz)
+            position_norm = math.sqrt(float(position_error @ position_error))
             if position_norm < POSITION_TOLERANCE and angle < AXIS_TOLERANCE:
                 return q, True, position_norm, angle
             if iteration == MAX_ITERATIONS:
                 break
             history.append(position_norm + angle)
-            if len(history) > 10 and history[-1] > 0.99 * history[-11]:
+            if len(history) > STALL_WINDOW and history[-1] > STALL_RATIO * history[-1 - STALL_WINDOW]:
                 break  # stagnated: a local minimum of the error, the view is out of reach from here
+            tangent = rotation[:, :2].T  # camera x, y: the (I − z zᵀ) projection, roll left free
             if sine > 1e-12:
-                rotation_error = cross * (angle / sine)
+                rotation_error = np.array((cx, cy, cz)) * (angle / sine)
             else:  # aligned, or exactly opposite: rotate about the camera x axis
                 rotation_error = rotation[:, 0] * angle
-            tangent = rotation[:, :2].T  # camera x, y: (I − z zᵀ) projection, roll left free
-            task = np.vstack((jacobian[:3], tangent @ jacobian[3:]))
+            task[:3] = jacobian[:3]
+            np.dot(tangent, jacobian[3:], out=task[3:])
             error[:3] = position_error
             error[3:] = tangent @ rotation_error
             damping = 0.5 * float(error @ error) + DAMPING_FLOOR
-            step = task.T @ np.linalg.solve(task @ task.T + damping * np.eye(5), error)
-            step_norm = math.sqrt(step @ step)
+            # J Jᵀ + λ² I is symmetric positive definite: Cholesky solve.
+            _, weights, info = _dposv(task @ task.T + damping * identity, error)
+            if info != 0:
+                break
+            step = task.T @ weights
+            step_norm = math.sqrt(float(step @ step))
             if step_norm > MAX_STEP:
                 step *= MAX_STEP / step_norm
             q = q + step
@@ -462,15 +479,54 @@ class UR10:
         return candidate if self.within_limits(candidate) else None
 
     def home_towards(self, position_in_world) -> np.ndarray:
-        """HOME_CONFIGURATION with the pan turned so the arm faces ``position_in_world``."""
+        """HOME_CONFIGURATION with the pan turned so the arm faces ``position_in_world`` (m, world)."""
         position_in_base = self._transform_world_to_base[:3, :3] @ _as_point(
             position_in_world, "position_in_world"
         ) + self._transform_world_to_base[:3, 3]
-        home_in_base = self.camera_pose(HOME_CONFIGURATION)
-        home_in_base = (self._transform_world_to_base @ home_in_base)[:3, 3]
         q = HOME_CONFIGURATION.copy()
-        q[0] += math.atan2(position_in_base[1], position_in_base[0]) - math.atan2(home_in_base[1], home_in_base[0])
+        q[0] += math.atan2(position_in_base[1], position_in_base[0]) - self._home_camera_azimuth
         return q
+
+
+def derive_self_collision_pairs(n_samples: int = 20_000, seed: int = 0) -> tuple[tuple[str, str], ...]:
+    """Re-derive ``SELF_COLLISION_PAIRS`` with the rule of "Method notes" (MoveIt-style).
+
+    Keeps a pair of link meshes unless the links are adjacent in the chain (or on one joint), in
+    contact at ``HOME_CONFIGURATION``, or in contact in none of ``n_samples`` configurations drawn
+    uniformly within the joint limits (numpy default_rng(seed)). ~0.4 ms per sample.
+    """
+    import coal
+
+    urdf_path = ur10_urdf_path()
+    model = pin.buildModelFromUrdf(str(urdf_path))
+    geometry = pin.buildGeomFromUrdf(model, str(urdf_path), pin.GeometryType.COLLISION, package_dirs=_package_dirs(urdf_path))
+    objects = geometry.geometryObjects
+    links = [obj.name.removesuffix("_0") for obj in objects]
+
+    def adjacent(i: int, j: int) -> bool:
+        a, b = objects[i].parentJoint, objects[j].parentJoint
+        return a == b or model.parents[a] == b or model.parents[b] == a
+
+    candidates = [(i, j) for i in range(len(objects)) for j in range(i + 1, len(objects)) if not adjacent(i, j)]
+    request = coal.CollisionRequest()
+    data = model.createData()
+
+    def in_contact(q: np.ndarray) -> list[bool]:
+        pin.updateGeometryPlacements(model, data, geometry, geometry_data, q)
+        flags = []
+        for i, j in candidates:
+            result = coal.CollisionResult()
+            coal.collide(objects[i].geometry, geometry_data.oMg[i], objects[j].geometry, geometry_data.oMg[j], request, result)
+            flags.append(result.isCollision())
+        return flags
+
+    geometry_data = pin.GeometryData(geometry)
+    at_home = in_contact(HOME_CONFIGURATION)
+    ever = np.zeros(len(candidates), dtype=bool)
+    rng = np.random.default_rng(seed)
+    for q in rng.uniform(model.lowerPositionLimit, model.upperPositionLimit, (n_samples, model.nq)):
+        ever |= in_contact(q)
+    return tuple((links[i], links[j]) for (i, j), home, seen in zip(candidates, at_home, ever) if seen and not home)
 
 
 @dataclass(frozen=True, eq=False)
@@ -548,7 +604,40 @@ def robot_for(mount: RobotMount) -> UR10:
     return robot
 
 
+def _wrist_flipped(q: np.ndarray) -> np.ndarray:
+    """The other wrist branch as a seed: (q4 + π, -q5, q6 + π) (exact for a spherical wrist)."""
+    flipped = q.copy()
+    flipped[3] += np.pi if flipped[3] < 0.0 else -np.pi  # stay inside ±2π
+    flipped[4] = -flipped[4]
+    flipped[5] += np.pi if flipped[5] < 0.0 else -np.pi
+    return flipped
+
+
 _REASON_RANK = {"ik": 0, "joint_limits": 1, "collision": 2}  # report the failure that got furthest
+
+
+def _seeds(robot: UR10, joints: np.ndarray, neighbours: list[int], position_in_world: np.ndarray):
+    """Seeds in the order tried (lazily: most views succeed from the first).
+
+    The nearest reachable view (warm start, same branch), its wrist flip (views only reachable
+    with the wrist on the other side of its q5 = 0 singularity), the home turned towards the
+    view, then the next two nearest reachable views. A seed within ``SEED_SPACING`` of one already
+    tried is skipped: from there the DLS would only fall into the same local minimum again.
+    """
+
+    def candidates():
+        if neighbours:
+            yield joints[neighbours[0]]
+            yield _wrist_flipped(joints[neighbours[0]])
+        yield robot.home_towards(position_in_world)
+        for neighbour in neighbours[1:]:
+            yield joints[neighbour]
+
+    tried: list[np.ndarray] = []
+    for seed in candidates():
+        if all(joint_distance(seed, other) >= SEED_SPACING for other in tried):
+            tried.append(seed)
+            yield seed
 
 
 def _attempt(robot: UR10, position_in_base, axis_in_base, seed):
@@ -611,9 +700,8 @@ def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: 
     elevation = offsets[:, 2] / np.maximum(np.linalg.norm(offsets, axis=1), 1e-12)
     by_height = np.lexsort((np.arange(n_views), -elevation))
 
-    # Prim's sweep: nearest[j] = distance from j to the closest reachable solved view, source[j] its index.
+    # Prim's sweep: nearest[j] = distance from view j to the closest reachable solved view.
     nearest = np.full(n_views, np.inf)
-    source = np.full(n_views, -1)
     visited = np.zeros(n_views, dtype=bool)
     solved: list[int] = []
     for step in range(n_views):
@@ -626,15 +714,12 @@ def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: 
             view = int(by_height[~visited[by_height]][0])
         visited[view] = True
         position_in_base, axis_in_base = robot._look_at_in_base(positions[view], target)
-        home_seed = robot.home_towards(positions[view])
+        neighbours: list[int] = []
         if solved:
             distances = np.linalg.norm(positions[solved] - positions[view], axis=1)
             neighbours = [solved[i] for i in np.argsort(distances, kind="stable")[:3]]
-            seeds = [joints[neighbours[0]], home_seed] + [joints[i] for i in neighbours[1:]]
-        else:
-            seeds = [home_seed]
         best = None
-        for seed in seeds:
+        for seed in _seeds(robot, joints, neighbours, positions[view]):
             q, reason, p_err, a_err = _attempt(robot, position_in_base, axis_in_base, seed)
             if q is not None:
                 best = (q, reason, p_err, a_err)
@@ -649,9 +734,7 @@ def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: 
             reachable[view] = True
             solved.append(view)
             distance = np.linalg.norm(positions - positions[view], axis=1)
-            closer = distance < nearest
-            nearest[closer] = distance[closer]
-            source[closer] = view
+            np.minimum(nearest, distance, out=nearest)
 
     joint_distances = joint_distance(joints[:, None, :], joints[None, :, :])
     for array in (joints, reachable, position_error, axis_error, joint_distances):

@@ -233,26 +233,12 @@ def read_cloud_file(path: Path) -> np.ndarray:
         raise InputError(f"{path}: cloud file not found")
     if path.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(f"{path}: unsupported cloud format '{path.suffix}' (expected {', '.join(CLOUD_SUFFIXES)})")
-    with _quiet_open3d(o3d):
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report it ourselves
         cloud = o3d.io.read_point_cloud(str(path))
     points = np.asarray(cloud.points, dtype=np.float64)
     if points.size == 0:
         raise InputError(f"{path}: no points read (empty or corrupt {path.suffix[1:].upper()} file)")
     return points
-
-
-class _quiet_open3d:
-    """Silence Open3D's own console warnings (we report the problem ourselves)."""
-
-    def __init__(self, o3d):
-        self.o3d = o3d
-
-    def __enter__(self):
-        self.level = self.o3d.utility.get_verbosity()
-        self.o3d.utility.set_verbosity_level(self.o3d.utility.VerbosityLevel.Error)
-
-    def __exit__(self, *exc):
-        self.o3d.utility.set_verbosity_level(self.level)
 
 
 def check_cloud(points: np.ndarray, source: str, workcell_min: np.ndarray, workcell_max: np.ndarray,
