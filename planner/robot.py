@@ -22,51 +22,81 @@ Method notes
 ------------
 * **Mount (sec. 7.1, "top-mounted above the center of the table").** Default base_link origin
   1.4 m above the table top, z axis pointing down (rotation R_x(π)), above the table centre.
-  The table is a box of half extents ``table_half_extents_xy`` (default 0.8 × 0.6 m) in x, y,
-  5 cm thick, top face at ``table_top_z``, centred at ``table_centre_xy`` (default under the base).
-  The ceiling/mounting structure and the camera body are not modelled (no geometry given).
-* **Task.** 5 DOF: camera origin at the view position, optical axis through the target; roll
-  about the axis is free (the dome only fixes where the camera is and what it looks at).
-* **DLS.** Error e = [p_des − p ; θ·u] with u θ the rotation taking the current axis z onto the
-  desired one (u ∥ z × z_des, θ = angle, so |e_rot| is the axis error in rad, not its sine).
-  The rotation rows of the LOCAL_WORLD_ALIGNED camera Jacobian are projected onto the plane ⊥ z,
-  i.e. (I − z zᵀ) J_ω, written in the camera's own x, y axes so the task Jacobian is 5×6 with no
-  structurally zero row. Step dq = Jᵀ(J Jᵀ + λ² I)⁻¹ e with λ² = ½‖e‖² + λ₀² (Sugihara's
-  error-dependent damping: strong far away, nearly Gauss-Newton near the solution, so it
-  converges quadratically), step norm clipped to 0.5 rad. Converged when the position error is
-  < ``POSITION_TOLERANCE`` (1e-6 m) and the axis error < ``AXIS_TOLERANCE`` (1e-6 rad); at most
-  ``MAX_ITERATIONS`` (100) steps, and a solve stops early when the error has stopped decreasing
-  (< 1 % in 10 steps) since then the view is out of reach from that seed.
-* **Joint limits.** From the URDF: ±2π for all joints except the elbow (±π). A converged q is
-  first shifted by multiples of 2π per joint to the representative inside the limits nearest to
-  the seed (same pose, keeps the sweep continuous); only if none exists the view fails with
-  "joint_limits". With this URDF every pose has such a representative, so in practice the
-  reasons are "ik" and "collision".
-* **Collision (coal via pinocchio.computeCollisions, meshes = the URDF collision STLs).**
-  Self-collision pairs follow MoveIt's setup-assistant rule: a pair is *not* checked if the links
-  are adjacent in the chain (incl. ee_link fixed on wrist_3), or in contact at the home
-  configuration, or never in contact in 20 000 uniformly sampled configurations (seed 0). That
-  leaves the 14 pairs of ``SELF_COLLISION_PAIRS`` (checking the overlapping adjacent meshes is
-  also what made the naive all-pairs check 6 ms per configuration; the pruned check is ~40 µs).
-  Every moving link (not base_link, which is fixed) is checked against the table box. Collisions
-  are only checked for converged, in-limit solutions.
+  The table is a box of half extents ``table_half_extents_xy`` (default 0.8 × 0.6 m) in world
+  x, y, 5 cm thick, top face at ``table_top_z``, centred at ``table_centre_xy`` (default (0, 0),
+  under the default base). Fully stretched straight down the flange stops 9 cm above the
+  default table, so with the default mount the table is a constraint only in principle. The
+  ceiling/mounting structure and the camera body are not modelled (no geometry given); only
+  the 1 cm ee_link box of the URDF sits at the flange.
+* **Task.** 5 DOF: camera origin at the view position, optical axis (camera +z) through the
+  target; the roll about the axis is free (the dome fixes where the camera is and what it looks
+  at, nothing else).
+* **DLS.** Error e = [p_des − p ; θ·u] where u θ is the rotation taking the current axis z onto
+  the desired one (u ∥ z × z_des; using θ rather than |z × z_des| = sin θ keeps the error
+  monotonic beyond 90°). The rotation rows of the LOCAL_WORLD_ALIGNED camera-frame Jacobian are
+  projected onto the plane ⊥ z, i.e. (I − z zᵀ) J_ω, and written in the camera's own x, y axes,
+  so the task Jacobian is 5×6 without a structurally zero row (same step as the 6-row form).
+  dq = Jᵀ(J Jᵀ + λ² I)⁻¹ e with adaptive damping λ² = ½‖e‖² + 1e-6 (Sugihara's error-dependent
+  damping: strong far from the solution, nearly Gauss-Newton close to it, so it converges
+  quadratically: 4-7 steps from a neighbouring view or from home), ‖dq‖ clipped to 0.5 rad.
+  Converged when the position error < ``POSITION_TOLERANCE`` = 1e-6 m and the axis error
+  < ``AXIS_TOLERANCE`` = 1e-6 rad, far tighter than the required 1 mm / 0.5°. At most 100
+  steps; a solve stops early when e fell by < 2 % over 5 steps (a local minimum: out of reach
+  from that seed). ~20-30 µs per step, ~0.2 ms per view (warm start, collision check incl.).
+* **Joint limits.** From the URDF: ±2π for all joints, elbow ±π. A converged q is shifted by
+  multiples of 2π per joint to the representative within the limits nearest to the seed (the
+  same pose; keeps the sweep continuous, never a blind wrap to [-π, π]). Only if a joint has no
+  such representative the attempt fails with "joint_limits", which cannot happen with these
+  limits (every angle has a representative in a 2π-wide range), so the reasons seen are "ik"
+  and "collision". The check is kept for narrower limits (e.g. ur10_joint_limited_robot.urdf).
+* **Collision (coal through pinocchio.computeCollisions on the URDF collision STLs).**
+  Self-collision pairs follow MoveIt's setup-assistant rule: a pair of links is *not* checked
+  if they are adjacent in the chain (ee_link is fixed on wrist_3, so it counts as wrist_3), in
+  contact at ``HOME_CONFIGURATION`` (none beyond the adjacent ones), or never in contact in
+  20 000 configurations sampled uniformly within the limits (numpy seed 0); the 7 "never"
+  pairs are base–upper_arm, base–wrist_1, shoulder–wrist_1, shoulder–wrist_2, wrist_1–wrist_3,
+  wrist_1–ee, wrist_2–ee. That leaves the 14 ``SELF_COLLISION_PAIRS``
+  (`derive_self_collision_pairs` re-derives them). Every moving link is checked against the
+  table box (base_link is fixed). Stop at the first contact: ~25 µs per configuration (all 27
+  pairs with contacts took 6 ms: the overlapping adjacent meshes dominate). Collisions are only
+  checked for converged, in-limit solutions.
 * **One consistent branch.** Views are visited in a nearest-neighbour (Prim) sweep: first the
-  view closest to the table normal through the target (the highest), seeded from the fixed
-  ``HOME_CONFIGURATION`` (elbow up i.e. towards the mount, wrist pointing down, smallest singular
-  value of the tool Jacobian 0.17) with the pan turned towards the view; then always the unvisited
-  view nearest (Euclidean, camera positions) to an already reachable one, warm-started from it.
-  Only when a view fails it is retried from the turned home and the next two nearest reachable
-  views. With ``order`` given, views are visited in that order instead, each still warm-started
-  from the nearest reachable view solved so far. Joints are never normalised to [-π, π].
-* **Joint distance.** Per joint difference wrapped to (-π, π] for the joints whose range is
-  ±2π (a revolute joint with a 4π range reaches either representation of an angle, so the short
-  way round is available), not for the elbow: its range is [-π, π] and it cannot pass through
-  ±π, so its difference is the plain one. Then the Euclidean norm, in rad.
+  view highest above the target (smallest angle to the table normal), seeded from the fixed
+  ``HOME_CONFIGURATION`` (pan 0, upper arm horizontal, elbow up i.e. towards the mount, wrist
+  pointing the camera straight down; smallest singular value of the tool Jacobian 0.17 m, far
+  from the elbow, wrist and shoulder singularities) with the pan turned towards the view; then
+  always the unvisited view closest (camera positions, m) to an already reachable one,
+  warm-started from that view. Only a failing view is retried, in this order: the wrist flip of
+  that seed (q4 ± π, -q5, q6 ± π: views reachable only with the wrist on the other side of its
+  q5 = 0 singularity), the turned home, the 2nd and 3rd nearest reachable views; seeds within
+  0.3 rad of a tried one are skipped. The reported failure reason is the furthest any attempt
+  got (collision > joint_limits > ik), with that attempt's errors. With ``order`` the views are
+  visited in that order instead, each still warm-started from the nearest reachable view so far.
+  Checked against ur-analytic-ik (all 8 closed-form branches, 24 rolls, collision-checked) on
+  96 target placements up to 0.4 m off the base axis: the same views are reachable. Known limit:
+  a view reachable only with the arm fully stretched (elbow ≈ 0) may be reported "ik".
+* **Why views are unreachable here.** The UR shoulder offset d4 = 0.164 m keeps the wrist_3
+  origin (0.092 m behind the flange along the tool axis) at least d4 from the base z axis, so
+  with the camera on the flange axis every view whose wrist point falls inside that cylinder is
+  out of reach ("ik"). Target right below the base: all views tilted < 12° (6 of 44).
+* **Demo geometry (dome r = 0.7 m, 2 subdivisions, θ ≤ 45°, 44 views; numbers are the 1-based
+  spiral indices of planner/dome.py).** With the default mount, target on the table at
+  (0.25, 0.05, 0) m (0.255 m off the base axis): 3 unreachable views, 8, 17, 30, all "ik", like
+  the paper's 3 of 44 (its 6, 7, 8 are not reproducible exactly, the paper's numbering and
+  robot placement being unknown); the wrist-cylinder margin of every view is ≥ 2.8 cm, so the
+  set is robust to a ~1 cm calibration change. (0.25, 0, 0) gives 4 (8, 17, 29, 30, margin 0.5
+  cm); (0.1, 0, 0) gives 3 (2, 3, 8, margin 1.9 cm).
+* **Joint distance.** Per-joint difference wrapped to (-π, π] for the joints whose range is
+  ±2π (such a joint reaches either representation of an angle, so the short way round is a real
+  motion), not for the elbow: its range is [-π, π] and it cannot pass through ±π, so its plain
+  difference is the motion. Then the Euclidean norm (rad): the flat-torus metric, symmetric and
+  satisfying the triangle inequality.
 * **σ_jt (eq. 12).** Population standard deviation (ddof = 0) of the joint distances over all
-  pairs i < j of reachable views; NaN with fewer than two reachable views.
+  pairs i < j of reachable views; NaN with fewer than two reachable views. Demo: 0.77 rad.
 * **Cache.** ``solve_views`` results are kept per (mount.key(), positions, target, order) bytes
-  in an explicit LRU (`clear_caches`); the UR10 model is kept per mount. Returned arrays are
-  read-only so a cached result cannot be corrupted by a caller.
+  in an explicit LRU of 32 (`clear_caches` empties it); the UR10 (~40 ms to build, meshes
+  included) is kept per mount.key() (LRU of 4). Returned arrays are read-only so a cached
+  result cannot be corrupted by a caller. Not thread-safe (one pinocchio.Data per robot).
 """
 
 from __future__ import annotations
@@ -157,8 +187,8 @@ def _package_dirs(urdf_path: pathlib.Path) -> list[str]:
 def validate_rigid(transform, name: str, atol: float = 1e-6) -> None:
     """Raise ValueError naming ``name`` unless ``transform`` is a finite rigid (4, 4) transform.
 
-    Rigid: rotation block orthonormal (‖RᵀR − I‖∞ ≤ atol), det R = +1 (within atol), last row
-    exactly 0 0 0 1 (within atol).
+    Rigid: rotation block orthonormal (‖RᵀR − I‖∞ ≤ atol), det R = +1 and last row 0 0 0 1,
+    both within atol. The message starts with "<name>: expected a rigid 4x4 transform ...".
     """
     try:
         matrix = np.asarray(transform, dtype=np.float64)
@@ -360,6 +390,15 @@ class UR10:
         """(4, 4) world ← camera at configuration q (6,) rad."""
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=np.float64))
         return self.mount.transform_base_to_world @ self.data.oMf[self.camera_frame_id].homogeneous
+
+    def link_poses(self, q) -> dict[str, np.ndarray]:
+        """World ← link (4, 4) of every URDF link at q (6,) rad, e.g. for drawing the arm."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=np.float64))
+        return {
+            frame.name: self.mount.transform_base_to_world @ self.data.oMf[index].homogeneous
+            for index, frame in enumerate(self.model.frames)
+            if frame.type == pin.FrameType.BODY and frame.name != "world"  # URDF "world" is not ours
+        }
 
     def tool_pose_in_ur_base(self, q) -> np.ndarray:
         """(4, 4) base ← tool0 (the UR controller's base frame, as ur-analytic-ik)."""

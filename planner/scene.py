@@ -28,8 +28,11 @@ Bad input raises `planner.errors.InputError` naming the file and field.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import sys
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -233,12 +236,26 @@ def read_cloud_file(path: Path) -> np.ndarray:
         raise InputError(f"{path}: cloud file not found")
     if path.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(f"{path}: unsupported cloud format '{path.suffix}' (expected {', '.join(CLOUD_SUFFIXES)})")
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report it ourselves
-        cloud = o3d.io.read_point_cloud(str(path))
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error), _c_stderr_silenced():
+        cloud = o3d.io.read_point_cloud(str(path))  # Open3D's PLY reader prints to C stderr; we report it
     points = np.asarray(cloud.points, dtype=np.float64)
     if points.size == 0:
         raise InputError(f"{path}: no points read (empty or corrupt {path.suffix[1:].upper()} file)")
     return points
+
+
+@contextlib.contextmanager
+def _c_stderr_silenced():
+    """Send file descriptor 2 to /dev/null for the block (C libraries' own messages)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def check_cloud(points: np.ndarray, source: str, workcell_min: np.ndarray, workcell_max: np.ndarray,

@@ -108,7 +108,7 @@ def corner_sensors(target_in_world, half_x: float = 0.95, half_y: float = 0.75, 
     target = np.asarray(target_in_world, float)
     sensors = []
     for k, (sx, sy) in enumerate([(1, 1), (-1, 1), (-1, -1), (1, -1)], start=1):
-        eye = target * [1, 1, 0] + [sx * half_x, sy * half_y, height]
+        eye = np.array([sx * half_x, sy * half_y, height])  # the structure's corners, table-centred
         w, h = 512 // stride, 424 // stride
         sensors.append(Sensor(name=f"kinect_{k}", transform_sensor_to_world=look_at(eye, target),
                               width=w, height=h, fx=365.0 / stride, fy=365.0 / stride,
@@ -118,14 +118,18 @@ def corner_sensors(target_in_world, half_x: float = 0.95, half_y: float = 0.75, 
 
 def demo_scene(stride: int = 1) -> Scene:
     """The built-in demo: a table (top at z = 0), a small target box, one arm reaching over the
-    top of the target from the −x side, seen by four corner sensors. Built in code, no files."""
-    target = np.array([0.0, 0.0, 0.03])
+    top of the target from the −x side, seen by four corner sensors. Built in code, no files.
+
+    The target is 0.25 m off the robot base's axis (the UR10 hangs over the table centre): right
+    below the base every view tilted less than ≈12° is out of reach (the wrist offset d4), while
+    here three views are, as in the paper (sec. 7.3)."""
+    target = np.array([0.25, 0.05, 0.03])
     table = Box((-0.8, -0.6, -0.05), (0.8, 0.6, 0.0))
-    target_box = Box((-0.04, -0.04, 0.0), (0.04, 0.04, 0.06))
-    arm = [
-        Capsule((-0.80, 0.05, 0.50), (-0.40, 0.02, 0.42), 0.05),  # upper arm
-        Capsule((-0.40, 0.02, 0.42), (-0.02, 0.00, 0.36), 0.04),  # forearm
-        Capsule((-0.02, 0.00, 0.36), (0.08, 0.00, 0.34), 0.035),  # hand
+    target_box = Box(tuple(target + [-0.04, -0.04, -0.03]), tuple(target + [0.04, 0.04, 0.03]))
+    arm = [  # shoulder at the table's −x edge, hand just past the target
+        Capsule(tuple(target + [-0.80, 0.05, 0.47]), tuple(target + [-0.40, 0.02, 0.39]), 0.05),  # upper arm
+        Capsule(tuple(target + [-0.40, 0.02, 0.39]), tuple(target + [-0.02, 0.00, 0.33]), 0.04),  # forearm
+        Capsule(tuple(target + [-0.02, 0.00, 0.33]), tuple(target + [0.08, 0.00, 0.31]), 0.035),  # hand
     ]
     meshes = [box_mesh(table), box_mesh(target_box)] + [capsule_mesh(c) for c in arm]
     sensors = corner_sensors(target, stride=stride)

@@ -41,21 +41,35 @@ Method notes (behaviour choices; the tests pin them down):
   touching voxels; OctoMap's ``computeRayKeys`` resolves ties similarly but not identically.
   Crossings are accumulated with tDelta as in the paper by Amanatides & Woo; the drift over a few
   hundred steps is ~1e-13 of the segment, i.e. it can only flip exact ties.
-* Parallelism: rays are split across threads (numba ``prange``). Threads only ever store the
-  byte EMPTY during traversal (unconditionally: a read-test-write measured 1.6x slower because
-  the test mispredicts), so concurrent stores to one voxel are benign. SEEN is written after all
-  traversals, single-threaded.
+* Parallelism: the rays of all sensors are split across threads (numba ``prange``) in a single
+  parallel region per frame. Threads only ever store the byte EMPTY during traversal
+  (unconditionally: a read-test-write measured 1.6x slower because the test mispredicts), so
+  concurrent stores to one voxel are benign. SEEN is written after all traversals, serially.
+* Checked against OctoMap (tests/test_voxels.py::test_agrees_with_octomap): box on a table, 4
+  sensors, 32k points, 2 cm voxels on a 30^3 grid aligned with the octree; 100 % of the voxels
+  labelled by either side agree (the test requires >= 99.5 %).
+* Speed (benchmarks/bench_voxels.py, 2-core VM, after warm_up): 200k points (4 x 50k) on the
+  1 cm 1.6 x 1.2 x 1.0 m workcell label in ~27 ms with 2 threads (~54 ms with 1), roughly linear
+  in the number of points; seen_voxel_indices takes ~4 ms. A neighbour process on one core can
+  double the 2-thread figure.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+# Prefer OpenMP over TBB for the parallel ray loop: the TBB that Open3D's wheel brings is older
+# than numba accepts, and numba would warn about it on every first parallel call. Only when the
+# user has not chosen a layer.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 __all__ = [
     "VoxelLabel",
@@ -101,8 +115,12 @@ class VoxelGrid:
         size = float(self.voxel_size)
         if not math.isfinite(size) or size <= 0.0:
             raise ValueError(f"VoxelGrid voxel_size must be a finite number > 0 (metres), got {self.voxel_size!r}")
-        shape = tuple(int(n) for n in self.shape)
-        if len(shape) != 3 or any(n <= 0 for n in shape) or any(int(n) != n for n in self.shape):
+        try:
+            shape = tuple(int(n) for n in self.shape)
+            whole = all(int(n) == n for n in self.shape)  # 2.0 is fine, 2.5 is not
+        except (TypeError, ValueError):
+            shape, whole = (), False
+        if len(shape) != 3 or not whole or any(n <= 0 for n in shape):
             raise ValueError(f"VoxelGrid shape must be 3 positive integers (nx, ny, nz), got {self.shape!r}")
         origin.flags.writeable = False  # frozen means frozen: nobody mutates a shared grid's origin
         object.__setattr__(self, "origin", origin)
@@ -137,7 +155,9 @@ class VoxelGrid:
         lo = np.asarray(bounds_min, dtype=np.float64).reshape(-1)
         hi = np.asarray(bounds_max, dtype=np.float64).reshape(-1)
         if lo.shape != (3,) or hi.shape != (3,):
-            raise ValueError(f"bounds_min and bounds_max must each have 3 components, got {bounds_min!r} and {bounds_max!r}")
+            raise ValueError(
+                f"bounds_min and bounds_max must each have 3 components, got {bounds_min!r} and {bounds_max!r}"
+            )
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError(f"bounds must be finite, got bounds_min={lo.tolist()}, bounds_max={hi.tolist()}")
         try:
@@ -211,38 +231,42 @@ _OUTSIDE = -1  # finite point outside the grid box: its ray still counts
 _NON_FINITE = -2  # NaN / inf in any coordinate: dropped entirely
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _flat_codes_kernel(points, grid_origin, voxel_size, shape, codes_out):
-    """Voxel of every point: the one place where point -> voxel is decided.
+@numba.njit(cache=True, nogil=True, inline="always")
+def _point_code(x, y, z, gx, gy, gz, inv, nx, ny, nz):
+    """Voxel of one point: the one place where point -> voxel is decided.
 
-    points: (N, 3) float64 world. codes_out: (N,) int64, the C-order flat voxel index, or
-    _OUTSIDE (finite, outside the box) or _NON_FINITE (NaN / inf in any coordinate).
-    Shared by voxel_indices, seen_voxel_indices and label_voxels so the three agree
-    voxel-for-voxel. Branch-free on purpose: inside/outside is unpredictable in real clouds and a
-    branchy version measured 2x slower. floor() == trunc() here because u >= 0 is checked.
+    Returns the C-order flat voxel index, _OUTSIDE (finite, outside the box) or _NON_FINITE
+    (NaN / inf in any coordinate). Used by every kernel so voxel_indices, seen_voxel_indices and
+    label_voxels agree voxel-for-voxel. ``inv`` is 1 / voxel_size: multiply, as OctoMap's
+    coordToKey does (a division measured 5x slower here). Branch-free on purpose: inside vs
+    outside is unpredictable in real clouds and a branchy version measured 2x slower.
+    """
+    ux = (x - gx) * inv
+    uy = (y - gy) * inv
+    uz = (z - gz) * inv
+    # NaN fails every comparison, +-inf fails one bound: non-finite points are never inside.
+    ok = (ux >= 0.0) & (ux < nx) & (uy >= 0.0) & (uy < ny) & (uz >= 0.0) & (uz < nz)
+    finite = ((x - x) == 0.0) & ((y - y) == 0.0) & ((z - z) == 0.0)  # inf - inf and NaN - NaN are NaN
+    # floor == trunc for u >= 0; zero the operands first so an out-of-range float never hits the cast.
+    ix = int(ux if ok else 0.0)
+    iy = int(uy if ok else 0.0)
+    iz = int(uz if ok else 0.0)
+    flat = (ix * ny + iy) * nz + iz
+    return flat if ok else (_OUTSIDE if finite else _NON_FINITE)
+
+
+@numba.njit(cache=True, nogil=True)
+def _flat_codes_kernel(points, grid_origin, voxel_size, shape, codes_out):
+    """codes_out[r] = _point_code(points[r]). points: (N, 3) float64 world; codes_out: (N,) int64.
+
+    Serial on purpose: ~1.7 ms for 200k points; a prange version saved 0.7 ms on an idle machine
+    but cost 4x more whenever another process held one of the two cores.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
-    fnx = float(nx)
-    fny = float(ny)
-    fnz = float(nz)
     gx, gy, gz = grid_origin[0], grid_origin[1], grid_origin[2]
-    inv = 1.0 / voxel_size  # multiply, as OctoMap's coordToKey does; divide measured 5x slower
-    for r in numba.prange(points.shape[0]):
-        x = points[r, 0]
-        y = points[r, 1]
-        z = points[r, 2]
-        ux = (x - gx) * inv
-        uy = (y - gy) * inv
-        uz = (z - gz) * inv
-        # NaN fails every comparison, +-inf fails one bound: non-finite points are never inside.
-        ok = (ux >= 0.0) & (ux < fnx) & (uy >= 0.0) & (uy < fny) & (uz >= 0.0) & (uz < fnz)
-        finite = ((x - x) == 0.0) & ((y - y) == 0.0) & ((z - z) == 0.0)  # inf - inf and NaN are NaN
-        # Zero the operands before the int cast so an out-of-range float never reaches it.
-        ix = int(ux if ok else 0.0)
-        iy = int(uy if ok else 0.0)
-        iz = int(uz if ok else 0.0)
-        flat = (ix * ny + iy) * nz + iz
-        codes_out[r] = flat if ok else (_OUTSIDE if finite else _NON_FINITE)
+    inv = 1.0 / voxel_size
+    for r in range(points.shape[0]):
+        codes_out[r] = _point_code(points[r, 0], points[r, 1], points[r, 2], gx, gy, gz, inv, nx, ny, nz)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -407,23 +431,28 @@ def _mark_segment_empty(labels_flat, grid_origin, voxel_size, nx, ny, nz, ox, oy
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _mark_empty_kernel(labels_flat, grid_origin, voxel_size, shape, sensor, points, flat_codes):
-    """EMPTY along every segment sensor -> points[r]; rays split over threads.
+def _label_rays_kernel(labels_flat, grid_origin, voxel_size, shape, sensors, ray_sensor, points, codes_out):
+    """Voxel code of every point and EMPTY along every segment sensor -> point, in ONE parallel
+    region (8 short regions per frame, two per sensor, measured 1.7x slower when a neighbour process
+    holds a core: every region start waits for both threads to be scheduled).
 
-    labels_flat: (nx*ny*nz,) uint8, C order, written in place (only ever set to EMPTY, so
-    concurrent stores to one byte store the same value). grid_origin: (3,) float64.
-    sensor: (3,) float64 finite world. points: (M, 3) float64 world.
-    flat_codes: (M,) int64 from _flat_codes_kernel (rays of _NON_FINITE points are skipped).
+    labels_flat: (nx*ny*nz + 1,) uint8, C order, written in place; only EMPTY is stored here, so
+    concurrent stores to one byte store the same value. grid_origin: (3,) float64.
+    sensors: (S, 3) float64 finite, world. ray_sensor: (M,) int64 row of ``sensors`` per point.
+    points: (M, 3) float64 world. codes_out: (M,) int64, filled with _point_code per point.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
-    ox, oy, oz = sensor[0], sensor[1], sensor[2]
+    gx, gy, gz = grid_origin[0], grid_origin[1], grid_origin[2]
+    inv = 1.0 / voxel_size
     for r in numba.prange(points.shape[0]):
-        end = flat_codes[r]
-        if end == _NON_FINITE:
+        px, py, pz = points[r, 0], points[r, 1], points[r, 2]
+        code = _point_code(px, py, pz, gx, gy, gz, inv, nx, ny, nz)
+        codes_out[r] = code
+        if code == _NON_FINITE:
             continue
-        _mark_segment_empty(
-            labels_flat, grid_origin, voxel_size, nx, ny, nz, ox, oy, oz, points[r, 0], points[r, 1], points[r, 2], end
-        )
+        s = ray_sensor[r]
+        ox, oy, oz = sensors[s, 0], sensors[s, 1], sensors[s, 2]
+        _mark_segment_empty(labels_flat, grid_origin, voxel_size, nx, ny, nz, ox, oy, oz, px, py, pz, code)
 
 
 def label_voxels(grid: VoxelGrid, sensor_clouds: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -439,31 +468,32 @@ def label_voxels(grid: VoxelGrid, sensor_clouds: Sequence[tuple[np.ndarray, np.n
     previous frame). See the module "Method notes" for the exact rules.
     Raises ValueError if an origin is not 3 finite numbers or a cloud is not (N, 3).
     """
-    labels = np.zeros(grid.n_voxels + 1, dtype=np.uint8)  # + spare slot for _scatter_kernel
-    shape = grid._shape_array()
-    rays = []
+    origins, clouds = [], []
     for k, pair in enumerate(sensor_clouds):  # validate everything before doing any work
         try:
             origin, points = pair
         except (TypeError, ValueError):
             raise ValueError(f"sensor_clouds[{k}] must be an (origin_in_world, points_in_world) pair") from None
-        o = np.ascontiguousarray(origin, dtype=np.float64).reshape(-1)
+        o = np.asarray(origin, dtype=np.float64).reshape(-1)
         if o.shape != (3,) or not np.all(np.isfinite(o)):
             raise ValueError(f"sensor_clouds[{k}] origin must be 3 finite numbers, got {origin!r}")
         try:
             p = _as_points(points)
         except ValueError as e:
             raise ValueError(f"sensor_clouds[{k}]: {e}") from None
-        rays.append((o, p))
-    codes = []
-    for o, p in rays:
-        if p.shape[0] == 0:
-            continue
-        flat = _flat_codes(grid, p)
-        _mark_empty_kernel(labels, grid.origin, grid.voxel_size, shape, o, p, flat)
-        codes.append(flat)
-    for flat in codes:  # after all sensors: seen overrides empty from any sensor's rays
-        _scatter_kernel(labels, flat, np.uint8(VoxelLabel.SEEN))
+        origins.append(o)
+        clouds.append(p)
+    labels = np.zeros(grid.n_voxels + 1, dtype=np.uint8)  # + spare slot for _scatter_kernel
+    n_points = sum(p.shape[0] for p in clouds)
+    if n_points:
+        points = clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
+        ray_sensor = np.repeat(np.arange(len(clouds), dtype=np.int64), [p.shape[0] for p in clouds])
+        codes = np.empty(n_points, dtype=np.int64)
+        _label_rays_kernel(
+            labels, grid.origin, grid.voxel_size, grid._shape_array(), np.stack(origins), ray_sensor, points, codes
+        )
+        # After all rays of all sensors: seen overrides empty.
+        _scatter_kernel(labels, codes, np.uint8(VoxelLabel.SEEN))
     return labels[: grid.n_voxels].reshape(grid.shape)
 
 

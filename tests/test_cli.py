@@ -151,7 +151,7 @@ def absolute_clouds(spec, demo_dir):
     (["--start", "0"], ["--start 0", "1..44"]),
     (["--start", "45"], ["--start 45"]),
     (["--start", "1", "--weights", "0.5,0.5,0.5,0.5"], ["--weights", "= 1"]),
-    (["--start", "1", "--weights", "-0.2,0.6,0.5,0.1"], ["w_nocc", "≥ 0"]),
+    (["--start", "1", "--weights=-0.2,0.6,0.5,0.1"], ["w_nocc", "≥ 0"]),
     (["--start", "1", "--weights", "1,0"], ["--weights", "4 numbers"]),
     (["--start", "1", "--m0", "0"], ["--m0", "≥ 1"]),
     (["--start", "1", "--occlude", "3,99"], ["--occlude 99", "no such view"]),

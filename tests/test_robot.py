@@ -137,6 +137,14 @@ def test_camera_pose_applies_mount_and_camera_offset():
     np.testing.assert_allclose(robot.camera_pose(q), expected, atol=1e-9)
 
 
+def test_link_poses_in_world(robot):
+    q = np.array([0.3, -0.4, -1.9, -2.5, -1.4, 0.7])
+    poses = robot.link_poses(q)
+    np.testing.assert_allclose(poses["base_link"], robot.mount.transform_base_to_world, atol=1e-12)
+    np.testing.assert_allclose(poses["tool0"], robot.camera_pose(q), atol=1e-12)  # identity camera offset
+    assert "world" not in poses and "wrist_3_link" in poses
+
+
 def test_home_looks_down_at_the_table(robot):
     camera = robot.camera_pose(R.HOME_CONFIGURATION)
     np.testing.assert_allclose(camera[:3, 2], [0.0, 0.0, -1.0], atol=1e-9)  # optical axis down
@@ -212,13 +220,11 @@ def test_one_consistent_branch_along_the_sweep(demo):
     assert np.all(joints[:, 2] < 0.0)  # elbow up (towards the mount) everywhere
     assert np.all(joints[:, 4] < 0.0)  # no wrist flip
     assert np.all(joints[:, 5] == pytest.approx(0.0, abs=0.05))  # roll stays where home had it
-    # Neighbouring views (the 3 nearest face centres) are a small joint step apart.
-    reachable = np.flatnonzero(views.reachable)
-    spacing = np.linalg.norm(positions[reachable][:, None] - positions[reachable][None], axis=2)
-    np.fill_diagonal(spacing, np.inf)
-    for row, i in enumerate(reachable):
-        for col in np.argsort(spacing[row])[:3]:
-            assert views.joint_distances[i, reachable[col]] < 1.2
+    # Neighbouring views (face centres < 15 cm apart) are a small joint step apart (no flip).
+    spacing = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+    neighbours = (spacing < 0.15) & views.reachable[:, None] & views.reachable[None, :]
+    assert neighbours.sum() > 80
+    assert np.max(views.joint_distances[neighbours]) < 1.2
 
 
 def test_far_view_is_ik_failure_and_view_under_the_table_is_unreachable():

@@ -261,8 +261,10 @@ def test_many_long_random_rays_match_the_exact_reference():
     n_checked_voxels = 0
     for _ in range(150):
         direction = rng.normal(size=3)
-        sensor = centre + rng.uniform(1.2, 3.0) * direction / np.linalg.norm(direction)
-        point = rng.uniform(grid.origin - 0.3, grid.bounds_max + 0.3)
+        direction /= np.linalg.norm(direction)
+        sensor = centre + rng.uniform(1.2, 3.0) * direction
+        # Aim through the grid; the point lands before, inside or beyond it.
+        point = centre - rng.uniform(-0.3, 1.0) * direction + rng.normal(scale=0.15, size=3)
         labels = label_voxels(grid, [(sensor, point[None])])
         definitely = _crossing_lengths(grid, sensor, point, -TOL) > 0
         possibly = _crossing_lengths(grid, sensor, point, TOL) >= 0
@@ -274,7 +276,7 @@ def test_many_long_random_rays_match_the_exact_reference():
         assert np.array_equal(empty & possibly, empty), (sensor, point)
         assert np.array_equal(definitely & empty, definitely), (sensor, point)
         n_checked_voxels += int(definitely.sum())
-    assert n_checked_voxels > 3000  # the rays really do cross the grid
+    assert n_checked_voxels > 3000, n_checked_voxels  # the rays really do cross the grid
 
 
 def test_endpoint_is_seen_and_seen_overrides_empty():
