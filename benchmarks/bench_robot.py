@@ -88,7 +88,7 @@ def run(repeats: int = 5) -> list[tuple[str, float]]:
     R.robot_for(mount)
 
     def cold():
-        R._VIEW_KINEMATICS.clear()  # keep the built robot, forget the solutions
+        R.clear_caches(keep_robots=True)
         R.solve_views(positions, TARGET, mount)
 
     results.append(("solve_views 44 views, cold (solution cache cleared)", _median_ms(cold, repeats)))
@@ -127,7 +127,7 @@ def run(repeats: int = 5) -> list[tuple[str, float]]:
         level_positions = dome_positions(level)
 
         def cold_level():
-            R._VIEW_KINEMATICS.clear()
+            R.clear_caches(keep_robots=True)
             R.solve_views(level_positions, TARGET, mount)
 
         elapsed = _median_ms(cold_level, repeats if len(level_positions) < 100 else max(1, repeats // 2))

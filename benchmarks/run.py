@@ -34,7 +34,7 @@ def planner_rows(repeats: int) -> list[str]:
     from planner.robot import clear_caches, solve_views
     from planner.synth import demo_scene
     from planner.tracking import next_view, occluder_counts, prepare_frame
-    from planner.voxels import VoxelGrid, warm_up
+    from planner.voxels import VoxelGrid, label_voxels, warm_up
 
     warm_up()
     scene = demo_scene()
@@ -58,14 +58,16 @@ def planner_rows(repeats: int) -> list[str]:
     rows.append(_row("fused cloud → occluder counts, 200k points", median_ms(
         lambda: occluder_counts(s200, frame.dome, grid), repeats), 30))
     s200u = scene_with(200_000, count_unseen=True)
-    rows.append(_row("… with count_unseen (full empty/seen/unseen labelling)", median_ms(
-        lambda: occluder_counts(s200u, frame.dome, grid), repeats), 100))
+    rows.append(_row("full empty/seen/unseen labelling, 200k points (4 sensors)", median_ms(
+        lambda: label_voxels(grid, s200u.sensor_rays()), repeats), 100))
+    rows.append(_row("fused cloud → counts with count_unseen (labelling + projection)", median_ms(
+        lambda: occluder_counts(s200u, frame.dome, grid), repeats)))
 
     def cold_ik():
-        clear_caches()
+        clear_caches(keep_robots=True)
         solve_views(frame.dome.positions_in_world, scene.target_in_world, scene.mount)
 
-    rows.append(_row("IK for all 44 views, cold (robot model cached)", median_ms(cold_ik, repeats), 50))
+    rows.append(_row("IK for all 44 views, cold (UR10 model built once per mount)", median_ms(cold_ik, repeats), 50))
     rows.append(_row("IK for all 44 views, cached per mount", median_ms(
         lambda: solve_views(frame.dome.positions_in_world, scene.target_in_world, scene.mount), repeats)))
 
@@ -84,7 +86,7 @@ def planner_rows(repeats: int) -> list[str]:
         decision_ms = median_ms(lambda: next_view(f, start, Weights.paper(), 3), repeats * 5)
 
         def ik():
-            clear_caches()
+            clear_caches(keep_robots=True)
             solve_views(dome.positions_in_world, scene.target_in_world, scene.mount)
 
         ik_ms = median_ms(ik, max(1, repeats // 3)) if level <= 3 else float("nan")
@@ -98,12 +100,10 @@ def main(quick: bool = False) -> int:
     print(f"dnbv bench: medians over {repeats} runs after one warm-up run (JIT excluded)")
     for row in planner_rows(repeats):
         print(row, flush=True)
+    from planner.cli import load_benchmark
+
     for name in ("bench_voxels", "bench_robot"):
-        try:
-            module = __import__(f"benchmarks.{name}", fromlist=["run"])
-        except ImportError as error:
-            print(f"{name}: not available ({error})")
-            continue
+        module = load_benchmark(name)
         print(name.replace("bench_", "") + " (component benchmarks)")
         for label, value in module.run(repeats=repeats):
             print(_row(label, value), flush=True)

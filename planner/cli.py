@@ -160,10 +160,22 @@ def command_demo_scene(args) -> int:
     return 0
 
 
-def command_bench(args) -> int:
-    from benchmarks.run import main as bench_main  # type: ignore[import-not-found]
+def load_benchmark(name: str):
+    """Import ``benchmarks/<name>.py`` of this checkout by path (the folder is not installed, and
+    another package, dash, ships a top-level module called ``benchmarks``)."""
+    import importlib.util
 
-    return bench_main(quick=args.quick)
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    if not path.is_file():
+        raise InputError(f"{path}: not found; `dnbv bench` runs from a source checkout")
+    spec = importlib.util.spec_from_file_location(f"dnbv_benchmarks_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def command_bench(args) -> int:
+    return load_benchmark("run").main(quick=args.quick)
 
 
 def build_parser() -> argparse.ArgumentParser:

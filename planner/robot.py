@@ -628,9 +628,10 @@ _ROBOTS = _LRU(maxsize=4)  # UR10 per mount.key(): building it loads meshes (~40
 _VIEW_KINEMATICS = _LRU(maxsize=32)  # ViewKinematics per (mount, positions, target, order)
 
 
-def clear_caches() -> None:
-    """Forget cached robots and view solutions (benchmarks, tests)."""
-    _ROBOTS.clear()
+def clear_caches(keep_robots: bool = False) -> None:
+    """Forget cached view solutions and, unless ``keep_robots``, the built robots (benchmarks, tests)."""
+    if not keep_robots:
+        _ROBOTS.clear()
     _VIEW_KINEMATICS.clear()
 
 

@@ -51,10 +51,22 @@ def occluder_counts(scene: Scene, dome: Dome, grid: VoxelGrid) -> tuple[np.ndarr
         # Clouds without a sensor have no rays, but their points are still seen.
         seen = seen_voxel_indices(grid, scene.fused_points())
         labels[tuple(seen.T)] = VoxelLabel.SEEN
-        occupied = np.argwhere((labels == VoxelLabel.SEEN) | (labels == VoxelLabel.UNSEEN))
+        # Only the block of voxels around the hemisphere can count: scan that, not the whole grid.
+        lo, hi = _dome_block(dome, grid)
+        block = labels[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        occupied = np.argwhere(block != VoxelLabel.EMPTY) + lo
         return count_occluders(dome, grid.voxel_centres(occupied), scene.projection), labels
     seen = seen_voxel_indices(grid, scene.fused_points())
     return count_occluders(dome, grid.voxel_centres(seen), scene.projection), None
+
+
+def _dome_block(dome: Dome, grid: VoxelGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Index range [lo, hi) of the voxels that can lie inside the dome's sphere."""
+    reach = dome.radius + grid.voxel_size
+    lo = np.floor((dome.target_in_world - reach - grid.origin) / grid.voxel_size).astype(np.int64)
+    hi = np.ceil((dome.target_in_world + reach - grid.origin) / grid.voxel_size).astype(np.int64) + 1
+    shape = np.array(grid.shape)
+    return np.clip(lo, 0, shape), np.clip(hi, 0, shape)
 
 
 def prepare_frame(scene: Scene) -> Frame:
