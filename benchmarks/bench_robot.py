@@ -7,7 +7,6 @@ the table at (0.25, 0.05, 0) m, dome radius 0.7 m, views with θ ≤ 45°).
 
 from __future__ import annotations
 
-import math
 import pathlib
 import statistics
 import sys
@@ -19,48 +18,15 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from planner import robot as R  # noqa: E402
+from planner.dome import build_dome  # noqa: E402
 
 TARGET = np.array([0.25, 0.05, 0.0])
 RADIUS = 0.7
 
 
-def dome_positions(subdivisions: int, target=TARGET, theta_lim_deg: float = 45.0) -> np.ndarray:
-    """(N, 3) face centres of the subdivided icosahedron within θ_lim, on the sphere around target."""
-    phi = (1.0 + math.sqrt(5.0)) / 2.0
-    vertices = []
-    for a in (-1.0, 1.0):
-        for b in (-phi, phi):
-            vertices += [(0.0, a, b), (a, b, 0.0), (b, 0.0, a)]
-    vertices = [np.array(v) / np.linalg.norm(v) for v in vertices]
-    edge_cos = max(float(vertices[0] @ v) for v in vertices[1:])
-    faces = [
-        (i, j, k)
-        for i in range(12)
-        for j in range(i + 1, 12)
-        for k in range(j + 1, 12)
-        if all(abs(float(vertices[a] @ vertices[b]) - edge_cos) < 1e-9 for a, b in ((i, j), (j, k), (i, k)))
-    ]
-    for _ in range(subdivisions):
-        midpoints: dict[tuple[int, int], int] = {}
-
-        def midpoint(i: int, j: int) -> int:
-            key = (min(i, j), max(i, j))
-            if key not in midpoints:
-                m = vertices[i] + vertices[j]
-                vertices.append(m / np.linalg.norm(m))
-                midpoints[key] = len(vertices) - 1
-            return midpoints[key]
-
-        faces = [
-            child
-            for a, b, c in faces
-            for ab, bc, ca in [(midpoint(a, b), midpoint(b, c), midpoint(c, a))]
-            for child in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))
-        ]
-    centres = np.array(vertices)[np.array(faces)].sum(axis=1)
-    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
-    centres = centres[np.degrees(np.arccos(np.clip(centres[:, 2], -1.0, 1.0))) <= theta_lim_deg + 1e-9]
-    return np.asarray(target) + RADIUS * centres
+def dome_positions(subdivisions: int, target=TARGET) -> np.ndarray:
+    """(N, 3) view positions of planner/dome.py on the sphere around ``target``."""
+    return build_dome(target_in_world=target, radius=RADIUS, subdivisions=subdivisions).positions_in_world
 
 
 def _median_ms(function, repeats: int) -> float:

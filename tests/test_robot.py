@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner import robot as R
+from planner.dome import build_dome
 
 DOME_RADIUS = 0.7
 #: Recommended demo: target on the table 0.255 m off the base axis (see the module report).
@@ -20,55 +21,9 @@ D6 = 0.0922  # m, wrist_3 origin to flange along the tool axis
 
 
 # -- helpers --------------------------------------------------------------------------------
-def dome_directions(subdivisions: int = 2, theta_lim_deg: float = 45.0) -> np.ndarray:
-    """Face-centre directions of a subdivided icosahedron (standard orientation), θ ≤ θ_lim.
-
-    The same geometry as planner/dome.py: vertices cyclic permutations of (0, ±1, ±φ),
-    normalised; every subdivision splits a face into four with midpoints pushed to the sphere.
-    """
-    phi = (1.0 + math.sqrt(5.0)) / 2.0
-    vertices = []
-    for a in (-1.0, 1.0):
-        for b in (-phi, phi):
-            vertices += [(0.0, a, b), (a, b, 0.0), (b, 0.0, a)]
-    vertices = [np.array(v) / np.linalg.norm(v) for v in vertices]
-    edge_cos = max(float(vertices[0] @ v) for v in vertices[1:])
-    faces = [
-        (i, j, k)
-        for i in range(12)
-        for j in range(i + 1, 12)
-        for k in range(j + 1, 12)
-        if all(abs(float(vertices[a] @ vertices[b]) - edge_cos) < 1e-9 for a, b in ((i, j), (j, k), (i, k)))
-    ]
-    assert len(faces) == 20
-    for _ in range(subdivisions):
-        midpoints: dict[tuple[int, int], int] = {}
-
-        def midpoint(i: int, j: int) -> int:
-            key = (min(i, j), max(i, j))
-            if key not in midpoints:
-                m = vertices[i] + vertices[j]
-                vertices.append(m / np.linalg.norm(m))
-                midpoints[key] = len(vertices) - 1
-            return midpoints[key]
-
-        faces = [
-            child
-            for a, b, c in faces
-            for ab, bc, ca in [(midpoint(a, b), midpoint(b, c), midpoint(c, a))]
-            for child in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))
-        ]
-    vertex_array = np.array(vertices)
-    centres = vertex_array[np.array(faces)].sum(axis=1)
-    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
-    centres = centres[np.degrees(np.arccos(np.clip(centres[:, 2], -1, 1))) <= theta_lim_deg + 1e-9]
-    polar = np.round(np.arccos(np.clip(centres[:, 2], -1, 1)), 9)
-    azimuth = np.arctan2(centres[:, 1], centres[:, 0])
-    return centres[np.lexsort((azimuth, polar))]
-
-
 def dome_positions(target, subdivisions: int = 2) -> np.ndarray:
-    return np.asarray(target, dtype=float) + DOME_RADIUS * dome_directions(subdivisions)
+    """(N, 3) view positions of planner/dome.py (spiral order) on the sphere around ``target``."""
+    return build_dome(target_in_world=target, radius=DOME_RADIUS, subdivisions=subdivisions).positions_in_world
 
 
 def polar_azimuth_deg(directions: np.ndarray) -> np.ndarray:
@@ -198,10 +153,10 @@ def test_demo_has_three_unreachable_views_in_the_wrist_cylinder(demo):
     predicted = ~outside_wrist_cylinder(positions, DEMO_TARGET, R.default_mount())
     np.testing.assert_array_equal(~views.reachable, predicted)
     # Views 8, 17, 30 of planner/dome.py's spiral numbering: (θ, azimuth) in degrees.
+    assert (unreachable + 1).tolist() == [8, 17, 30]
     angles = polar_azimuth_deg((positions[unreachable] - DEMO_TARGET) / DOME_RADIUS)
     expected = np.array([[10.27, 180.0], [20.91, 180.0], [27.73, -159.9]])
-    order = np.argsort(angles[:, 0])
-    np.testing.assert_allclose(angles[order], expected, atol=0.05)
+    np.testing.assert_allclose(angles, expected, atol=0.05)
 
 
 def test_target_below_the_base_no_view_tilted_less_than_12_degrees():
