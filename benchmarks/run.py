@@ -60,6 +60,8 @@ def planner_rows(repeats: int) -> list[str]:
     s200u = scene_with(200_000, count_unseen=True)
     rows.append(_row("full empty/seen/unseen labelling, 200k points (4 sensors)", median_ms(
         lambda: label_voxels(grid, s200u.sensor_rays()), repeats), 100))
+    rows.append(_row("… one ray per endpoint voxel (discretize=True, as the planner runs)", median_ms(
+        lambda: label_voxels(grid, s200u.sensor_rays(), discretize=True), repeats), 100))
     rows.append(_row("fused cloud → counts with count_unseen (labelling + projection)", median_ms(
         lambda: occluder_counts(s200u, frame.dome, grid), repeats)))
 

@@ -47,7 +47,7 @@ def occluder_counts(scene: Scene, dome: Dome, grid: VoxelGrid) -> tuple[np.ndarr
     """m_t (N,) from the scene's clouds: seen voxels (plus unseen ones with count_unseen) inside
     the dome, projected onto its facets (sec. 4.2). Returns the counts and the labels if built."""
     if scene.projection.count_unseen:
-        labels = label_voxels(grid, scene.sensor_rays())
+        labels = label_voxels(grid, scene.sensor_rays(), discretize=True)
         # Clouds without a sensor have no rays, but their points are still seen.
         seen = seen_voxel_indices(grid, scene.fused_points())
         labels[tuple(seen.T)] = VoxelLabel.SEEN

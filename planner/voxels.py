@@ -455,8 +455,28 @@ def _label_rays_kernel(labels_flat, grid_origin, voxel_size, shape, sensors, ray
         _mark_segment_empty(labels_flat, grid_origin, voxel_size, nx, ny, nz, ox, oy, oz, px, py, pz, code)
 
 
-def label_voxels(grid: VoxelGrid, sensor_clouds: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+def discretize_rays(grid: VoxelGrid, points_in_world: np.ndarray) -> np.ndarray:
+    """One ray per endpoint voxel: the first point of each voxel inside the grid, plus every
+    finite point outside it. (M, 3) float64, M ≤ N.
+
+    A Kinect sees a 1 cm voxel at 1.5 m with ~6 pixels whose rays are nearly identical; casting
+    one of them is OctoMap's ``insertPointCloud(..., discretize=True)`` (computeDiscreteUpdate).
+    The voxels holding points are the same; a voxel grazed by only some of the dropped rays
+    may stay unseen (measured on the demo scene: 0.06 % of the labels differ at 1 cm, all of
+    them EMPTY → UNSEEN)."""
+    p = _as_points(points_in_world)
+    codes = _flat_codes(grid, p)
+    inside = codes >= 0
+    _, first = np.unique(codes[inside], return_index=True)
+    return np.concatenate([p[np.flatnonzero(inside)[first]], p[codes == _OUTSIDE]])
+
+
+def label_voxels(grid: VoxelGrid, sensor_clouds: Sequence[tuple[np.ndarray, np.ndarray]],
+                 discretize: bool = False) -> np.ndarray:
     """Label every voxel UNSEEN / EMPTY / SEEN from one frame of clouds (Sec. 4.2, 4.3).
+
+    discretize: cast one ray per endpoint voxel (`discretize_rays`): several times faster on
+    dense clouds, labels nearly identical. Off by default (exact, compared with OctoMap).
 
     grid: the VoxelGrid.
     sensor_clouds: one (origin_in_world, points_in_world) pair per sensor:
@@ -478,7 +498,7 @@ def label_voxels(grid: VoxelGrid, sensor_clouds: Sequence[tuple[np.ndarray, np.n
         if o.shape != (3,) or not np.all(np.isfinite(o)):
             raise ValueError(f"sensor_clouds[{k}] origin must be 3 finite numbers, got {origin!r}")
         try:
-            p = _as_points(points)
+            p = discretize_rays(grid, points) if discretize else _as_points(points)
         except ValueError as e:
             raise ValueError(f"sensor_clouds[{k}]: {e}") from None
         origins.append(o)

@@ -513,3 +513,18 @@ def test_agrees_with_octomap():
     print(f"OctoMap agreement {100 * agree:.3f}% over {np.count_nonzero(labelled)} labelled voxels; "
           f"disagreements {confusion}")
     assert agree >= 0.995, f"agreement {100 * agree:.3f}% < 99.5%; disagreements {confusion}"
+
+
+def test_discretized_rays_label_nearly_the_same():
+    """One ray per endpoint voxel (OctoMap's discretize) keeps every SEEN voxel and almost every
+    EMPTY one on a real capture (the demo scene, four sensors)."""
+    from planner.synth import demo_scene
+
+    scene = demo_scene(stride=2)
+    grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, 0.02)
+    exact = label_voxels(grid, scene.sensor_rays())
+    fast = label_voxels(grid, scene.sensor_rays(), discretize=True)
+    assert np.array_equal(exact == VoxelLabel.SEEN, fast == VoxelLabel.SEEN)
+    assert np.all(fast[exact == VoxelLabel.UNSEEN] == VoxelLabel.UNSEEN)  # never invents free space
+    empty = exact == VoxelLabel.EMPTY
+    assert (fast[empty] == VoxelLabel.EMPTY).mean() > 0.995
