@@ -44,12 +44,20 @@ def parse_weights(text: str):
 
 
 def load_scene_argument(name: str, clean: bool = False):
-    """'demo' → the built-in demo scene; otherwise a spec file path."""
+    """'demo' → the built-in demo scene; a dataset scene name (scene1 … scene8, built on first
+    use with a progress bar); otherwise a spec file path."""
     if name == "demo":
         from planner.synth import demo_scene
 
         return demo_scene()
     from planner.scene import load_scene
+
+    if not Path(name).exists() and "/" not in name:
+        from planner import datasets
+
+        if name in datasets.list_scenes():
+            with datasets.TextProgress(f"building {name}") as bar:
+                return datasets.load_dataset_scene(name, progress=bar)
 
     return load_scene(Path(name), clean=clean or None)
 
@@ -160,6 +168,74 @@ def command_demo_scene(args) -> int:
     return 0
 
 
+def command_datasets(args) -> int:
+    import time
+
+    from planner import datasets
+
+    directory = Path(args.dir) if args.dir else None
+    if args.action == "build":
+        if args.workers is not None and args.workers < 1:
+            raise InputError(f"--workers: expected an integer ≥ 1, got {args.workers}")
+        started = time.perf_counter()
+        with datasets.TextProgress("datasets") as bar:
+            datasets.build_all(directory, progress=bar, force=args.force, workers=args.workers)
+        print(f"datasets in {datasets.generated_dir(directory)}: {time.perf_counter() - started:.1f} s, "
+              f"{datasets.generated_size(directory) / 1e6:.1f} MB generated")
+        return 0
+    rows = datasets.dataset_summary(directory)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    for row in rows:
+        if row["status"] == "invalid":
+            print(f"{row['name']:<9} invalid  {row['error']}")
+            continue
+        if row["kind"] == "sequence":
+            detail = (f"{row.get('n_frames', '?')} frames, keyframes {row.get('keyframes', '?')}, starts "
+                      f"{row.get('starts', '?')}" if "n_frames" in row else "")
+        else:
+            occluded = row.get("occluded")
+            detail = "" if occluded is None else f"occluded {_ranges(occluded) or 'none'}"
+        problems = row.get("intent_problems")
+        if isinstance(problems, dict):
+            problems = [f"({k}) {p}" for k, ps in problems.items() for p in ps]
+        flag = f"  INTENT: {'; '.join(problems)}" if problems else ""
+        print(f"{row['name']:<9} {row['kind']:<9} {row['status']:<8} {row['description']}")
+        if detail or flag:
+            print(f"{'':<9} {detail}{flag}")
+    return 0
+
+
+def _ranges(views) -> str:
+    from planner.tracking import _ranges as ranges
+
+    return ranges(views)
+
+
+def command_label(args) -> int:
+    from planner import datasets, labels
+
+    directory = Path(args.dir) if args.dir else None
+    output = Path(args.output) if args.output else (
+        labels.RULE_LABELS_PATH if directory is None else directory / "labels" / "rule.json")
+    with datasets.TextProgress("rule labels") as bar:
+        made = labels.make_rule_labels(directory, progress=bar)
+    stats = labels.label_statistics(made)
+    summary = f"{stats['labels']} labels over {stats['scenes']} scenes: {stats['stays']} stay, {stats['moves']} move"
+    if args.check:
+        differences = labels.same_labels(labels.read_labels(output), made)
+        if differences:
+            print(f"{output}: {len(differences)} labels differ from the rule on the current data, e.g. "
+                  f"{'; '.join(differences[:5])}", file=sys.stderr)
+            return 1
+        print(f"{output}: up to date ({summary})")
+        return 0
+    labels.write_labels(output, made)
+    print(f"{output}: {summary}")
+    return 0
+
+
 def load_benchmark(name: str):
     """Import ``benchmarks/<name>.py`` of this checkout by path (the folder is not installed, and
     another package, dash, ships a top-level module called ``benchmarks``)."""
@@ -176,6 +252,218 @@ def load_benchmark(name: str):
 
 def command_bench(args) -> int:
     return load_benchmark("run").main(quick=args.quick)
+
+
+def _float_list(text: str, what: str, count: int | None = None) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise InputError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if count is not None and len(values) != count:
+        raise InputError(f"{what}: expected {count} numbers, got {len(values)}")
+    return values
+
+
+def _training_inputs(args, bar_label: str = "scenes"):
+    """Frames of --scenes (default: the dataset's), the label file if any, and the known scene names."""
+    from planner import report
+
+    dataset_dir = Path(args.dataset_dir) if getattr(args, "dataset_dir", None) else None
+    if args.m0 < 1:
+        raise InputError(f"--m0: expected an integer ≥ 1, got {args.m0}")
+    with report.ProgressBar(bar_label) as bar:
+        frames = report.prepare_frames(report.load_scenes(args.scenes, dataset_dir, getattr(args, "clean", False)), bar)
+    return frames, dataset_dir
+
+
+def _labels_argument(args, dataset_dir, required: bool):
+    """(LabelFile or None, path or None): --labels, else the shipped rule labels (if ``required``
+    or they exist)."""
+    from planner import report
+
+    if args.labels is None and not required:
+        try:
+            return report.read_label_file(None, dataset_dir)
+        except InputError:
+            return None, None
+    return report.read_label_file(args.labels, dataset_dir)
+
+
+def command_train(args) -> int:
+    import time
+
+    from planner import report, training
+
+    alphas = training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+    frames, dataset_dir = _training_inputs(args)
+    labels, label_path = _labels_argument(args, dataset_dir, required=args.labels is not None)
+    lookup = labels.lookup() if labels is not None else None
+    arrays = training.as_arrays(frames, args.m0)
+    start = time.perf_counter()
+    fit = training.fit_weights(arrays, alphas, args.m0, args.method, scale=args.scale, seed=args.seed)
+    fit_ms = (time.perf_counter() - start) * 1e3
+    out = {"fit": fit.to_json(), "fit_ms": fit_ms, "paper_weights": training.PAPER_WEIGHTS.as_dict(),
+           "labels": str(label_path) if label_path else None}
+    cv = sweep = None
+    if args.cv:
+        cv = training.cross_validate(arrays, alphas, args.m0, lookup, scale=args.scale)
+        out["cross_validation"] = cv.to_json()
+    if args.sweep:
+        start = time.perf_counter()
+        with report.ProgressBar("α sweep") as bar:
+            sweep = training.alpha_sweep(arrays, m0=args.m0, labels=lookup, progress=bar, scale=args.scale)
+        out["alpha_sweep"] = sweep.to_json()
+        out["alpha_sweep_seconds"] = time.perf_counter() - start
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    w = fit.weights
+    print(f"trained on {len(arrays)} scene(s) ({fit.n_pairs} pairs), α = {list(alphas)}, {args.method}, scale {args.scale}")
+    print(f"w = [nocc {w.nocc:.3f}, vis {w.vis:.3f}, dist {w.dist:.3f}, jt {w.jt:.3f}]   paper [0.080, 0.238, 0.585, 0.096]")
+    print(f"residual {fit.residual:.4g} (rms {fit.rms:.4f}), scale s = {fit.scale:.4g}; fit {fit_ms:.2f} ms")
+    if cv is not None:
+        j = cv.to_json()
+        spread = j["weights_spread"]
+        print(f"cross-validation, {len(cv.splits)} splits: train rms {j['train_rms_mean']:.4f}, test rms {j['test_rms_mean']:.4f}"
+              + ("" if j["test_agreement_pooled"] is None else f", test agreement {100 * j['test_agreement_pooled']:.1f} %"))
+        print("  weights mean ± std: " + ", ".join(f"{k} {v['mean']:.3f} ± {v['std']:.3f}" for k, v in spread.items()))
+    if sweep is not None:
+        per = len(sweep.best.cv.splits)
+        print(f"α sweep ({len(sweep.rows)} combinations × {per} splits, {out['alpha_sweep_seconds']:.2f} s): chosen "
+              f"{list(sweep.best.alphas)}; [0.5, 1, 2] ranks {sweep.rank_of(training.PAPER_ALPHAS)}")
+        order = sorted(range(len(sweep.rows)), key=lambda k: (sweep.rows[k].key(), k))
+        print(f"  {'α':<16} {'jumps/split':>11} {'mean jump cm':>12} {'rise cm':>8} {'occluded':>8}  w (all scenes)")
+        for k in order[:10]:
+            r = sweep.rows[k]
+            b = r.cv.behaviour
+            move = f"{b.mean_move_cm:.1f}" if b.jumps else "-"
+            rise = f"{b.mean_rise_cm:.1f}" if b.jumps else "-"
+            print(f"  {str(list(r.alphas)):<16} {b.jumps / per:11.1f} {move:>12} {rise:>8} {b.occluded_ends / per:8.1f}  "
+                  f"{np.round(r.cv.full.weights.as_array(), 3).tolist()}")
+    return 0
+
+
+def _weights_or_fit(args, arrays):
+    from planner import training
+    from planner.objective import Weights
+
+    if args.weights and args.fit:
+        raise InputError("--weights and --fit: give one of them")
+    if args.weights:
+        return parse_weights(args.weights), "given"
+    if args.fit:
+        alphas = training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+        return training.fit_weights(arrays, alphas, args.m0, scale=args.scale).weights, f"fitted at α = {alphas}"
+    return Weights.paper(), "paper"
+
+
+def command_evaluate(args) -> int:
+    import time
+
+    from planner import evaluation, report, training
+
+    if args.fit:  # check the options before the (slow) scene loading
+        training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+    if args.weights:
+        parse_weights(args.weights)
+    frames, dataset_dir = _training_inputs(args)
+    labels, label_path = _labels_argument(args, dataset_dir, required=True)
+    arrays = training.as_arrays(frames, args.m0)
+    weights, origin = _weights_or_fit(args, arrays)
+    known = report.known_scene_names(dataset_dir) | {a.name for a in arrays}
+    start = time.perf_counter()
+    result = evaluation.evaluate(arrays, labels, weights, args.m0, str(label_path), known)
+    seconds = time.perf_counter() - start
+    if args.report:
+        _write_report(args, frames, labels, label_path, dataset_dir)
+    if args.json:
+        out = result.to_json()
+        out["weights_origin"] = origin
+        out["evaluation_seconds"] = seconds
+        print(json.dumps(out))
+    else:
+        print(f"weights {origin}: {np.round(weights.as_array(), 3).tolist()}")
+        print(evaluation.format_text(result))
+    return 0
+
+
+def command_track(args) -> int:
+    from planner import report, sequence_tracking
+
+    dataset_dir = Path(args.dataset_dir) if args.dataset_dir else None
+    if args.m0 < 1:
+        raise InputError(f"--m0: expected an integer ≥ 1, got {args.m0}")
+    from planner.objective import Weights
+
+    weights = parse_weights(args.weights) if args.weights else Weights.paper()
+    given = _int_list(args.starts, "--starts") if args.starts else None
+    with report.ProgressBar(f"{args.mode} frames") as bar:
+        frames = report.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar)
+    starts = given if given is not None else list(frames.starts)
+    if not starts:
+        raise InputError("--starts: expected at least one view")
+    result = sequence_tracking.track_frames(frames, starts, weights, args.m0)
+    print(json.dumps(result.to_json()) if args.json else sequence_tracking.format_text(result))
+    return 0
+
+
+def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
+    import subprocess
+
+    from planner import report
+
+    modes = {"both": ("keyframes", "full"), "none": ()}.get(args.tracking, (args.tracking,))
+    if modes and report._datasets() is None:
+        print("dnbv: note: no tracking in the report: the dynamic sequence needs planner.datasets", file=sys.stderr)
+        modes = ()
+    sequences = {}
+    for mode in modes:
+        with report.ProgressBar(f"sequence {mode}") as bar:
+            sequences[mode] = report.load_sequence_frames(args.sequence, mode, dataset_dir, bar)
+    with report.ProgressBar("training") as bar:
+        data = report.compute_report(frames, labels, label_path, args.m0, sequences,
+                                     report.known_scene_names(dataset_dir) | {f.scene.name for f in frames}, bar)
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    inputs = {
+        "scenes": ", ".join(f"{f.scene.name} ({f.scene.source})" for f in frames),
+        "labels": (f"{label_path} (sha256 {data.label_info.get('sha256', '?')[:16]}…, {data.label_info.get('labels')} labels, "
+                   f"kind {data.label_info.get('kind', '?')})") if label_path else "none",
+        "sequence": f"{args.sequence}: " + ("; ".join(f"{m} {len(s.frame_indices)} frames" for m, s in sequences.items())
+                                             or "not tracked"),
+        "m0": args.m0,
+        "code": f"git {commit}",
+    }
+    with report.ProgressBar("figures") as bar:
+        path = report.write_report(Path(getattr(args, "directory", None) or args.report), data, inputs, bar)
+    return path
+
+
+def command_report(args) -> int:
+    frames, dataset_dir = _training_inputs(args)
+    labels, label_path = _labels_argument(args, dataset_dir, required=args.labels is not None)
+    path = _write_report(args, frames, labels, label_path, dataset_dir)
+    if args.json:
+        print(json.dumps({"report": str(path), "results": str(path.parent / "results.json"),
+                          "figures": sorted(str(p) for p in (path.parent / "figures").glob("*.png"))}))
+    else:
+        print(path)
+    return 0
+
+
+def _add_training_options(p, labels_help: str) -> None:
+    p.add_argument("--scenes", help="comma-separated dataset scene names, spec files or 'demo'; default: all dataset scenes")
+    p.add_argument("--dataset-dir", help="dataset folder (default: the repository's datasets/)")
+    p.add_argument("--labels", help=labels_help)
+    p.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    p.add_argument("--scale", choices=("fitted", "none"), default="fitted",
+                   help="fit s·P_total to P̃ with a free scale s (default) or eq. 14 as printed")
+    p.add_argument("--clean", action="store_true", help="drop NaN/inf/zero points of spec clouds")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,6 +483,63 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo-scene", help="write the built-in demo scene (spec + PLY clouds) to a folder")
     demo.add_argument("directory")
     demo.set_defaults(run=command_demo_scene)
+
+    train = sub.add_parser("train", help="fit the weights w to the score P̃ (eq. 13-14); --cv, --sweep")
+    _add_training_options(train, "label file for the test agreement (optional)")
+    train.add_argument("--alphas", default="0.5,1,2", help="α_s,α_d,α_θ of eq. 13, each > 0 (default the paper's)")
+    train.add_argument("--method", choices=("exact", "slsqp"), default="exact", help="exact face enumeration or SLSQP")
+    train.add_argument("--seed", type=int, default=0, help="SLSQP's random start")
+    train.add_argument("--cv", action="store_true", help="cross-validate over all C(n, n/2) splits")
+    train.add_argument("--sweep", action="store_true", help="all 64 α in {0.5,1,1.5,2}³, chosen by the paper's rule")
+    train.set_defaults(run=command_train)
+
+    evaluate = sub.add_parser("evaluate", help="the planner vs supervisor labels on every (scene, reachable start)")
+    _add_training_options(evaluate, "label file (default: the shipped rule labels)")
+    evaluate.add_argument("--weights", help="NOCC,VIS,DIST,JT; default: the paper's")
+    evaluate.add_argument("--fit", action="store_true", help="fit the weights on the scenes at --alphas instead")
+    evaluate.add_argument("--alphas", default="0.5,1,2", help="α for --fit")
+    evaluate.add_argument("--report", metavar="DIR", help="also write the full report (as `dnbv report DIR`)")
+    evaluate.add_argument("--sequence", default="dynamic", help="sequence tracked in the report")
+    evaluate.add_argument("--tracking", choices=("keyframes", "full", "both", "none"), default="keyframes",
+                          help="tracking modes in the report")
+    evaluate.set_defaults(run=command_evaluate, directory=None)
+
+    track = sub.add_parser("track", help="the planner through the dynamic sequence from the three starts")
+    track.add_argument("--sequence", default="dynamic", help="sequence name (default 'dynamic')")
+    track.add_argument("--dataset-dir", help="dataset folder (default: the repository's datasets/)")
+    track.add_argument("--mode", choices=("keyframes", "full"), default="keyframes", help="keyframes a-e or every frame")
+    track.add_argument("--starts", help="1-based start views, e.g. 11,3,22; default: the sequence's three starts")
+    track.add_argument("--weights", help="NOCC,VIS,DIST,JT; default: the paper's")
+    track.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    track.add_argument("--json", action="store_true", help="print one JSON object")
+    track.set_defaults(run=command_track)
+
+    rep = sub.add_parser("report", help="Markdown report with figures: α sweep, CV weights, disagreements, domes, tracking")
+    rep.add_argument("directory", help="output folder (report.md, results.json, figures/)")
+    _add_training_options(rep, "label file (default: the shipped rule labels, if present)")
+    rep.add_argument("--sequence", default="dynamic", help="sequence to track (default 'dynamic')")
+    rep.add_argument("--tracking", choices=("keyframes", "full", "both", "none"), default="both",
+                     help="tracking modes to include (default both)")
+    rep.set_defaults(run=command_report)
+
+    ds = sub.add_parser("datasets", help="the eight scenes and the dynamic sequence: build, list")
+    ds_actions = ds.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    ds_build = ds_actions.add_parser("build", help="simulate the missing or stale scenes and sequences (all with --force)")
+    ds_build.add_argument("--force", action="store_true", help="rebuild everything")
+    ds_build.add_argument("--workers", type=int, help="worker processes (default: min(2, cores))")
+    ds_list = ds_actions.add_parser("list", help="scenes and sequences, their status and occluded views (m0 = 3)")
+    ds_list.add_argument("--json", action="store_true", help="print one JSON list")
+    for p in (ds_build, ds_list):
+        p.add_argument("--dir", help="dataset folder (default: <repo>/datasets)")
+    ds.set_defaults(run=command_datasets)
+
+    label = sub.add_parser("label", help="supervisor labels: 'rule' makes the shipped rule labels")
+    label_actions = label.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    rule = label_actions.add_parser("rule", help="label every reachable start of every scene by the rule (planner.labels)")
+    rule.add_argument("--output", help="label file to write (default: <dataset folder>/labels/rule.json)")
+    rule.add_argument("--check", action="store_true", help="only compare with the file; exit 1 if they differ")
+    rule.add_argument("--dir", help="dataset folder (default: <repo>/datasets)")
+    label.set_defaults(run=command_label)
 
     bench = sub.add_parser("bench", help="print the speed benchmarks (medians)")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")

@@ -1,0 +1,383 @@
+"""Evaluation against labels (sec. 7.3, Table 1), the report, and the train/evaluate/report CLI.
+
+Scenes are the demo scene with different occluder patterns (no dataset contents needed); tests
+on the shipped datasets and label files skip while `planner.datasets` / `planner.labels` are not
+importable.
+"""
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import evaluation as E
+from planner import training as T
+from planner.cli import main
+from planner.errors import InputError
+from planner.objective import Weights
+from planner.synth import demo_scene
+from planner.tracking import next_view, prepare_frame
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return demo_scene(stride=4)
+
+
+@pytest.fixture(scope="module")
+def base_frame(scene):
+    return prepare_frame(scene)
+
+
+def variant(frame, name, seed):
+    rng = np.random.default_rng(seed)
+    n = frame.dome.n_views
+    blob = frame.geodesic[rng.integers(n)] < rng.uniform(0.2, 0.6)
+    counts = np.where(blob, rng.integers(3, 40, n), rng.integers(0, 3, n))
+    return replace(frame, scene=replace(frame.scene, name=name), occluders=counts)
+
+
+@pytest.fixture(scope="module")
+def frames(base_frame):
+    return [variant(base_frame, f"s{k}", 10 + k) for k in range(4)]
+
+
+def nearest_free_labels(frames):
+    """A rule labeller: stay when free, else the nearest free view (any, reachable or not)."""
+    labels = {}
+    for f in frames:
+        free = f.occluders < 3
+        for s in np.flatnonzero(f.kinematics.reachable):
+            if free[s]:
+                labels[(f.scene.name, int(s) + 1)] = int(s) + 1
+            else:
+                candidates = np.flatnonzero(free)
+                labels[(f.scene.name, int(s) + 1)] = int(candidates[np.argmin(f.geodesic[s, candidates])]) + 1
+    return labels
+
+
+def test_agreement_counts_are_the_planners(frames):
+    labels = nearest_free_labels(frames)
+    weights = Weights.paper()
+    result = E.evaluate(frames, labels, weights)
+    agree = disagree = 0
+    for f in frames:
+        for s in np.flatnonzero(f.kinematics.reachable):
+            ours = next_view(f, int(s), weights).next + 1
+            if ours == labels[(f.scene.name, int(s) + 1)]:
+                agree += 1
+            else:
+                disagree += 1
+    assert result.cases == result.labelled == agree + disagree == sum(int(f.kinematics.reachable.sum()) for f in frames)
+    assert result.agreements == agree and len(result.disagreements) == disagree
+    assert result.agreement_rate == pytest.approx(agree / (agree + disagree))
+    j = result.to_json()
+    assert j["disagreements"] == disagree and j["paper"]["disagreements"] == 16
+    assert sum(j["decided_by"].values()) == disagree
+
+
+def test_table1_rows_hold_distance_joints_and_angle(frames):
+    labels = nearest_free_labels(frames)
+    result = E.evaluate(frames, labels)
+    assert result.disagreements, "the rule and the planner should disagree somewhere"
+    by_name = {f.scene.name: f for f in frames}
+    for d in result.disagreements:
+        f = by_name[d.scene]
+        for end in (d.ours, d.label):
+            assert end.geodesic_m == pytest.approx(f.dome.radius * f.geodesic[d.start, end.view])
+            assert end.angle_rad == pytest.approx(f.dome.theta[end.view])
+            if f.kinematics.reachable[end.view]:
+                assert end.joint_rad == pytest.approx(f.kinematics.joint_distances[d.start, end.view])
+            else:
+                assert np.isnan(end.joint_rad)
+    rows = E.table_rows(result)
+    assert len(rows) == 2 * len(result.disagreements)
+    assert all(r["joints_rad"] is None for r in rows if not by_name[r["scene"]].kinematics.reachable[r["end"] - 1])
+
+
+def test_decided_by_is_the_largest_share_of_the_margin(frames):
+    labels = nearest_free_labels(frames)
+    result = E.evaluate(frames, labels, Weights.paper())
+    by_name = {f.scene.name: f for f in frames}
+    checked = 0
+    for d in result.disagreements:
+        if d.decided_by == "unreachable":
+            assert not by_name[d.scene].kinematics.reachable[d.label.view]
+            continue
+        p = next_view(by_name[d.scene], d.start, Weights.paper()).terms.p_total
+        assert d.margin == pytest.approx(p[d.ours.view] - p[d.label.view], abs=1e-12)
+        assert sum(d.contributions.values()) == pytest.approx(d.margin, abs=1e-12)
+        top = max(d.contributions, key=d.contributions.get)
+        assert d.decided_by == E.TERM_NAMES[top]
+        assert set(d.pivotal) == {E.TERM_NAMES[k] for k, v in d.contributions.items() if v > d.margin}
+        checked += 1
+    assert checked > 0
+
+
+def test_deciders_on_constructed_cases(base_frame):
+    n = base_frame.dome.n_views
+    frame = replace(base_frame, occluders=np.zeros(n, dtype=np.int64))
+    reachable = np.flatnonzero(frame.kinematics.reachable)
+    unreachable = np.flatnonzero(~frame.kinematics.reachable)
+    start = int(reachable[0])
+    # 1. the label's view is unreachable
+    r = E.evaluate([frame], {(frame.scene.name, start + 1): int(unreachable[0]) + 1})
+    assert [d.decided_by for d in r.disagreements] == ["unreachable"]
+    assert r.disagreements[0].label.reachable is False
+    # 2. the label's view is occluded, ours is free: occlusion decides under nocc-only weights
+    label = int(reachable[5])
+    occluded = replace(frame, occluders=np.where(np.arange(n) == label, 10, 0))
+    r = E.evaluate([occluded], {(frame.scene.name, start + 1): label + 1}, Weights(1.0, 0.0, 0.0, 0.0))
+    # nocc only: every free view ties, the planner stays; the label's view is occluded
+    assert [d.decided_by for d in r.disagreements] == ["occlusion"]
+    # 3. joint distance only
+    r = E.evaluate([frame], {(frame.scene.name, start + 1): label + 1}, Weights(0.0, 0.0, 0.0, 1.0))
+    assert [d.decided_by for d in r.disagreements] == ["joint distance"]
+    # 4. a tie: view angle only, two views of the same angle
+    same = [int(v) for v in reachable if np.isclose(frame.dome.theta[v], frame.dome.theta[start]) and v != start]
+    assert same
+    r = E.evaluate([frame], {(frame.scene.name, start + 1): same[0] + 1}, Weights(0.0, 1.0, 0.0, 0.0))
+    assert [d.decided_by for d in r.disagreements] == ["tie"]
+
+
+def test_label_file_objects_with_lookup_are_accepted(frames):
+    class LabelFile:
+        def lookup(self):
+            return {(frames[0].scene.name, int(np.flatnonzero(frames[0].kinematics.reachable)[0]) + 1): 1}
+
+    r = E.evaluate(frames, LabelFile())
+    assert r.labelled == 1 and len(r.unlabelled) == r.cases - 1
+
+
+def test_bad_labels_are_one_line_input_errors(frames, base_frame):
+    name = frames[0].scene.name
+    with pytest.raises(InputError, match="unknown scene 'nope'"):
+        E.evaluate(frames, {("nope", 1): 1}, source="x.json")
+    with pytest.raises(InputError, match=r"x.json: s0 start 45: start view 45 is not a view \(1..44\)"):
+        E.evaluate(frames, {(name, 45): 1}, source="x.json")
+    with pytest.raises(InputError, match="next view 0"):
+        E.evaluate(frames, {(name, 1): 0}, source="x.json")
+    with pytest.raises(InputError, match="weights"):
+        E.evaluate(frames, {}, Weights(0.5, 0.5, 0.5, 0.5))
+    # labels for a start that is unreachable here are not cases: ignored and reported
+    unreachable = int(np.flatnonzero(~frames[0].kinematics.reachable)[0]) + 1
+    r = E.evaluate(frames, {(name, unreachable): 1})
+    assert r.ignored == ((name, unreachable),) and r.labelled == 0
+    # a known scene that is not evaluated is not an error
+    r = E.evaluate(frames[:1], {("s3", 1): 1}, known_scenes={"s3"})
+    assert r.labelled == 0
+
+
+def test_mean_move_is_over_the_jumps(frames):
+    r = E.evaluate(frames, None)
+    jumps, total = 0, 0.0
+    for f in frames:
+        for s in np.flatnonzero(f.kinematics.reachable):
+            n = next_view(f, int(s)).next
+            if n != s:
+                jumps += 1
+                total += 100 * f.dome.radius * f.geodesic[s, n]
+    assert r.behaviour.jumps == jumps
+    assert r.behaviour.mean_move_cm == pytest.approx(total / jumps)
+    assert "disagreements" not in E.format_text(r)  # no labels: only the behaviour
+
+
+# ------------------------------------------------------------------ report
+
+
+def test_report_writes_markdown_figures_and_json(frames, tmp_path):
+    from PIL import Image
+
+    from planner import report
+    from planner.sequence_tracking import SequenceFrames
+
+    labels = nearest_free_labels(frames)
+    seq = SequenceFrames("toy", "keyframes", 30.0, np.arange(3), tuple(frames[:3]), {"a": 0, "b": 1, "c": 2},
+                         (11, 3, 22))
+    data = report.compute_report(frames, labels, None, 3, {"keyframes": seq})
+    path = report.write_report(tmp_path, data, {"scenes": "toy"})
+    text = path.read_text()
+    for heading in ("## Summary", "### α sweep", "### Cross-validation", "## Evaluation against the labels",
+                    "### Dome occlusion maps", "## Dynamic tracking", "16 of 328", "[0.080, 0.238, 0.585, 0.096]"):
+        assert heading in text
+    figures = sorted((tmp_path / "figures").glob("*.png"))
+    assert {p.name for p in figures} >= {"alpha_sweep.png", "cv_weights.png", "disagreements.png",
+                                         "dome_s0.png", "tracking_keyframes_paper.png", "tracking_keyframes_ours.png"}
+    for p in figures:
+        with Image.open(p) as image:
+            assert image.format == "PNG" and image.size[0] > 200
+        assert f"figures/{p.name}" in text
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["evaluation"]["ours"]["disagreements"] == len(data.evaluations["ours"].disagreements)
+    assert len(results["alpha_sweep"]["rows"]) == 64
+    # the numbers in the Markdown are the computed ones
+    ev = data.evaluations["ours"]
+    assert f"{len(ev.disagreements)} of {ev.labelled}" in text
+
+
+# ------------------------------------------------------------------ CLI
+
+
+@pytest.fixture(scope="module")
+def spec_files(scene, tmp_path_factory):
+    from planner.scene import write_scene
+
+    root = tmp_path_factory.mktemp("specs")
+    paths = []
+    for k, occ in enumerate([(), (1, 2, 3, 4), (20, 21, 22, 33, 34), (5, 12, 13, 24, 36)]):
+        paths.append(write_scene(replace(scene, name=f"v{k}", forced_occlusions=occ), root / f"v{k}"))
+    return paths
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_error_line(err: str) -> bool:
+    """The error is one line, last on stderr (progress lines may come before it), no traceback."""
+    lines = err.strip().splitlines()
+    return (len([line for line in lines if line.startswith("dnbv: error")]) == 1
+            and lines[-1].startswith("dnbv: error") and "Traceback" not in err)
+
+
+def test_cli_train_json_matches_the_api(spec_files, capsys):
+    scenes = ",".join(str(p) for p in spec_files)
+    code, out, err = run_cli(capsys, "train", "--scenes", scenes, "--alphas", "1,1.5,0.5", "--cv", "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    from planner.scene import load_scene
+
+    frames = [prepare_frame(load_scene(p)) for p in spec_files]
+    fit = T.fit_weights(frames, (1.0, 1.5, 0.5))
+    assert np.allclose(list(result["fit"]["weights"].values()), fit.weights.as_array(), atol=1e-12)
+    assert result["fit"]["n_pairs"] == fit.n_pairs
+    assert result["cross_validation"]["n_splits"] == 6
+    code, out, err = run_cli(capsys, "train", "--scenes", scenes, "--method", "slsqp", "--json")
+    assert code == 0
+    slsqp = json.loads(out)["fit"]["weights"]
+    exact = T.fit_weights(frames, T.PAPER_ALPHAS).weights.as_array()
+    assert np.abs(np.array(list(slsqp.values())) - exact).max() < 1e-6
+
+
+def test_cli_train_sweep_text_and_progress(spec_files, capsys):
+    code, out, err = run_cli(capsys, "train", "--scenes", ",".join(str(p) for p in spec_files[:2]), "--sweep")
+    assert code == 0
+    assert "α sweep (64 combinations × 2 splits" in out and "[0.5, 1, 2] ranks" in out
+    assert "α sweep [" in err and "100.0%" in err  # the progress bar on stderr
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--alphas", "0,1,2"], "α_s: expected a number in (0, ∞)"),
+    (["--alphas", "1,-1,2"], "α_d"),
+    (["--alphas", "1,1,inf"], "α_theta"),
+    (["--alphas", "1,1"], "expected 3 numbers"),
+    (["--m0", "0"], "--m0"),
+])
+def test_cli_train_bad_input_is_one_line_exit_2(spec_files, capsys, argv, message):
+    code, out, err = run_cli(capsys, "train", "--scenes", str(spec_files[0]) + "," + str(spec_files[1]), *argv)
+    assert code == 2 and message in err
+    assert one_error_line(err)
+
+
+def test_cli_scene_with_fewer_than_two_reachable_views(scene, tmp_path, capsys):
+    from planner.robot import RobotMount
+    from planner.scene import write_scene
+
+    far = np.array(scene.mount.transform_base_to_world, copy=True)
+    far[:3, 3] += [5.0, 0.0, 0.0]
+    path = write_scene(replace(scene, name="far", mount=RobotMount(far, scene.mount.transform_camera_to_tool)),
+                       tmp_path / "far")
+    code, out, err = run_cli(capsys, "train", "--scenes", str(path))
+    assert code == 2 and "reachable view(s); training and evaluation need at least two" in err
+    assert one_error_line(err)
+
+
+def test_cli_bad_input_has_no_traceback_in_a_real_process(spec_files):
+    proc = subprocess.run([sys.executable, "-m", "planner.cli", "train", "--scenes", str(spec_files[0]),
+                           "--alphas", "0.5,1,0"], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith("dnbv: error: alpha α_theta")
+    assert "Traceback" not in proc.stderr
+
+
+def _write_label_file(path, labels):
+    labels_module = pytest.importorskip("planner.labels", reason="planner.labels (issue 3) is not in this checkout yet")
+    entries = tuple(labels_module.Label(scene, start, nxt, "test", "2026-01-01T00:00:00Z")
+                    for (scene, start), nxt in sorted(labels.items()))
+    labels_module.write_labels(path, labels_module.LabelFile("test", "rule", "nearest free", "2026-01-01T00:00:00Z",
+                                                             entries))
+    return labels_module
+
+
+def test_cli_evaluate_and_report_with_a_label_file(spec_files, tmp_path, capsys):
+    from planner.scene import load_scene
+
+    frames = [prepare_frame(load_scene(p)) for p in spec_files]
+    labels = nearest_free_labels([replace(f, occluders=T.frame_counts(f, 3)) for f in frames])
+    label_path = tmp_path / "labels.json"
+    _write_label_file(label_path, labels)
+    scenes = ",".join(str(p) for p in spec_files)
+    code, out, err = run_cli(capsys, "evaluate", "--scenes", scenes, "--labels", str(label_path), "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    direct = E.evaluate(frames, labels)
+    assert result["disagreements"] == len(direct.disagreements) and result["labelled"] == direct.labelled
+    code, out, err = run_cli(capsys, "report", str(tmp_path / "rep"), "--scenes", scenes, "--labels",
+                             str(label_path), "--tracking", "none")
+    assert code == 0, err
+    assert (tmp_path / "rep" / "report.md").is_file() and (tmp_path / "rep" / "figures" / "dome_v1.png").is_file()
+    # a corrupt label file: one line, exit 2
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"schema": "dnbv-labels/99", "labels": []}')
+    code, out, err = run_cli(capsys, "evaluate", "--scenes", scenes, "--labels", str(bad))
+    assert code == 2 and one_error_line(err)
+    # labels naming an unknown scene or view
+    for entry in ({("nope", 1): 1}, {("v0", 99): 1}):
+        path = tmp_path / "odd.json"
+        _write_label_file(path, entry)
+        code, out, err = run_cli(capsys, "evaluate", "--scenes", scenes, "--labels", str(path))
+        assert code == 2 and one_error_line(err), err
+
+
+def test_cli_report_without_labels(spec_files, tmp_path, capsys):
+    code, out, err = run_cli(capsys, "report", str(tmp_path / "r"), "--scenes",
+                             ",".join(str(p) for p in spec_files[:2]), "--tracking", "none", "--json",
+                             "--labels", str(tmp_path / "missing.json"))
+    assert code == 2 and ("not found" in err or "planner.labels" in err) and one_error_line(err)
+    code, out, err = run_cli(capsys, "report", str(tmp_path / "r"), "--scenes",
+                             ",".join(str(p) for p in spec_files[:2]), "--tracking", "none", "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert Path(result["report"]).is_file() and len(result["figures"]) >= 5
+
+
+# ------------------------------------------------------------------ the shipped datasets and rule labels
+
+
+def built_dataset(*names):
+    """planner.datasets, or skip: not importable yet, or its generated data not built (tests do
+    not build the datasets: `dnbv` builds them on first use)."""
+    datasets = pytest.importorskip("planner.datasets", reason="planner.datasets (issue 3) is not in this checkout yet")
+    for name in names or datasets.list_scenes():
+        if datasets.status(name) != "built":
+            pytest.skip(f"dataset {name} is not built yet")
+    return datasets
+
+
+def test_rule_labels_on_the_datasets():
+    datasets = built_dataset()
+    labels = pytest.importorskip("planner.labels", reason="planner.labels (issue 3) is not in this checkout yet")
+    if not Path(labels.RULE_LABELS_PATH).is_file():
+        pytest.skip(f"{labels.RULE_LABELS_PATH} is not shipped yet")
+    label_file = labels.read_labels(labels.RULE_LABELS_PATH)
+    frames = [prepare_frame(datasets.load_dataset_scene(n)) for n in datasets.list_scenes()]
+    result = E.evaluate(frames, label_file, Weights.paper(), source=str(labels.RULE_LABELS_PATH))
+    assert result.labelled == result.cases == sum(int(f.kinematics.reachable.sum()) for f in frames)
