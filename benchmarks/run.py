@@ -104,7 +104,7 @@ def main(quick: bool = False) -> int:
         print(row, flush=True)
     from planner.cli import load_benchmark
 
-    for name in ("bench_voxels", "bench_robot", "bench_training"):
+    for name in ("bench_voxels", "bench_robot", "bench_training", "bench_datasets", "bench_app"):
         module = load_benchmark(name)
         print(name.replace("bench_", "") + " (component benchmarks)")
         for label, value in module.run(repeats=repeats):

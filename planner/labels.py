@@ -1,0 +1,350 @@
+"""Supervisor label files (paper sec. 7.3): for each (scene, start view), the next view a
+supervisor chose. Schema ``dnbv-labels/1`` (JSON, view indices 1-based):
+
+    {"schema": "dnbv-labels/1", "labeller": "...", "kind": "rule" | "person",
+     "rule": "the rule's text" | null, "created": "ISO-8601 UTC",
+     "labels": [{"scene": "scene1", "start": 1, "next": 6, "by": "...", "time": "ISO-8601 UTC"}, ...]}
+
+The paper's ground truth is a person's choice, made without regard to joint limits. Its data
+set is not available, so the shipped ``datasets/labels/rule.json`` is made by an explicit rule
+that follows the paper's description of the supervisor (`RULE_TEXT`, `rule_next_view`) — never
+by the planner's objective or next_view. People add their own labels to
+``datasets/labels/person-<labeller>.json`` (`add_label`, `remove_label`: read-modify-write under
+an exclusive ``fcntl.flock`` on ``<file>.lock``, written to a temporary file in the same folder
+and renamed, so concurrent writers lose nothing and a crash never leaves half a file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from planner.errors import InputError
+
+LABEL_SCHEMA = "dnbv-labels/1"
+KINDS = ("rule", "person")
+_REPO_DIR = Path(__file__).resolve().parents[1]
+RULE_LABELS_PATH = _REPO_DIR / "datasets" / "labels" / "rule.json"
+RULE_LABELLER = "rule-nearest-free-v1"
+RULE_M0 = 3
+RULE_TEXT = (
+    "Follows the supervisor of Maniatis et al. 2017, sec. 7.3, as an explicit rule. For every reachable start "
+    "view s of every scene: if s is free (fewer than m0 = 3 occluding voxels project onto its facet and the "
+    "scene does not force it occluded), stay (next = s); otherwise move to the free view nearest to s by "
+    "geodesic angle on the dome, ignoring joint limits (unreachable views are candidates: the paper's supervisor "
+    "could not take joint-space constraints into account); ties (within 1e-9 rad) go to the higher view (the "
+    "smaller angle to the table normal), then to the lower index; if no view is free, stay. Occlusion is the "
+    "observation of the generated scene: planner.tracking.prepare_frame's occluder counts plus the spec's forced "
+    "occlusions, m0 = 3. The planner's objective and next_view are never used."
+)
+_LABELLER_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_TOP_FIELDS = ("schema", "labeller", "kind", "rule", "created", "labels")
+_LABEL_FIELDS = ("scene", "start", "next", "by", "time")
+
+
+@dataclass(frozen=True)
+class Label:
+    """One supervisor choice: in ``scene`` from view ``start`` go to view ``next`` (1-based);
+    ``by`` = labeller id; ``time`` = ISO-8601 UTC."""
+
+    scene: str
+    start: int
+    next: int
+    by: str
+    time: str
+
+
+@dataclass(frozen=True)
+class LabelFile:
+    labeller: str
+    kind: str
+    rule: str | None
+    created: str
+    labels: tuple[Label, ...]
+
+    def lookup(self) -> dict[tuple[str, int], int]:
+        """(scene, start) -> next."""
+        return {(label.scene, label.start): label.next for label in self.labels}
+
+
+def utc_now() -> str:
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _is_time(text) -> bool:
+    if not isinstance(text, str) or not text:
+        return False
+    try:
+        datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        return False
+    return True
+
+
+def _is_view(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def validate_labeller(labeller) -> str:
+    """The labeller id if it matches [A-Za-z0-9_-]{1,64}; InputError otherwise."""
+    if not isinstance(labeller, str) or not _LABELLER_PATTERN.match(labeller):
+        raise InputError(f"labeller {labeller!r}: expected 1-64 characters from A-Z a-z 0-9 _ -")
+    return labeller
+
+
+def person_labels_path(labeller: str, dataset_dir=None) -> Path:
+    """``<dataset_dir>/labels/person-<labeller>.json`` (default dataset folder: ``<repo>/datasets``)."""
+    root = _REPO_DIR / "datasets" if dataset_dir is None else Path(dataset_dir)
+    return root / "labels" / f"person-{validate_labeller(labeller)}.json"
+
+
+def _parse(data, where: str) -> LabelFile:
+    """Validate a parsed label document; errors name ``where`` and the entry."""
+    if not isinstance(data, dict):
+        raise InputError(f"{where}: expected a JSON object with fields {', '.join(_TOP_FIELDS)}")
+    for key in data:
+        if key not in _TOP_FIELDS:
+            raise InputError(f"{where}: unknown field '{key}' (known: {', '.join(_TOP_FIELDS)})")
+    for key in _TOP_FIELDS:
+        if key not in data:
+            raise InputError(f"{where}: missing field '{key}'")
+    if data["schema"] != LABEL_SCHEMA:
+        raise InputError(f"{where}: field 'schema': expected '{LABEL_SCHEMA}', got {data['schema']!r}")
+    if not isinstance(data["labeller"], str) or not data["labeller"]:
+        raise InputError(f"{where}: field 'labeller': expected a non-empty string, got {data['labeller']!r}")
+    if data["kind"] not in KINDS:
+        raise InputError(f"{where}: field 'kind': expected 'rule' or 'person', got {data['kind']!r}")
+    if data["rule"] is not None and not isinstance(data["rule"], str):
+        raise InputError(f"{where}: field 'rule': expected a string or null, got {data['rule']!r}")
+    if not _is_time(data["created"]):
+        raise InputError(f"{where}: field 'created': expected an ISO-8601 time, got {data['created']!r}")
+    if not isinstance(data["labels"], list):
+        raise InputError(f"{where}: field 'labels': expected a list")
+    labels, first_seen = [], {}
+    for i, entry in enumerate(data["labels"]):
+        at = f"{where}: labels[{i}]"
+        if not isinstance(entry, dict):
+            raise InputError(f"{at}: expected an object with fields {', '.join(_LABEL_FIELDS)}")
+        for key in entry:
+            if key not in _LABEL_FIELDS:
+                raise InputError(f"{at}: unknown field '{key}' (known: {', '.join(_LABEL_FIELDS)})")
+        for key in _LABEL_FIELDS:
+            if key not in entry:
+                raise InputError(f"{at}: missing field '{key}'")
+        if not isinstance(entry["scene"], str) or not entry["scene"]:
+            raise InputError(f"{at}: field 'scene': expected a non-empty string, got {entry['scene']!r}")
+        for key in ("start", "next"):
+            if not _is_view(entry[key]):
+                raise InputError(f"{at}: field '{key}': expected an integer view index >= 1, got {entry[key]!r}")
+        if not isinstance(entry["by"], str) or not entry["by"]:
+            raise InputError(f"{at}: field 'by': expected a non-empty string, got {entry['by']!r}")
+        if not _is_time(entry["time"]):
+            raise InputError(f"{at}: field 'time': expected an ISO-8601 time, got {entry['time']!r}")
+        key = (entry["scene"], entry["start"])
+        if key in first_seen:
+            j, other = first_seen[key]
+            if other == entry["next"]:
+                raise InputError(f"{at}: duplicate label for ({key[0]}, start {key[1]}) (also labels[{j}])")
+            raise InputError(f"{at}: label for ({key[0]}, start {key[1]}) contradicts labels[{j}] "
+                             f"(next {entry['next']} vs {other})")
+        first_seen[key] = (i, entry["next"])
+        labels.append(Label(entry["scene"], entry["start"], entry["next"], entry["by"], entry["time"]))
+    return LabelFile(data["labeller"], data["kind"], data["rule"], data["created"], tuple(labels))
+
+
+def read_labels(path) -> LabelFile:
+    """Read and validate a label file (InputError naming the file and the entry)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: label file not found") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise InputError(f"{path}: cannot read the label file ({error})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise InputError(f"{path}: not valid JSON ({error})") from None
+    return _parse(data, str(path))
+
+
+def _natural(name: str):
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
+
+
+def _document(label_file: LabelFile) -> dict:
+    labels = sorted(label_file.labels, key=lambda label: (_natural(label.scene), label.start))
+    return {
+        "schema": LABEL_SCHEMA, "labeller": label_file.labeller, "kind": label_file.kind, "rule": label_file.rule,
+        "created": label_file.created,
+        "labels": [{"scene": l.scene, "start": l.start, "next": l.next, "by": l.by, "time": l.time} for l in labels],
+    }
+
+
+def _format(document: dict) -> str:
+    """JSON with one label per line (readable diffs of hand labelling)."""
+    head = {k: v for k, v in document.items() if k != "labels"}
+    lines = ["{"] + [f" {json.dumps(k)}: {json.dumps(v, ensure_ascii=False)}," for k, v in head.items()]
+    labels = [f"  {json.dumps(label, ensure_ascii=False)}" for label in document["labels"]]
+    lines.append(' "labels": [' + ("" if labels else "]"))
+    if labels:
+        lines.append(",\n".join(labels))
+        lines.append(" ]")
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def write_labels(path, label_file: LabelFile) -> None:
+    """Validate and write atomically: a temporary file in the same folder, fsync, os.replace."""
+    path = Path(path)
+    document = _document(label_file)
+    _parse(document, str(path))  # the same checks as reading: never write what cannot be read back
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle = tempfile.NamedTemporaryFile("w", encoding="utf-8", dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".tmp", delete=False)
+    try:
+        with handle:
+            handle.write(_format(document))
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(handle.name, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(handle.name)
+        raise
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(f"{path}.lock", "a+") as lock:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+
+
+def add_label(path, scene: str, start: int, next: int, labeller: str) -> LabelFile:  # noqa: A002 - the interface's name
+    """Add (or replace) the label of (scene, start) in the file at ``path``, creating a "person"
+    file if missing. Read-modify-write under an exclusive lock; a corrupt file raises InputError
+    and is left untouched; a "rule" file is refused (it is regenerated by `dnbv label rule`)."""
+    path = Path(path)
+    validate_labeller(labeller)
+    if not isinstance(scene, str) or not scene:
+        raise InputError(f"scene {scene!r}: expected a non-empty scene name")
+    for name, value in (("start", start), ("next", next)):
+        if not _is_view(value):
+            raise InputError(f"{name} view {value!r}: expected an integer view index >= 1")
+    with _file_lock(path):
+        now = utc_now()
+        if path.exists():
+            current = read_labels(path)
+            if current.kind == "rule":
+                raise InputError(f"{path}: a rule label file is generated (dnbv label rule); add person labels to "
+                                 f"{person_labels_path(labeller, path.parent.parent).name} instead")
+        else:
+            current = LabelFile(labeller=labeller, kind="person", rule=None, created=now, labels=())
+        kept = tuple(l for l in current.labels if (l.scene, l.start) != (scene, start))
+        updated = LabelFile(current.labeller, current.kind, current.rule, current.created,
+                            kept + (Label(scene, int(start), int(next), labeller, now),))
+        write_labels(path, updated)
+        return read_labels(path)
+
+
+def remove_label(path, scene: str, start: int) -> LabelFile:
+    """Remove the label of (scene, start) (undo); same locking. Removing a label that is not there
+    changes nothing. A missing or corrupt file raises InputError."""
+    path = Path(path)
+    with _file_lock(path):
+        current = read_labels(path)
+        kept = tuple(l for l in current.labels if (l.scene, l.start) != (scene, start))
+        if len(kept) == len(current.labels):
+            return current
+        updated = LabelFile(current.labeller, current.kind, current.rule, current.created, kept)
+        write_labels(path, updated)
+        return updated
+
+
+# ---------------------------------------------------------------- the rule supervisor
+
+
+def rule_next_view(occluded: np.ndarray, geodesic: np.ndarray, theta: np.ndarray, start: int) -> int:
+    """The rule (`RULE_TEXT`) for one start view; 0-based in and out.
+
+    occluded: (N,) bool; geodesic: (N, N) rad; theta: (N,) rad angle to the table normal."""
+    occluded = np.asarray(occluded, dtype=bool)
+    if not occluded[start]:
+        return int(start)
+    free = np.flatnonzero(~occluded)
+    if len(free) == 0:
+        return int(start)
+    distance = np.asarray(geodesic, dtype=np.float64)[start, free]
+    nearest = free[distance <= distance.min() + 1e-9]
+    highest = nearest[np.asarray(theta)[nearest] <= np.asarray(theta)[nearest].min() + 1e-9]
+    return int(highest.min())
+
+
+def rule_labels_for_frames(frames: dict, m0: int = RULE_M0, created: str | None = None) -> LabelFile:
+    """The rule labels of prepared frames {scene name: planner.tracking.Frame}, every reachable start."""
+    from planner.datasets import occluded_views
+
+    created = created or utc_now()
+    labels = []
+    for name, frame in frames.items():
+        occluded = occluded_views(frame, m0)
+        for start in np.flatnonzero(frame.kinematics.reachable):
+            chosen = rule_next_view(occluded, frame.geodesic, frame.dome.theta, int(start))
+            labels.append(Label(name, int(start) + 1, chosen + 1, RULE_LABELLER, created))
+    return LabelFile(RULE_LABELLER, "rule", RULE_TEXT, created, tuple(labels))
+
+
+def make_rule_labels(dataset_dir=None, scenes=None, progress=None) -> LabelFile:
+    """Rule labels for the dataset's scenes (default: all of `planner.datasets.list_scenes`),
+    building missing scenes first."""
+    from planner.datasets import list_scenes, load_dataset_scene
+    from planner.tracking import prepare_frame
+
+    names = list(scenes) if scenes is not None else list_scenes(dataset_dir)
+    frames = {}
+    for i, name in enumerate(names):
+        frames[name] = prepare_frame(load_dataset_scene(name, dataset_dir))
+        if progress is not None:
+            progress(f"labelled {name}", (i + 1) / len(names))
+    return rule_labels_for_frames(frames)
+
+
+def label_statistics(label_file: LabelFile, reachable: dict | None = None) -> dict:
+    """{"labels", "stays", "moves", "scenes", "moves_to_unreachable" (when ``reachable`` = {scene:
+    (N,) bool} is given)}."""
+    stats = {"labels": len(label_file.labels), "stays": sum(l.next == l.start for l in label_file.labels),
+             "scenes": len({l.scene for l in label_file.labels})}
+    stats["moves"] = stats["labels"] - stats["stays"]
+    if reachable is not None:
+        stats["moves_to_unreachable"] = sum(
+            1 for l in label_file.labels if l.scene in reachable and not reachable[l.scene][l.next - 1])
+    return stats
+
+
+def same_labels(a: LabelFile, b: LabelFile) -> list[str]:
+    """Differences of two label files' (scene, start) -> next maps (empty when equal)."""
+    left, right = a.lookup(), b.lookup()
+    out = []
+    for key in sorted(set(left) | set(right), key=lambda k: (_natural(k[0]), k[1])):
+        if left.get(key) != right.get(key):
+            out.append(f"({key[0]}, start {key[1]}): {left.get(key)} vs {right.get(key)}")
+    return out
+
+
+__all__ = ["LABEL_SCHEMA", "Label", "LabelFile", "RULE_LABELS_PATH", "RULE_LABELLER", "RULE_TEXT", "add_label",
+           "label_statistics", "make_rule_labels", "person_labels_path", "read_labels", "remove_label",
+           "rule_labels_for_frames", "rule_next_view", "same_labels", "validate_labeller", "write_labels"]
