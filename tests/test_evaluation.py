@@ -1,8 +1,7 @@
 """Evaluation against labels (sec. 7.3, Table 1), the report, and the train/evaluate/report CLI.
 
 Scenes are the demo scene with different occluder patterns (no dataset contents needed); tests
-on the shipped datasets and label files skip while `planner.datasets` / `planner.labels` are not
-importable.
+on the shipped datasets and label files use the `built_datasets` fixture.
 """
 
 import json
@@ -309,7 +308,7 @@ def test_cli_bad_input_has_no_traceback_in_a_real_process(spec_files):
 
 
 def _write_label_file(path, labels):
-    labels_module = pytest.importorskip("planner.labels", reason="planner.labels (issue 3) is not in this checkout yet")
+    from planner import labels as labels_module
     entries = tuple(labels_module.Label(scene, start, nxt, "test", "2026-01-01T00:00:00Z")
                     for (scene, start), nxt in sorted(labels.items()))
     labels_module.write_labels(path, labels_module.LabelFile("test", "rule", "nearest free", "2026-01-01T00:00:00Z",
@@ -362,21 +361,10 @@ def test_cli_report_without_labels(spec_files, tmp_path, capsys):
 # ------------------------------------------------------------------ the shipped datasets and rule labels
 
 
-def built_dataset(*names):
-    """planner.datasets, or skip: not importable yet, or its generated data not built (tests do
-    not build the datasets: `dnbv` builds them on first use)."""
-    datasets = pytest.importorskip("planner.datasets", reason="planner.datasets (issue 3) is not in this checkout yet")
-    for name in names or datasets.list_scenes():
-        if datasets.status(name) != "built":
-            pytest.skip(f"dataset {name} is not built yet")
-    return datasets
 
-
-def test_rule_labels_on_the_datasets():
-    datasets = built_dataset()
-    labels = pytest.importorskip("planner.labels", reason="planner.labels (issue 3) is not in this checkout yet")
-    if not Path(labels.RULE_LABELS_PATH).is_file():
-        pytest.skip(f"{labels.RULE_LABELS_PATH} is not shipped yet")
+def test_rule_labels_on_the_datasets(built_datasets):
+    datasets = built_datasets
+    from planner import labels
     label_file = labels.read_labels(labels.RULE_LABELS_PATH)
     frames = [prepare_frame(datasets.load_dataset_scene(n)) for n in datasets.list_scenes()]
     result = E.evaluate(frames, label_file, Weights.paper(), source=str(labels.RULE_LABELS_PATH))

@@ -2,7 +2,7 @@
 
 Sequences here are built from the demo scene (frames with different occluder patterns, or a
 fake `Sequence` whose frames are demo scenes with forced occlusions); the test on the shipped
-dynamic sequence skips while `planner.datasets` is not importable.
+dynamic sequence uses the `built_datasets` fixture.
 """
 
 from dataclasses import dataclass, replace
@@ -153,18 +153,9 @@ def test_track_cli_bad_input_is_one_line_exit_2(capsys, argv, message):
     assert err.strip().splitlines()[-1].startswith("dnbv: error")
 
 
-def built_dataset(*names):
-    """planner.datasets, or skip: not importable yet, or its generated data not built (tests do
-    not build the datasets: `dnbv` builds them on first use)."""
-    datasets = pytest.importorskip("planner.datasets", reason="planner.datasets (issue 3) is not in this checkout yet")
-    for name in names:
-        if datasets.status(name) != "built":
-            pytest.skip(f"dataset {name} is not built yet")
-    return datasets
 
-
-def test_track_the_dynamic_sequence():
-    datasets = built_dataset("dynamic")
+def test_track_the_dynamic_sequence(built_datasets):
+    datasets = built_datasets
     sequence = datasets.load_sequence("dynamic")
     frames = S.sequence_frames(sequence, "keyframes")
     result = S.track_frames(frames, sequence.starts)

@@ -363,21 +363,12 @@ def test_behaviour_counts_jumps_moves_and_rises(base_frame):
     assert b.mean_rise_cm > 0
 
 
-# ------------------------------------------------------------------ the real datasets (skip until they land)
+# ------------------------------------------------------------------ the real datasets
 
 
-def built_dataset(*names):
-    """planner.datasets, or skip: not importable yet, or its generated data not built (tests do
-    not build the datasets: `dnbv` builds them on first use)."""
-    datasets = pytest.importorskip("planner.datasets", reason="planner.datasets (issue 3) is not in this checkout yet")
-    for name in names or datasets.list_scenes():
-        if datasets.status(name) != "built":
-            pytest.skip(f"dataset {name} is not built yet")
-    return datasets
 
-
-def test_training_on_the_datasets():
-    datasets = built_dataset()
+def test_training_on_the_datasets(built_datasets):
+    datasets = built_datasets
     names = datasets.list_scenes()[:4]
     frames = [prepare_frame(datasets.load_dataset_scene(n)) for n in names]
     fit = T.fit_weights(frames, T.PAPER_ALPHAS)
