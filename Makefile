@@ -13,9 +13,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/dnbv plan demo --start 1
+	$(VENV)/bin/dnbv serve
 
 test: $(STAMP)
+	bash scripts/browser-deps.sh
 	$(PY) -m pytest
 
 bench: $(STAMP)

@@ -248,6 +248,7 @@ def load_benchmark(name: str):
         raise InputError(f"{path}: not found; `dnbv bench` runs from a source checkout")
     spec = importlib.util.spec_from_file_location(f"dnbv_benchmarks_{name}", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # before exec: dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
