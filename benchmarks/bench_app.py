@@ -15,10 +15,10 @@ the built-in demo scene, a copy of it read from disk, and a stand-in sequence ma
 
 from __future__ import annotations
 
+import functools
 import contextlib
 import io
 import pathlib
-import statistics
 import sys
 import tempfile
 import time
@@ -31,17 +31,10 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 
 from dnbv_viz import sources  # noqa: E402
 from dnbv_viz.app import Studio  # noqa: E402
+from planner.cli import load_benchmark  # noqa: E402
 
 
-def _median_ms(function, repeats: int, setup=None) -> float:
-    samples = []
-    for _ in range(repeats):
-        if setup is not None:
-            setup()
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(samples)
+_median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False)
 
 
 class _StandInSequence:

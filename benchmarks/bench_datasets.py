@@ -12,7 +12,6 @@ Usage: .venv/bin/python benchmarks/bench_datasets.py
 from __future__ import annotations
 
 import shutil
-import statistics
 import sys
 import tempfile
 import time
@@ -27,18 +26,12 @@ from planner import datasets  # noqa: E402
 from planner.synth import (  # noqa: E402
     fuse, make_raycaster, primitive_mesh, read_synth_spec, render_depth, back_project, simulate, workcell_primitives,
 )
+from planner.cli import load_benchmark  # noqa: E402
 
 BUILD_TARGET_MS = 60_000.0
 
 
-def _median_ms(function, repeats: int) -> float:
-    function()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
+_median_ms = load_benchmark("timing").median_ms
 
 
 def run(repeats: int = 5) -> list[tuple[str, float]]:

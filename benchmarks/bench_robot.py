@@ -7,10 +7,9 @@ the table at (0.25, 0.05, 0) m, dome radius 0.7 m, views with θ ≤ 45°).
 
 from __future__ import annotations
 
+import functools
 import pathlib
-import statistics
 import sys
-import time
 
 import numpy as np
 
@@ -19,6 +18,7 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 
 from planner import robot as R  # noqa: E402
 from planner.dome import build_dome  # noqa: E402
+from planner.cli import load_benchmark  # noqa: E402
 
 TARGET = np.array([0.25, 0.05, 0.0])
 RADIUS = 0.7
@@ -29,13 +29,7 @@ def dome_positions(subdivisions: int, target=TARGET) -> np.ndarray:
     return build_dome(target_in_world=target, radius=RADIUS, subdivisions=subdivisions).positions_in_world
 
 
-def _median_ms(function, repeats: int) -> float:
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(samples)
+_median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False)
 
 
 def run(repeats: int = 5) -> list[tuple[str, float]]:

@@ -10,9 +10,7 @@ scene (41 reachable views each, so 328 cases either way). "Given the maps" means
 from __future__ import annotations
 
 import pathlib
-import statistics
 import sys
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -24,16 +22,10 @@ from planner import evaluation as E  # noqa: E402
 from planner import training as T  # noqa: E402
 from planner.objective import Weights  # noqa: E402
 from planner.tracking import next_view, prepare_frame  # noqa: E402
+from planner.cli import load_benchmark  # noqa: E402
 
 
-def _median_ms(function, repeats: int) -> float:
-    function()  # warm-up
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(samples)
+_median_ms = load_benchmark("timing").median_ms
 
 
 def scenes() -> tuple[str, list]:

@@ -12,9 +12,8 @@ Usage: .venv/bin/python benchmarks/bench_voxels.py   (prints median milliseconds
 
 from __future__ import annotations
 
-import statistics
+import functools
 import sys
-import time
 from pathlib import Path
 
 import numba
@@ -24,6 +23,7 @@ if not __package__:  # run as a script from a checkout: make `planner` importabl
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planner.voxels import VoxelGrid, label_voxels, seen_voxel_indices, warm_up  # noqa: E402
+from planner.cli import load_benchmark  # noqa: E402
 
 # Workcell: x in [-0.8, 0.8], y in [-0.6, 0.6], z in [-0.05, 0.95] so the table (z = 0) is inside.
 WORKCELL_MIN = np.array([-0.8, -0.6, -0.05])
@@ -97,13 +97,7 @@ def make_scene(n_points: int) -> tuple[VoxelGrid, list[tuple[np.ndarray, np.ndar
     return grid, clouds
 
 
-def _median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+_median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False)
 
 
 def run(repeats: int = 7) -> list[tuple[str, float]]:

@@ -6,21 +6,15 @@ of several runs after a warm-up (numba JIT and caches excluded, and said so).
 
 from __future__ import annotations
 
-import statistics
-import time
 from dataclasses import replace
 
 import numpy as np
 
 
 def median_ms(function, repeats: int) -> float:
-    function()  # warm-up: JIT, caches, page faults
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
+    from planner.cli import load_benchmark
+
+    return load_benchmark("timing").median_ms(function, repeats)
 
 
 def _row(label: str, value_ms: float, target_ms: float | None = None) -> str:
