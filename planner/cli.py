@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import math
 import sys
@@ -469,17 +470,6 @@ def _add_training_options(p, labels_help: str) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def command_serve(args) -> int:
-    """`dnbv serve`: the Viser app (dnbv_viz); prints its URL, runs until Ctrl-C."""
-    if args.dataset is not None and not Path(args.dataset).is_dir():
-        raise InputError(f"--dataset {args.dataset}: folder not found")
-    if not 0 <= args.port <= 65535:
-        raise InputError(f"--port {args.port}: expected 0..65535 (0: any free port)")
-    from dnbv_viz.app import serve
-
-    return serve(Path(args.dataset) if args.dataset else None, host=args.host, port=args.port)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="dnbv", description="Dynamic Next Best View planner (Maniatis et al., 3DV 2017)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -555,11 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
     rule.add_argument("--dir", help="dataset folder (default: <repo>/datasets)")
     label.set_defaults(run=command_label)
 
-    serve = sub.add_parser("serve", help="the web app (Viser): scene, dome, UR10, live weights, labelling, export")
-    serve.add_argument("--dataset", help="dataset folder (default: the repository's datasets/)")
-    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
-    serve.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
-    serve.set_defaults(run=command_serve)
+    # Commands of other installed packages (the app's `serve`), so planner/ never imports them.
+    for entry in importlib.metadata.entry_points(group="dnbv.commands"):
+        entry.load()(sub)
 
     bench = sub.add_parser("bench", help="print the speed benchmarks (medians)")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")

@@ -1,0 +1,28 @@
+"""`dnbv serve`: registered with the `dnbv` command through the ``dnbv.commands`` entry point, so
+that planner/ never imports dnbv_viz/ (the planner's CLI only loads whatever plugins are installed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from planner.errors import InputError
+
+
+def command_serve(args) -> int:
+    """The Viser app (dnbv_viz); prints its URL, runs until Ctrl-C."""
+    if args.dataset is not None and not Path(args.dataset).is_dir():
+        raise InputError(f"--dataset {args.dataset}: folder not found")
+    if not 0 <= args.port <= 65535:
+        raise InputError(f"--port {args.port}: expected 0..65535 (0: any free port)")
+    from dnbv_viz.app import serve
+
+    return serve(Path(args.dataset) if args.dataset else None, host=args.host, port=args.port)
+
+
+def register(subcommands) -> None:
+    """Add `serve` to the `dnbv` argument parser's subcommands."""
+    serve = subcommands.add_parser("serve", help="the web app (Viser): scene, dome, UR10, live weights, labelling, export")
+    serve.add_argument("--dataset", help="dataset folder (default: the repository's datasets/)")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    serve.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    serve.set_defaults(run=command_serve)
