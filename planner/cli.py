@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.errors import InputError
+from planner.progress import ProgressBar
 
 EXIT_USER_ERROR = 2
 
@@ -57,7 +58,7 @@ def load_scene_argument(name: str, clean: bool = False):
         from planner import datasets
 
         if name in datasets.list_scenes():
-            with datasets.TextProgress(f"building {name}") as bar:
+            with ProgressBar(f"building {name}") as bar:
                 return datasets.load_dataset_scene(name, progress=bar)
 
     return load_scene(Path(name), clean=clean or None)
@@ -181,7 +182,7 @@ def command_datasets(args) -> int:
         if args.workers is not None and args.workers < 1:
             raise InputError(f"--workers: expected an integer ≥ 1, got {args.workers}")
         started = time.perf_counter()
-        with datasets.TextProgress("datasets") as bar:
+        with ProgressBar("datasets") as bar:
             datasets.build_all(directory, progress=bar, force=args.force, workers=args.workers)
         print(f"datasets in {datasets.generated_dir(directory)}: {time.perf_counter() - started:.1f} s, "
               f"{datasets.generated_size(directory) / 1e6:.1f} MB generated")
@@ -222,7 +223,7 @@ def command_label(args) -> int:
     directory = Path(args.dir) if args.dir else None
     output = Path(args.output) if args.output else (
         labels.RULE_LABELS_PATH if directory is None else directory / "labels" / "rule.json")
-    with datasets.TextProgress("rule labels") as bar:
+    with ProgressBar("rule labels") as bar:
         made = labels.make_rule_labels(directory, progress=bar)
     stats = labels.label_statistics(made)
     summary = f"{stats['labels']} labels over {stats['scenes']} scenes: {stats['stays']} stay, {stats['moves']} move"
@@ -275,7 +276,7 @@ def _training_inputs(args, bar_label: str = "scenes"):
     dataset_dir = Path(args.dataset_dir) if getattr(args, "dataset_dir", None) else None
     if args.m0 < 1:
         raise InputError(f"--m0: expected an integer ≥ 1, got {args.m0}")
-    with report.ProgressBar(bar_label) as bar:
+    with ProgressBar(bar_label) as bar:
         frames = report.prepare_frames(report.load_scenes(args.scenes, dataset_dir, getattr(args, "clean", False)), bar)
     return frames, dataset_dir
 
@@ -314,7 +315,7 @@ def command_train(args) -> int:
         out["cross_validation"] = cv.to_json()
     if args.sweep:
         start = time.perf_counter()
-        with report.ProgressBar("α sweep") as bar:
+        with ProgressBar("α sweep") as bar:
             sweep = training.alpha_sweep(arrays, m0=args.m0, labels=lookup, progress=bar, scale=args.scale)
         out["alpha_sweep"] = sweep.to_json()
         out["alpha_sweep_seconds"] = time.perf_counter() - start
@@ -401,7 +402,7 @@ def command_track(args) -> int:
 
     weights = parse_weights(args.weights) if args.weights else Weights.paper()
     given = _int_list(args.starts, "--starts") if args.starts else None
-    with report.ProgressBar(f"{args.mode} frames") as bar:
+    with ProgressBar(f"{args.mode} frames") as bar:
         frames = report.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar)
     starts = given if given is not None else list(frames.starts)
     if not starts:
@@ -422,9 +423,9 @@ def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
         modes = ()
     sequences = {}
     for mode in modes:
-        with report.ProgressBar(f"sequence {mode}") as bar:
+        with ProgressBar(f"sequence {mode}") as bar:
             sequences[mode] = report.load_sequence_frames(args.sequence, mode, dataset_dir, bar)
-    with report.ProgressBar("training") as bar:
+    with ProgressBar("training") as bar:
         data = report.compute_report(frames, labels, label_path, args.m0, sequences,
                                      report.known_scene_names(dataset_dir) | {f.scene.name for f in frames}, bar)
     root = Path(__file__).resolve().parents[1]
@@ -442,7 +443,7 @@ def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
         "m0": args.m0,
         "code": f"git {commit}",
     }
-    with report.ProgressBar("figures") as bar:
+    with ProgressBar("figures") as bar:
         path = report.write_report(Path(getattr(args, "directory", None) or args.report), data, inputs, bar)
     return path
 

@@ -751,35 +751,3 @@ def generated_size(dataset_dir=None) -> int:
     root = generated_dir(dataset_dir)
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) if root.is_dir() else 0
 
-
-class TextProgress:
-    """A progress(message, fraction) callback drawing a text bar on stderr: redrawn in place on a
-    terminal, else one line per step of 10 % (CI logs stay short). Use as a context manager."""
-
-    def __init__(self, label: str, stream=None, width: int = 30):
-        import sys
-
-        self.label, self.stream, self.width = label, stream if stream is not None else sys.stderr, width
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._step, self._drawn = -1, False
-
-    def __call__(self, message: str, fraction: float) -> None:
-        fraction = min(max(float(fraction), 0.0), 1.0)
-        filled = int(round(fraction * self.width))
-        line = f"{self.label} [{'#' * filled}{'-' * (self.width - filled)}] {100 * fraction:3.0f}% {message}"
-        if self.tty:
-            self.stream.write("\r" + line[:120].ljust(120))
-            self._drawn = True
-        elif int(fraction * 10) > self._step:
-            self._step = int(fraction * 10)
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        if self.tty and self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-        return False

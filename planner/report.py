@@ -537,46 +537,6 @@ __all__ = ["ReportData", "compute_report", "dome_xy", "draw_dome", "markdown", "
 # ------------------------------------------------------------------ inputs for the CLI (datasets, specs, labels)
 
 
-class ProgressBar:
-    """A progress callback ``(message, fraction)`` drawing one bar on stderr: redrawn in place on a
-    terminal, else a line at every quarter (logs stay short). Call `close` (or use as a context)."""
-
-    def __init__(self, label: str, stream=None, width: int = 28):
-        import sys
-
-        self.label, self.stream, self.width = label, stream or sys.stderr, width
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._quarter = -1
-        self._drawn = False
-
-    def __call__(self, message: str, fraction: float) -> None:
-        fraction = min(max(float(fraction), 0.0), 1.0)
-        filled = int(round(fraction * self.width))
-        bar = f"{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% {message}"
-        if self.tty:
-            self.stream.write("\r" + bar[:150].ljust(150))
-            self._drawn = True
-        else:
-            quarter = int(fraction * 4)
-            if quarter > self._quarter:
-                self._quarter = quarter
-                self.stream.write(bar + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-        self._drawn = False
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-
 def _datasets():
     try:
         import planner.datasets as datasets
