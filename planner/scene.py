@@ -212,6 +212,21 @@ class _Fields:
             raise InputError(f"{self.origin}: unknown field '{self.path(unknown[0])}' (known: {', '.join(sorted(self.used))})")
 
 
+def read_workcell(top: _Fields, origin: str, target: np.ndarray, default_min=..., default_max=...):
+    """The spec's ``workcell`` box {min, max} (world, m): max > min on every axis and the target
+    inside, else InputError naming the field. Returns (min (3,), max (3,))."""
+    required = default_min is ... or default_max is ...
+    cell = _Fields(top.get("workcell", ... if required else {}), "workcell", origin)
+    lo, hi = cell.vector("min", default_min if required else list(default_min)), cell.vector(
+        "max", default_max if required else list(default_max))
+    cell.finish()
+    if np.any(hi <= lo):
+        raise InputError(f"{origin}: field 'workcell': expected max > min on every axis, got min {lo.tolist()} max {hi.tolist()}")
+    if np.any(target < lo) or np.any(target > hi):
+        raise InputError(f"{origin}: field 'target': {target.tolist()} is outside the workcell {lo.tolist()}..{hi.tolist()}")
+    return lo, hi
+
+
 def read_spec_file(path: Path) -> dict:
     """Parse a JSON or TOML spec into a dict (errors name the file)."""
     path = Path(path)
@@ -308,13 +323,7 @@ def scene_from_spec(spec: dict, origin: str = "<spec>", base_dir: Path | None = 
     )
     dome_fields.finish()
 
-    cell = _Fields(top.get("workcell"), "workcell", origin)
-    workcell_min, workcell_max = cell.vector("min"), cell.vector("max")
-    cell.finish()
-    if np.any(workcell_max <= workcell_min):
-        raise InputError(f"{origin}: field 'workcell': expected max > min on every axis, got min {workcell_min.tolist()} max {workcell_max.tolist()}")
-    if np.any(target < workcell_min) or np.any(target > workcell_max):
-        raise InputError(f"{origin}: field 'target': {target.tolist()} is outside the workcell {workcell_min.tolist()}..{workcell_max.tolist()}")
+    workcell_min, workcell_max = read_workcell(top, origin, target)
     voxel_size = top.number("voxel_size", 0.01, positive=True)
     if np.prod(np.ceil((workcell_max - workcell_min) / voxel_size)) > 400e6:
         raise top.fail("voxel_size", "a size giving at most 4e8 voxels over the workcell", voxel_size)

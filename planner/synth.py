@@ -115,7 +115,7 @@ from numba import njit
 from planner.errors import InputError
 from planner.projection import ProjectionSettings
 from planner.robot import RobotMount, default_mount
-from planner.scene import Cloud, DomeSettings, Scene, Sensor, _Fields, read_spec_file
+from planner.scene import Cloud, DomeSettings, Scene, Sensor, _Fields, read_spec_file, read_workcell
 
 SYNTH_SCHEMA = "dnbv-synth/1"
 SEQUENCE_SPEC_SCHEMA = "dnbv-synth-sequence/1"
@@ -981,13 +981,7 @@ _COMMON_KEYS = ("target", "workcell", "voxel_size", "sensors", "noise", "fusion"
 
 def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: str, seed: int) -> SynthSpec:
     target = top.vector("target", list(DEFAULT_TARGET))
-    cell = _Fields(top.get("workcell", {}), "workcell", origin)
-    lo, hi = cell.vector("min", list(DEFAULT_WORKCELL_MIN)), cell.vector("max", list(DEFAULT_WORKCELL_MAX))
-    cell.finish()
-    if np.any(hi <= lo):
-        raise InputError(f"{origin}: field 'workcell': expected max > min on every axis")
-    if np.any(target < lo) or np.any(target > hi):
-        raise InputError(f"{origin}: field 'target': {target.tolist()} is outside the workcell {lo.tolist()}..{hi.tolist()}")
+    lo, hi = read_workcell(top, origin, target, DEFAULT_WORKCELL_MIN, DEFAULT_WORKCELL_MAX)
     voxel_size = top.number("voxel_size", 0.01, positive=True)
 
     sensors = []
