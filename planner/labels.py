@@ -107,16 +107,21 @@ def person_labels_path(labeller: str, dataset_dir=None) -> Path:
     return root / "labels" / f"person-{validate_labeller(labeller)}.json"
 
 
+def _check_fields(table: dict, known, at: str) -> None:
+    """InputError naming ``at`` for the first unknown or missing field of ``table``."""
+    for key in table:
+        if key not in known:
+            raise InputError(f"{at}: unknown field '{key}' (known: {', '.join(known)})")
+    for key in known:
+        if key not in table:
+            raise InputError(f"{at}: missing field '{key}'")
+
+
 def _parse(data, where: str) -> LabelFile:
     """Validate a parsed label document; errors name ``where`` and the entry."""
     if not isinstance(data, dict):
         raise InputError(f"{where}: expected a JSON object with fields {', '.join(_TOP_FIELDS)}")
-    for key in data:
-        if key not in _TOP_FIELDS:
-            raise InputError(f"{where}: unknown field '{key}' (known: {', '.join(_TOP_FIELDS)})")
-    for key in _TOP_FIELDS:
-        if key not in data:
-            raise InputError(f"{where}: missing field '{key}'")
+    _check_fields(data, _TOP_FIELDS, where)
     if data["schema"] != LABEL_SCHEMA:
         raise InputError(f"{where}: field 'schema': expected '{LABEL_SCHEMA}', got {data['schema']!r}")
     if not isinstance(data["labeller"], str) or not data["labeller"]:
@@ -134,12 +139,7 @@ def _parse(data, where: str) -> LabelFile:
         at = f"{where}: labels[{i}]"
         if not isinstance(entry, dict):
             raise InputError(f"{at}: expected an object with fields {', '.join(_LABEL_FIELDS)}")
-        for key in entry:
-            if key not in _LABEL_FIELDS:
-                raise InputError(f"{at}: unknown field '{key}' (known: {', '.join(_LABEL_FIELDS)})")
-        for key in _LABEL_FIELDS:
-            if key not in entry:
-                raise InputError(f"{at}: missing field '{key}'")
+        _check_fields(entry, _LABEL_FIELDS, at)
         if not isinstance(entry["scene"], str) or not entry["scene"]:
             raise InputError(f"{at}: field 'scene': expected a non-empty string, got {entry['scene']!r}")
         for key in ("start", "next"):

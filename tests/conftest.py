@@ -10,3 +10,19 @@ def built_datasets():
 
     datasets.build_all()
     return datasets
+
+
+@pytest.fixture(scope="session")
+def scene():
+    """The built-in demo scene at a quarter of the Kinect resolution (fast; frozen, so shared)."""
+    from planner.synth import demo_scene
+
+    return demo_scene(stride=4)
+
+
+@pytest.fixture(scope="session")
+def base_frame(scene):
+    """The demo scene's prepared frame: counts, dome, UR10 configurations."""
+    from planner.tracking import prepare_frame
+
+    return prepare_frame(scene)

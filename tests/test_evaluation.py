@@ -18,28 +18,11 @@ from planner import training as T
 from planner.cli import main
 from planner.errors import InputError
 from planner.objective import Weights
-from planner.synth import demo_scene
 from planner.tracking import next_view, prepare_frame
 
+from frames import variant
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return demo_scene(stride=4)
-
-
-@pytest.fixture(scope="module")
-def base_frame(scene):
-    return prepare_frame(scene)
-
-
-def variant(frame, name, seed):
-    rng = np.random.default_rng(seed)
-    n = frame.dome.n_views
-    blob = frame.geodesic[rng.integers(n)] < rng.uniform(0.2, 0.6)
-    counts = np.where(blob, rng.integers(3, 40, n), rng.integers(0, 3, n))
-    return replace(frame, scene=replace(frame.scene, name=name), occluders=counts)
 
 
 @pytest.fixture(scope="module")

@@ -11,18 +11,12 @@ from hypothesis.extra.numpy import arrays
 from planner.errors import InputError
 from planner.objective import Weights
 from planner.scene import Cloud
-from planner.synth import demo_scene
-from planner.tracking import forced_counts, next_view, prepare_frame
+from planner.tracking import forced_counts, next_view
 
 
 @pytest.fixture(scope="module")
-def scene():
-    return demo_scene(stride=4)
-
-
-@pytest.fixture(scope="module")
-def frame(scene):
-    return prepare_frame(scene)
+def frame(base_frame):
+    return base_frame
 
 
 def reachable_starts(frame):

@@ -2,7 +2,7 @@
 
 Frames are the built-in demo scene with different occluder patterns (cheap: one voxel map, then
 `dataclasses.replace(frame, occluders=...)`), so nothing here depends on the datasets' contents;
-the tests on the real datasets skip while `planner.datasets` is not importable.
+the tests on the real datasets use the `built_datasets` fixture.
 """
 
 from dataclasses import replace
@@ -17,22 +17,9 @@ from scipy.optimize import nnls
 from planner import training as T
 from planner.errors import InputError
 from planner.objective import Weights
-from planner.synth import demo_scene
 from planner.tracking import next_view, prepare_frame
 
-
-@pytest.fixture(scope="module")
-def base_frame():
-    return prepare_frame(demo_scene(stride=4))
-
-
-def variant(frame, name, seed):
-    """The frame with a random blob of occluded views (and a few stray counts)."""
-    rng = np.random.default_rng(seed)
-    n = frame.dome.n_views
-    blob = frame.geodesic[rng.integers(n)] < rng.uniform(0.2, 0.6)
-    counts = np.where(blob, rng.integers(3, 40, n), rng.integers(0, 3, n))
-    return replace(frame, scene=replace(frame.scene, name=name), occluders=counts)
+from frames import variant
 
 
 @pytest.fixture(scope="module")
