@@ -489,14 +489,16 @@ def command_track(args) -> int:
             _check_output_file(path, option)  # before the work, not after
     if args.trajectory_bag and not Path(args.trajectory_bag).parent.is_dir():
         raise InputError(f"--trajectory-bag {args.trajectory_bag}: folder {Path(args.trajectory_bag).parent} not found")
+    bag_occluders: list | None = None  # a bag's frames' SEEN voxels, read with them (the policies' input)
     if args.bag:  # a recording through the live planner, every frame
         from planner.replay import bag_sequence_frames
 
         if args.labeller != "projective":
             raise InputError("--bag: replay goes through the live planner (--labeller projective)")
         sequence = open_bag_argument(args)
+        bag_occluders = [] if args.policy else None
         with ProgressBar(f"planning {sequence.name}") as bar:
-            frames = bag_sequence_frames(sequence, bar)
+            frames = bag_sequence_frames(sequence, bar, bag_occluders)
     else:
         with ProgressBar(f"{args.mode} frames") as bar:
             frames = report.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar, args.labeller)
@@ -504,7 +506,7 @@ def command_track(args) -> int:
     if not starts:
         raise InputError("--starts: expected at least one view")
     if args.policy:
-        return _track_policies(args, frames, starts, weights, dataset_dir)
+        return _track_policies(args, frames, starts, weights, dataset_dir, bag_occluders)
     result = sequence_tracking.track_frames(frames, starts, weights, args.m0)
     if args.decisions:
         sequence_tracking.write_jsonl(args.decisions, sequence_tracking.decision_records(result, frames))
@@ -544,17 +546,15 @@ def _track_benchmark(args, weights) -> int:
     return 0
 
 
-def _track_policies(args, frames, starts, weights, dataset_dir) -> int:
-    """dnbv track --policy: the arm moving in real time under each policy (planner/policies.py)."""
+def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) -> int:
+    """dnbv track --policy: the arm moving in real time under each policy (planner/policies.py).
+    occluders: the frames' SEEN voxels (the predictor's input and the swept-volume checks'
+    obstacles), read with a bag's frames; else labelled here from the sequence's sensor data."""
     from planner import policies
 
     names = policies.POLICIES if args.policy == "all" else (args.policy,)
     settings = policies.PolicySettings(weights=weights, m0=args.m0)
-    occluders = None  # the frames' SEEN voxels: the predictor's input and the swept-volume checks' obstacles
-    if args.bag:
-        if "predictive" in names:
-            raise InputError("--policy predictive with --bag: not yet (the predictor reads the frames' voxels)")
-    else:
+    if occluders is None:
         from planner import datasets
 
         sequence = datasets.load_sequence(args.sequence, dataset_dir)

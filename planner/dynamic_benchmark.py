@@ -150,28 +150,37 @@ def write_benchmark(folder: Path | str, seeds=SEEDS) -> list[Path]:
     return out
 
 
+def benchmark_sequence(folder: Path | str, seed: int):
+    """(the tracked frames (`planner.sequence_tracking.SequenceFrames`), per frame the occluding
+    voxels, the 0-based starts) of seed ``seed``, its spec (re)written if missing or stale and
+    the sequence built once (cached like the datasets)."""
+    from planner import datasets
+    from planner.policies import occluding_voxels
+    from planner.sequence_tracking import sequence_frames
+
+    folder = Path(folder)
+    spec_path = folder / "specs" / f"bench{seed:02d}.json"
+    if not spec_path.is_file() or json.loads(spec_path.read_text()) != benchmark_spec(seed):
+        write_benchmark(folder, (seed,))
+    sequence = datasets.load_sequence(f"bench{seed:02d}", folder)
+    frames = sequence_frames(sequence, "full")
+    return frames, occluding_voxels(sequence, frames.frame_indices), [start - 1 for start in sequence.starts]
+
+
 def run_benchmark(folder: Path | str, seeds=SEEDS, policies=None, settings=None, progress=None) -> list[dict]:
     """Build (once, cached) and track every sequence of ``seeds`` from its three starts under each
     policy: one metrics row (`planner.policies.Run.metrics`) per (seed, start, policy), with
     ``seed`` and ``held_out``."""
-    from planner import datasets
-    from planner.policies import POLICIES, PolicySettings, occluding_voxels, run_policy
-    from planner.sequence_tracking import sequence_frames
+    from planner.policies import POLICIES, PolicySettings, run_policy
 
-    folder = Path(folder)
     rows = []
     for i, seed in enumerate(seeds):
-        spec_path = folder / "specs" / f"bench{seed:02d}.json"
-        if not spec_path.is_file() or json.loads(spec_path.read_text()) != benchmark_spec(seed):
-            write_benchmark(folder, (seed,))
         if progress:
             progress(f"sequence bench{seed:02d} ({i + 1} of {len(seeds)})", i / len(seeds))
-        sequence = datasets.load_sequence(f"bench{seed:02d}", folder)
-        frames = sequence_frames(sequence, "full")
-        occluders = occluding_voxels(sequence, frames.frame_indices)
-        for start in sequence.starts:
+        frames, occluders, starts = benchmark_sequence(folder, seed)
+        for start in starts:
             for policy in policies or POLICIES:
-                row = run_policy(policy, frames, start - 1, settings or PolicySettings(), occluders).metrics()
+                row = run_policy(policy, frames, start, settings or PolicySettings(), occluders).metrics()
                 rows.append({"seed": seed, "held_out": held_out(seed), **row})
     return rows
 
@@ -196,6 +205,7 @@ def summarise(rows: list[dict]) -> list[dict]:
                     "transit_frames": float(np.mean([r["transit_frames"] for r in runs])),
                     "collisions": int(sum(r["collisions"] or 0 for r in runs)),
                     "plan_ms_per_frame": float(np.median([r["plan_ms_per_frame"] for r in runs])),
+                    "plan_ms_mean": float(np.mean([r.get("plan_ms_mean", 0.0) for r in runs])),
                 }
             )
     return out

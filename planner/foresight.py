@@ -70,8 +70,11 @@ Oracle model: frame k's occlusion ``occluded[k]`` is known for all k. The camera
 before frame 0 and decides on every frame (as `planner.sequence_tracking`: a move decided at
 frame k with 0 transit frames has the camera on the new view for frame k). A move i → j with
 ``transit_frames[i, j] = d > 0`` decided at frame k keeps the camera in transit on frames
-k .. k+d−1 (each counted occluded) and on j from frame k+d. Cost = occluded frames (held view
-occluded, or in transit) + λ · Σ move_cost over the moves. Moves that would not finish by the
+k .. k+d−1 and on j from frame k+d. A transit frame k+s counts as occluded, or — given
+``transit_views`` (N, N, D), the view the camera is nearest at the move's s-th transit frame, −1
+for "counted occluded" — as occluded when that view is (`planner.policies`' model of a moving
+camera: the facet nearest the camera's actual pose). Cost = occluded frames (held view
+occluded, or the transit frame judged so) + λ · Σ move_cost over the moves. Moves that would not finish by the
 last frame are not considered (they never beat staying, as move costs are ≥ 0). Only reachable
 views can be moved to; the start may be held even if unreachable (the camera is there). For
 λ = 0 the oracle's occluded frames are the fewest any policy with the same transit model can
@@ -448,9 +451,37 @@ class _Problem:
     move_cost: np.ndarray  # (N, N) float, λ-weighted, inf = forbidden, 0 on the diagonal
     transit: np.ndarray  # (N, N) int64, 0 on the diagonal
     move_penalty: float
+    transit_views: np.ndarray  # (N, N, D) int64: the view judged at a move's s-th frame; N = counted occluded
+
+    def transit_occluded(self, leave: int, i: int, j: int) -> int:
+        """Occluded frames of the move i → j leaving at frame ``leave`` (its transit frames)."""
+        d = int(self.transit[i, j])
+        views = self.transit_views[i, j, :d]
+        frames = leave + np.arange(d)
+        judged = views < self.occluded.shape[1]
+        return int((~judged).sum() + self.occluded[frames[judged], views[judged]].sum())
+
+    def transit_cost_table(self) -> np.ndarray:
+        """(K, N, N) float: occluded transit frames of the move i → j leaving at frame k (moves that
+        would not arrive by the last frame get whatever their in-range frames give; the DP never
+        takes them)."""
+        n_frames, n = self.occluded.shape
+        depth = self.transit_views.shape[2]
+        if np.all(self.transit_views == n):  # every transit frame counted occluded
+            return np.broadcast_to(self.transit.astype(np.float64), (n_frames, n, n))
+        padded = np.ones((n_frames + depth, n + 1), dtype=bool)  # past the end, and column N: occluded
+        padded[:n_frames, :n] = self.occluded
+        table = np.zeros((n_frames, n, n))
+        rows = np.arange(n_frames)[:, None, None]
+        for s in range(depth):
+            in_move = s < self.transit  # (N, N)
+            if not in_move.any():
+                break
+            table += in_move * padded[rows + s, self.transit_views[None, :, :, s]]
+        return table
 
 
-def _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty) -> _Problem:
+def _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views=None) -> _Problem:
     occ = np.asarray(occluded, dtype=bool)
     if occ.ndim != 2:
         raise ValueError(f"occluded: expected (K, N) bool, got shape {occ.shape}")
@@ -474,7 +505,19 @@ def _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty
     np.fill_diagonal(transit, 0)
     holdable = reach.copy()
     holdable[int(start)] = True
-    return _Problem(occ, holdable, int(start), weighted, transit, float(move_penalty))
+    depth = max(int(transit.max(initial=0)), 1)
+    if transit_views is None:
+        views = np.full((n, n, depth), n, dtype=np.int64)
+    else:
+        given = np.asarray(transit_views)
+        if given.ndim != 3 or given.shape[:2] != (n, n) or given.shape[2] < int(transit.max(initial=0)):
+            raise ValueError(
+                f"transit_views: expected (N, N, D) with N = {n}, D ≥ the longest transit, got {given.shape}"
+            )
+        if not np.issubdtype(given.dtype, np.integer) or np.any(given < -1) or np.any(given >= n):
+            raise ValueError("transit_views: expected 0-based views, or −1 for counted occluded")
+        views = np.where(given < 0, n, given).astype(np.int64)
+    return _Problem(occ, holdable, int(start), weighted, transit, float(move_penalty), views)
 
 
 def move_count_cost(n_views: int) -> np.ndarray:
@@ -515,8 +558,9 @@ def _walk(views: np.ndarray, problem: _Problem) -> ViewPath | None:
             return None
         moves.append((k, held, target))
         transit_total += end - k
-        occluded_frames += end - k + int(occ[end, target])
-        cost += (end - k) + step + float(occ[end, target])
+        in_transit = problem.transit_occluded(k, held, target)
+        occluded_frames += in_transit + int(occ[end, target])
+        cost += in_transit + step + float(occ[end, target])
         held, k = target, end + 1
     return ViewPath(views.copy(), cost, occluded_frames, len(moves), transit_total, tuple(moves))
 
@@ -529,11 +573,12 @@ def evaluate_path(
     move_cost: np.ndarray,
     transit_frames: np.ndarray | None = None,
     move_penalty: float = 1.0,
+    transit_views: np.ndarray | None = None,
 ) -> ViewPath:
     """The cost of a path views (K,) (0-based, −1 in transit) under the oracle's model (module
     docstring); ValueError if it is not a valid path (a transit of the wrong length, a move to an
     unreachable view or a forbidden move)."""
-    path = _walk(views, _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty))
+    path = _walk(views, _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views))
     if path is None:
         raise ValueError("not a valid path for these moves and transit frames")
     return path
@@ -546,31 +591,38 @@ def oracle_path(
     move_cost: np.ndarray,
     transit_frames: np.ndarray | None = None,
     move_penalty: float = 1.0,
+    transit_views: np.ndarray | None = None,
 ) -> ViewPath:
     """The optimal path with the future known: min occluded frames + λ · Σ move_cost.
 
     occluded: (K, N) bool per frame and view; reachable: (N,) bool; start: 0-based view held
     before frame 0; move_cost: (N, N) ≥ 0 per move (e.g. `move_count_cost`, joint distance in
     rad; inf forbids); transit_frames: (N, N) int frames in transit per move (None: all 0);
-    move_penalty: λ ≥ 0. Ties: fewest moves, then staying, then the lowest view.
+    move_penalty: λ ≥ 0; transit_views: (N, N, D) int, the view judged at each transit frame of
+    each move, −1 counted occluded (None: every transit frame occluded). Ties: fewest moves, then
+    staying, then the lowest view.
 
     Dynamic programming over C[r, j], the best cost of frames 0..r−1 ending on view j (row 0: the
-    start, cost 0): C[r, j] = occ[r−1, j] + min_i C[r−1−d_ij, i] + d_ij + λ c_ij, the diagonal
-    (d = c = 0) being "stay". O(K · N²) time (one (N, N) gather per frame), O(K · N) memory."""
-    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty)
+    start, cost 0): C[r, j] = occ[r−1, j] + min_i C[r−1−d_ij, i] + o_ij(r−1−d_ij) + λ c_ij, with
+    o_ij(k) the occluded transit frames of the move leaving at frame k (d_ij without
+    transit_views), the diagonal (d = o = c = 0) being "stay". O(K · N² · D) time for the transit
+    table, then one (N, N) gather per frame; O(K · N²) memory."""
+    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views)
     occ, n_frames, n = problem.occluded, problem.occluded.shape[0], problem.occluded.shape[1]
     best = np.full((n_frames + 1, n), np.inf)
     moves = np.zeros((n_frames + 1, n), dtype=np.int64)
     came_from = np.zeros((n_frames + 1, n), dtype=np.int64)
     best[0, problem.start] = 0.0
     source = np.broadcast_to(np.arange(n)[:, None], (n, n))  # [i, j] = i
-    step = problem.transit + problem.move_cost  # [i, j]: transit frames (each occluded) + λ c_ij
+    target = source.T  # [i, j] = j
+    in_transit = problem.transit_cost_table()  # [k, i, j]: occluded transit frames leaving at k
     allowed = np.isfinite(problem.move_cost) & problem.holdable[None, :]
     big = np.iinfo(np.int64).max // 4
     for r in range(1, n_frames + 1):
         rows = r - 1 - problem.transit  # [i, j]: the row the move leaves from
         valid = allowed & (rows >= 0)
         safe_rows = np.where(valid, rows, 0)
+        step = in_transit[safe_rows, source, target] + problem.move_cost
         total = np.where(valid, best[safe_rows, source] + step, np.inf)
         n_moves = moves[safe_rows, source] + (source != source.T)
         lowest = total.min(axis=0)  # (N,)
@@ -604,10 +656,11 @@ def brute_force_path(
     move_cost: np.ndarray,
     transit_frames: np.ndarray | None = None,
     move_penalty: float = 1.0,
+    transit_views: np.ndarray | None = None,
 ) -> ViewPath:
     """Reference for `oracle_path`: every assignment of a view or −1 (transit) to each frame,
     (N+1)^K of them, the valid one of least cost (then fewest moves). Tiny K and N only."""
-    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty)
+    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views)
     n_frames, n = problem.occluded.shape
     if (n + 1) ** n_frames > 2_000_000:
         raise ValueError(f"brute force over {(n + 1) ** n_frames} paths: too many")

@@ -158,12 +158,27 @@ class LivePlanner:
         """m_t (N,) int64 for the frame (the labeller's buffers are reused)."""
         if self.labeller_name == "raycast":
             return self._raycast_counts(frame)
+        return self.counts_and_occluders(frame)[0]
+
+    def cone_labels(self, frame: SensorFrame) -> np.ndarray:
+        """The projective labels (empty / seen / unseen) of the dome's cone voxels for the frame
+        (the labeller's buffer: copy to keep)."""
         fused = {name: points for name, points in frame.clouds.items() if name not in frame.depths}
-        labels = self.labeller.label(self.depths_of(frame), fused)
+        return self.labeller.label(self.depths_of(frame), fused)
+
+    def counts_and_occluders(self, frame: SensorFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(m_t (N,) int64, the SEEN voxel centres of the dome's cone (M, 3), world m) from one
+        projective labelling: the counts the planner decides on, and the occluders
+        `planner.foresight` tracks and the swept-volume checks avoid."""
+        from planner.voxels import VoxelLabel
+
+        labels = self.cone_labels(frame)
         extra = None
         if frame.extra is not None and len(frame.extra):
             extra = seen_voxel_indices(self.cell.grid, np.asarray(frame.extra, dtype=np.float64))
-        return self.labeller.counts(labels, self.count_unseen, extra)
+        cone = self.cell.cone
+        seen = cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN])
+        return self.labeller.counts(labels, self.count_unseen, extra), seen
 
     def _raycast_counts(self, frame: SensorFrame) -> np.ndarray:
         """The reference: the frame as fused clouds (its clouds as given; depth images back-projected

@@ -69,7 +69,8 @@ class Run:
     held: (K,) the view the camera is on at each frame, −1 in transit; camera_view: (K,) the facet
     nearest to the camera's actual direction; occluded: (K,) the target occluded in the camera
     (that facet occluded in the frame); moves: (frame decided, from, to, duration s); plan_ms: (K,)
-    ms spent choosing at the frames the arm was at rest (NaN in transit)."""
+    ms spent choosing at the frames the arm was at rest (NaN in transit); camera_positions_in_world:
+    (K, 3) m, where the camera is at each frame (the view's position at rest, FK in transit)."""
 
     policy: str
     start: int
@@ -82,6 +83,7 @@ class Run:
     joint_rad: float
     plan_ms: np.ndarray
     collisions: int = -1  # moves whose sweep met the deciding frame's voxels; −1: not checked
+    camera_positions_in_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def metrics(self) -> dict:
         k = len(self.held)
@@ -97,16 +99,111 @@ class Run:
             "transit_frames": int((self.held < 0).sum()),
             "collisions": self.collisions if self.collisions >= 0 else None,
             "plan_ms_per_frame": float(np.nanmedian(self.plan_ms)) if np.isfinite(self.plan_ms).any() else 0.0,
+            # all the choosing over all the frames (a predictor's catching up after a transit included)
+            "plan_ms_mean": float(np.nansum(self.plan_ms) / k) if k else 0.0,
         }
+
+
+def nearest_facets(dome, positions_in_world: np.ndarray) -> np.ndarray:
+    """(M,) int64: per camera position (M, 3), world, the 0-based view whose direction is nearest
+    the camera's direction from the target."""
+    directions = np.asarray(positions_in_world, dtype=np.float64).reshape(-1, 3) - dome.target_in_world
+    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
+    return np.argmax(directions @ dome.directions.T, axis=1).astype(np.int64)
 
 
 def nearest_facet(dome, position_in_world: np.ndarray) -> int:
     """0-based view whose direction is nearest the camera's direction from the target."""
-    direction = np.asarray(position_in_world, dtype=np.float64) - dome.target_in_world
-    return int(np.argmax(dome.directions @ (direction / max(np.linalg.norm(direction), 1e-12))))
+    return int(nearest_facets(dome, position_in_world)[0])
 
 
 Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
+
+
+@dataclass(frozen=True, eq=False)
+class Move:
+    """One rest-to-rest move i → j of the arm (`planner.motion`'s synchronised trapezoids).
+
+    duration: s; delta: (6,) rad, the joint motion (short way round); profile: its timing from 0
+    to delta; facets: (d,) int64, d = ceil(duration · rate), the view the camera is judged on at
+    each frame of the move — the frame of departure on i, then the facet nearest the camera's
+    actual direction, interpolated along the joint trajectory; positions_in_world: (d, 3) m, the
+    camera's actual position at those frames (FK); path_m: m the camera travels."""
+
+    duration: float
+    delta: np.ndarray
+    profile: Trajectory
+    facets: np.ndarray
+    positions_in_world: np.ndarray
+    path_m: float
+
+
+class Transits:
+    """Every move's timing and the facets its camera passes over, for one cell (robot, views,
+    dome) at one frame rate; each move computed once, on first use. The one model of a moving
+    camera: `simulate` replays it and the oracle plans with it (`tables`)."""
+
+    def __init__(self, robot, kinematics, dome, limits: JointLimits, rate_hz: float):
+        self.robot, self.kinematics, self.dome = robot, kinematics, dome
+        self.limits, self.rate_hz = limits, float(rate_hz)
+        self._moves: dict[tuple[int, int], Move] = {}
+
+    def move(self, i: int, j: int) -> Move:
+        if (i, j) not in self._moves:
+            q_from, q_to = self.kinematics.joints[i], self.kinematics.joints[j]
+            duration = move_duration(q_from, q_to, self.limits)
+            delta = move_delta(q_from, q_to, self.limits)
+            profile = time_path(np.stack([np.zeros(6), delta]), self.limits)
+            n_frames = int(np.ceil(duration * self.rate_hz - 1e-9)) if duration > 0 else 0
+            q = np.asarray(q_from, float) + profile.sample_many(np.arange(max(n_frames, 1)) / self.rate_hz)
+            positions = np.array([self.robot.camera_pose(qk)[:3, 3] for qk in q]).reshape(-1, 3)[:n_frames]
+            facets = np.concatenate([[i], nearest_facets(self.dome, positions[1:])]).astype(np.int64)[:n_frames]
+            path = camera_path_length(self.robot, np.asarray(q_from, float), delta)
+            self._moves[i, j] = Move(duration, delta, profile, facets, positions, path)
+        return self._moves[i, j]
+
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """The moves over the reachable views in `planner.foresight.oracle_path`'s terms: (transit
+        frames (N, N) int64, transit views (N, N, D) int64, −1 past each move's end).
+
+        A move of d frames here is a frame at rest on i (when it is decided: ``facets[0]``), then
+        d − 1 frames in transit: the DP's move of d − 1 transit frames over ``facets[1:]``, which
+        the DP dates at its first transit frame, one after the simulation's decision."""
+        n = self.dome.n_views
+        reachable = np.flatnonzero(self.kinematics.reachable)
+        moves = {(i, j): self.move(int(i), int(j)) for i in reachable for j in reachable if i != j}
+        depth = max((len(m.facets) - 1 for m in moves.values()), default=1)
+        frames = np.zeros((n, n), dtype=np.int64)
+        views = np.full((n, n, max(depth, 1)), -1, dtype=np.int64)
+        for (i, j), m in moves.items():
+            frames[i, j] = len(m.facets) - 1
+            views[i, j, : frames[i, j]] = m.facets[1:]
+        return frames, views
+
+
+_TRANSITS: dict[tuple, Transits] = {}
+
+
+def transits_for(frames: SequenceFrames, limits: JointLimits) -> Transits:
+    """The `Transits` of the sequence's cell at its rate (kept for the process: the benchmark's
+    sequences share one cell)."""
+    from planner.robot import robot_for
+
+    first = frames.frames[0]
+    kin, dome = first.kinematics, first.dome
+    key = (
+        first.scene.mount.key(),
+        kin.joints.tobytes(),
+        dome.directions.tobytes(),
+        np.asarray(dome.target_in_world, float).tobytes(),
+        repr(limits),
+        float(frames.rate_hz),
+    )
+    if key not in _TRANSITS:
+        if len(_TRANSITS) >= 8:
+            _TRANSITS.pop(next(iter(_TRANSITS)))
+        _TRANSITS[key] = Transits(robot_for(first.scene.mount), kin, dome, limits, frames.rate_hz)
+    return _TRANSITS[key]
 
 
 def simulate(
@@ -119,55 +216,50 @@ def simulate(
     avoid: bool = True,
 ) -> Run:
     """Run the arm through the frames: at rest, ``choose`` picks the target; a move leaves at once
-    and takes `move_duration`; each frame's occlusion is judged at the camera's actual pose.
+    and takes `move_duration`; each frame's occlusion is judged at the camera's actual pose
+    (`Move.facets`: the departure frame on the held view, then the facet nearest the camera).
 
     occluders: per frame the SEEN voxel centres (M, 3), world: each chosen move's swept volume is
     checked against the deciding frame's (`planner.sweep`, the links' capsules, 2 cm margin).
     avoid: a colliding move is detoured through the first free intermediate view (the arm goes
     there first), or not made; else it is made and counted in ``collisions``."""
-    from planner.robot import robot_for
-
     first = frames.frames[0]
-    kin, dome = first.kinematics, first.dome
-    robot = robot_for(first.scene.mount)
+    kin = first.kinematics
+    transits = transits_for(frames, settings.limits)
     occluded_table = np.array([occluded_views(f, settings.m0) for f in frames.frames])
     n_frames, rate = len(frames.frames), frames.rate_hz
     held = np.empty(n_frames, dtype=np.int64)
     camera_view = np.empty(n_frames, dtype=np.int64)
-    occluded = np.zeros(n_frames, dtype=bool)
+    positions = np.empty((n_frames, 3))
     plan_ms = np.full(n_frames, np.nan)  # ms spent choosing, at the frames a choice was made
     moves: list[tuple[int, int, int, float]] = []
     at, rest_since = int(start), 0.0
-    move: tuple[np.ndarray, Trajectory, float, float, int] | None = None  # (q_from, profile, depart, arrive, to)
+    move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
     path, joints, collisions = 0.0, 0.0, 0
     for k in range(n_frames):
         t = k / rate
-        if move is not None and t >= move[3] - 1e-9:
-            at, rest_since, move = move[4], move[3], None
+        if move is not None and k - move[1] >= len(move[0].facets):
+            at, rest_since, move = move[2], move[1] / rate + move[0].duration, None
         if move is None:
             started = time.perf_counter()
             target = int(choose(k, at, t - rest_since))
             plan_ms[k] = (time.perf_counter() - started) * 1e3
             if target != at and occluders is not None:
-                target, collided = _safe_target(robot, kin, at, target, occluders[k], first, avoid)
+                target, collided = _safe_target(transits.robot, kin, at, target, occluders[k], first, avoid)
                 collisions += collided
             if target != at:
-                q_from, q_to = kin.joints[at], kin.joints[target]
-                duration = move_duration(q_from, q_to, settings.limits)
-                delta = move_delta(q_from, q_to, settings.limits)
-                moves.append((k, at, target, duration))
-                path += camera_path_length(robot, q_from, delta)
-                joints += float(np.linalg.norm(delta))
-                # the move's profile, timed once (rest to rest from 0 to delta; motion.py's movej)
-                profile = time_path(np.stack([np.zeros(6), delta]), settings.limits)
-                move = (np.asarray(q_from, float), profile, t, t + duration, target)
-        if move is None or t <= move[2] + 1e-12:
-            held[k], camera_view[k] = at, at  # at rest (or just leaving)
+                chosen = transits.move(at, target)
+                moves.append((k, at, target, chosen.duration))
+                path += chosen.path_m
+                joints += float(np.linalg.norm(chosen.delta))
+                move = (chosen, k, target)
+        if move is None:
+            held[k], camera_view[k], positions[k] = at, at, first.dome.positions_in_world[at]
         else:
-            elapsed = min(t - move[2], move[1].duration)
-            position = robot.camera_pose(move[0] + move[1].sample(elapsed))[:3, 3]
-            held[k], camera_view[k] = -1, nearest_facet(dome, position)
-        occluded[k] = bool(occluded_table[k, camera_view[k]])
+            step = k - move[1]
+            held[k], camera_view[k] = (at if step == 0 else -1), move[0].facets[step]
+            positions[k] = first.dome.positions_in_world[at] if step == 0 else move[0].positions_in_world[step]
+    occluded = occluded_table[np.arange(n_frames), camera_view].astype(bool)
     return Run(
         policy,
         int(start),
@@ -180,6 +272,7 @@ def simulate(
         joints,
         plan_ms,
         collisions if occluders is not None else -1,
+        positions,
     )
 
 
@@ -237,16 +330,11 @@ def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], 
     from planner.foresight import OcclusionPredictor, default_horizons
 
     first = frames.frames[0]
-    kin, dome = first.kinematics, first.dome
+    dome = first.dome
     predictor = OcclusionPredictor(dome, first.scene.projection, settings.m0)
     horizons = default_horizons(settings.horizon_s, frames.rate_hz)
-    durations = {}
+    transits = transits_for(frames, settings.limits)
     observed = {-1}
-
-    def duration(i: int, j: int) -> float:
-        if (i, j) not in durations:
-            durations[i, j] = move_duration(kin.joints[i], kin.joints[j], settings.limits)
-        return durations[i, j]
 
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
@@ -264,7 +352,7 @@ def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], 
             view = int(view)
             if view == held:
                 continue
-            arrive = duration(held, view)
+            arrive = transits.move(held, view).duration
             gain = int(free[horizons >= arrive, view].sum()) - visible_if_staying
             if gain > best_gain:
                 best, best_gain = view, gain
@@ -279,25 +367,22 @@ def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], 
 
 def oracle_chooser(frames: SequenceFrames, start: int, settings: PolicySettings) -> Chooser:
     """The oracle's moves replayed: at frame k it heads for where the DP path goes."""
-    from planner.foresight import move_count_cost, oracle_path, transit_frames_of
+    from planner.foresight import move_count_cost, oracle_path
 
     first = frames.frames[0]
     kin = first.kinematics
-    n = first.dome.n_views
     occluded = np.array([occluded_views(f, settings.m0) for f in frames.frames])
-    durations = np.zeros((n, n))
-    for i in np.flatnonzero(kin.reachable):
-        for j in np.flatnonzero(kin.reachable):
-            durations[i, j] = move_duration(kin.joints[i], kin.joints[j], settings.limits)
+    transit_frames, transit_views = transits_for(frames, settings.limits).tables()
     path = oracle_path(
         occluded,
         kin.reachable,
         int(start),
-        move_count_cost(n),
-        transit_frames_of(durations, frames.rate_hz),
+        move_count_cost(first.dome.n_views),
+        transit_frames,
         settings.move_penalty,
+        transit_views,  # the simulation's own model of the camera in transit
     )
-    planned = {decided: to for decided, _, to in path.move_list}
+    planned = {max(first_in_transit - 1, 0): to for first_in_transit, _, to in path.move_list}  # `Transits.tables`
 
     def choose(k: int, held: int, rested: float) -> int:
         return planned.get(k, held)
@@ -334,31 +419,22 @@ def occluding_voxels(sequence, frame_numbers: Sequence[int] | np.ndarray) -> lis
     """Per frame the SEEN voxel centres of the dome's cone (world (M, 3)), from the live planner
     on the frame's sensor data (the occluders the predictor tracks)."""
     from planner.live import planner_for, sensor_frame_of
-    from planner.voxels import VoxelLabel
 
-    out = []
-    planner = None
-    for k in frame_numbers:
-        scene = sequence.frame(int(k))
-        planner = planner or planner_for(scene)
-        frame = sensor_frame_of(scene)
-        fused = {name: points for name, points in frame.clouds.items() if name not in frame.depths}
-        labels = planner.labeller.label(planner.depths_of(frame), fused)
-        cone = planner.cell.cone
-        out.append(cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN]))
-    return out
+    planner = planner_for(sequence.frame(int(frame_numbers[0]))) if len(frame_numbers) else None
+    return [planner.counts_and_occluders(sensor_frame_of(sequence.frame(int(k))))[1] for k in frame_numbers if planner]
 
 
 def format_metrics(rows: Sequence[dict]) -> str:
     head = (
         f"{'policy':<11} {'start':>5} {'occluded':>9} {'moves':>5} {'path m':>7} {'joints rad':>10} "
-        f"{'transit':>7} {'plan ms':>7} {'collisions':>10}"
+        f"{'transit':>7} {'plan ms':>7} {'ms/frame':>8} {'collisions':>10}"
     )
     lines = [head]
     for r in rows:
         lines.append(
             f"{r['policy']:<11} {r['start']:>5} {100 * r['occluded_fraction']:>8.1f}% {r['moves']:>5.3g} "
             f"{r['path_m']:>7.2f} {r['joint_rad']:>10.2f} {r['transit_frames']:>7.4g} "
-            f"{r['plan_ms_per_frame']:>7.2f} {'–' if r['collisions'] is None else r['collisions']:>10}"
+            f"{r['plan_ms_per_frame']:>7.2f} {r.get('plan_ms_mean', 0.0):>8.2f} "
+            f"{'–' if r['collisions'] is None else r['collisions']:>10}"
         )
     return "\n".join(lines)

@@ -97,13 +97,17 @@ def open_bag(
     return BagSequence(source, source.cell_scene(template))
 
 
-def bag_sequence_frames(sequence: BagSequence, progress=None) -> SequenceFrames:
+def bag_sequence_frames(sequence: BagSequence, progress=None, occluders: list | None = None) -> SequenceFrames:
     """Every frame of the bag planned by the live planner, as `SequenceFrames` ("full" mode): one
-    streaming read, the frames' counts on the cell's geometry."""
+    streaming read, the frames' counts on the cell's geometry. occluders: a list to append each
+    frame's SEEN cone voxels (M, 3) to, from the same labelling (the tracking policies' input)."""
     planner = planner_for(sequence.cell)
     frames = []
     for k, (frame, _) in enumerate(sequence.source.frames()):
-        frames.append(planner.cell.frame(planner.counts(frame)))
+        counts, seen = planner.counts_and_occluders(frame)
+        frames.append(planner.cell.frame(counts))
+        if occluders is not None:
+            occluders.append(seen)
         if progress:
             progress(f"frame {k + 1}/{sequence.n_frames}", (k + 1) / sequence.n_frames)
     return SequenceFrames(

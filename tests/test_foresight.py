@@ -282,6 +282,35 @@ def test_oracle_equals_brute_force(instance):
     assert oracle.cost == pytest.approx(oracle.occluded_frames + lam * sum(cost[i, j] for _, i, j in oracle.move_list))
 
 
+@settings(max_examples=150, deadline=None)
+@given(instances(), st.integers(0, 2**32 - 1))
+def test_oracle_equals_brute_force_when_transit_frames_are_judged_by_view(instance, seed):
+    occluded, reachable, start, cost, transit, lam = instance
+    n = occluded.shape[1]
+    views = np.random.default_rng(seed).integers(-1, n, (n, n, 3))  # −1: counted occluded
+    oracle = oracle_path(occluded, reachable, start, cost, transit, lam, views)
+    brute = brute_force_path(occluded, reachable, start, cost, transit, lam, views)
+    assert oracle.cost == pytest.approx(brute.cost, abs=1e-9)
+    again = evaluate_path(oracle.views, occluded, reachable, start, cost, transit, lam, views)
+    assert again.cost == pytest.approx(oracle.cost) and again.occluded_frames == oracle.occluded_frames
+    # never worse than counting every transit frame occluded
+    assert oracle.cost <= oracle_path(occluded, reachable, start, cost, transit, lam).cost + 1e-9
+
+
+def test_a_transit_frame_over_a_free_view_is_not_occluded():
+    # View 0 is occluded on frames 0-2; the move 0 → 1 takes 2 frames and passes over view 2 (free).
+    occluded = np.array([[1, 1, 0], [1, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=bool)
+    cost, transit = move_count_cost(3), np.array([[0, 2, 2], [2, 0, 2], [2, 2, 0]])
+    over = np.full((3, 3, 2), -1)
+    over[0, 1] = [0, 2]  # the frame of departure on view 0, then nearest view 2
+    path = oracle_path(occluded, np.array([True, True, False]), 0, cost, transit, 0.0, over)
+    assert path.views.tolist() == [-1, -1, 1, 1] and path.occluded_frames == 1  # only the departure frame
+    counted = oracle_path(occluded, np.array([True, True, False]), 0, cost, transit, 0.0)
+    assert counted.occluded_frames == 2  # the old model: both transit frames counted occluded
+    with pytest.raises(ValueError, match="transit_views"):
+        oracle_path(occluded, np.ones(3, bool), 0, cost, transit, 0.0, np.zeros((3, 3, 1), int))
+
+
 @settings(max_examples=100, deadline=None)
 @given(instances(max_frames=40, max_views=12, max_transit=3))
 def test_oracle_never_has_more_occluded_frames_than_stay_or_greedy(instance):

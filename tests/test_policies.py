@@ -45,6 +45,12 @@ def test_a_move_takes_its_duration_in_transit_and_arrives(base_frame):
     assert run.camera_view[11] in (a,) + tuple(np.argsort(base_frame.geodesic[a])[:7])
     assert run.camera_view[int(np.ceil(arrive)) - 1] in (b,) + tuple(np.argsort(base_frame.geodesic[b])[:7])
     assert run.path_m > 0 and run.joint_rad > 0
+    # where the camera is: on the views at rest, a continuous FK path in between
+    positions = run.camera_positions_in_world
+    assert positions.shape == (120, 3)
+    assert np.allclose(positions[:11], base_frame.dome.positions_in_world[a])
+    assert np.allclose(positions[-1], base_frame.dome.positions_in_world[b], atol=2e-3)  # IK's tolerance
+    assert np.linalg.norm(np.diff(positions, axis=0), axis=1).max() < 0.1  # < 3 m/s at 30 Hz
 
 
 def test_the_camera_is_occluded_when_the_facet_it_is_on_is(base_frame):
@@ -79,8 +85,14 @@ def test_hysteresis_never_moves_more_than_paper_on_flickering_occlusion(base_fra
         assert len(hysteresis.moves) <= len(paper.moves)
 
 
-def test_the_oracle_is_a_lower_bound_in_its_own_model(base_frame):
-    """In the DP's model (transit frames count occluded, λ per move) no policy beats the oracle."""
+def test_the_oracle_is_a_lower_bound_in_the_simulation(base_frame):
+    """The DP plans with the simulation's own model of the moving camera (transit frames judged on
+    the nearest facet): replayed, it has the occluded frames it planned, and no policy has a lower
+    occluded frames + λ · moves."""
+    from planner.foresight import evaluate_path, move_count_cost
+    from planner.policies import transits_for
+    from planner.sequence_tracking import occluded_views
+
     views = reachable(base_frame)
     rng = np.random.default_rng(7)
     centre = views[10]
@@ -89,15 +101,27 @@ def test_the_oracle_is_a_lower_bound_in_its_own_model(base_frame):
     frames = frames_with(base_frame, rows)
     settings = PolicySettings(move_penalty=3.0)
 
-    def model_cost(run):
-        on_view = run.held >= 0
-        occluded = np.zeros(len(run.held), dtype=bool)
-        occluded[on_view] = [frames.frames[k].occluders[v] >= 3 for k, v in enumerate(run.held) if v >= 0]
-        return int(occluded.sum() + (~on_view).sum()) + settings.move_penalty * len(run.moves)
+    def cost(run):
+        return int(run.occluded.sum()) + settings.move_penalty * len(run.moves)
 
     oracle = run_policy("oracle", frames, centre, settings)
+    assert oracle.moves  # the occlusion of frames 20–80 is worth moving for
     for policy in ("paper", "hysteresis"):
-        assert model_cost(oracle) <= model_cost(run_policy(policy, frames, centre, settings)) + 1e-9
+        assert cost(oracle) <= cost(run_policy(policy, frames, centre, settings)) + 1e-9
+    # the replay is the plan: the DP's cost of the simulated path is the simulated cost
+    transit_frames, transit_views = transits_for(frames, settings.limits).tables()
+    occluded = np.array([occluded_views(f, settings.m0) for f in frames.frames])
+    planned = evaluate_path(  # the simulation's held views are the DP's form: departure frame on the view, then −1
+        oracle.held,
+        occluded,
+        base_frame.kinematics.reachable,
+        centre,
+        move_count_cost(base_frame.dome.n_views),
+        transit_frames,
+        settings.move_penalty,
+        transit_views,
+    )
+    assert planned.occluded_frames == int(oracle.occluded.sum()) and planned.moves == len(oracle.moves)
 
 
 def test_policies_refuse_bad_input(base_frame):

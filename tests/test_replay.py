@@ -51,6 +51,28 @@ def test_a_bag_is_a_sequence_of_the_recorded_cell(recording):
     assert {c.sensor for c in shown.clouds} == {s.name for s in sequence.cell.sensors}
 
 
+def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recording, built_datasets):
+    from planner.policies import PolicySettings, occluding_voxels, run_policy
+
+    path, _ = recording
+    occluders: list = []
+    frames = bag_sequence_frames(open_bag(path, "world"), occluders=occluders)
+    expected = occluding_voxels(built_datasets.load_sequence("dynamic"), np.array(FRAMES))
+    assert len(occluders) == len(FRAMES)
+    assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(occluders, expected, strict=True))
+    run = run_policy("predictive", frames, 10, PolicySettings(), occluders)
+    assert len(run.held) == len(FRAMES) and run.collisions == 0
+    cli = subprocess.run(
+        [sys.executable, "-m", "planner.cli", "track", "--bag", str(path), "--world-frame", "world"]
+        + ["--policy", "predictive", "--starts", "11", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert cli.returncode == 0, cli.stderr
+    assert json.loads(cli.stdout)["runs"][0]["policy"] == "predictive"
+
+
 def test_dnbv_track_bag_tracks_as_the_dataset_path(recording, tmp_path):
     path, reference = recording
     out = tmp_path / "decisions.jsonl"

@@ -1,0 +1,100 @@
+"""Tune the tracking policies' settings on the benchmark's tuning seeds only (issue 11).
+
+    python benchmarks/tune_tracking.py [--seeds 0,1,…] [--benchmark-dir DIR]
+
+Loads each tuning sequence once (frames, occluding voxels), then runs `hysteresis` and
+`predictive` over a small grid of their settings, from every start, and prints per setting the
+mean occluded fraction, moves, path, transit frames and collisions beside `paper`'s and
+`oracle`'s. The pick: the fewest occluded frames among the settings with no more moves than
+`paper` (ties: fewer moves). The held-out seeds (`planner.dynamic_benchmark.HELD_OUT`) are
+refused: their figures come from `dnbv track --benchmark` with the defaults, never from here.
+The defaults of `planner.policies.PolicySettings` are this script's picks (README, Method notes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out  # noqa: E402
+from planner.policies import PolicySettings, run_policy  # noqa: E402
+
+HYSTERESIS_GRID = {"dwell_s": (0.0, 0.5, 1.0), "margin": (0.02, 0.05, 0.1, 0.2)}
+PREDICTIVE_GRID = {"horizon_s": (0.5, 0.75, 1.0), "gain_frames": (1, 3, 6), "dwell_s": (0.25, 0.5, 1.0)}
+
+
+def load(folder: Path, seeds) -> list[tuple]:
+    """Per seed (frames, occluders, 0-based starts), each built once (cached on disk like the datasets)."""
+    return [benchmark_sequence(folder, seed) for seed in seeds]
+
+
+def score(loaded, policy: str, settings: PolicySettings) -> dict:
+    rows = [
+        run_policy(policy, frames, start, settings, occluders).metrics()
+        for frames, occluders, starts in loaded
+        for start in starts
+    ]
+    return {
+        "occluded": float(np.mean([r["occluded_fraction"] for r in rows])),
+        "moves": float(np.mean([r["moves"] for r in rows])),
+        "path_m": float(np.mean([r["path_m"] for r in rows])),
+        "transit": float(np.mean([r["transit_frames"] for r in rows])),
+        "collisions": int(sum(r["collisions"] or 0 for r in rows)),
+        "plan_ms": float(np.median([r["plan_ms_per_frame"] for r in rows])),
+    }
+
+
+def grid(values: dict) -> list[dict]:
+    return [dict(zip(values, combo, strict=True)) for combo in itertools.product(*values.values())]
+
+
+def line(name: str, s: dict) -> str:
+    return (
+        f"  {name:<44} {100 * s['occluded']:6.2f}%  {s['moves']:5.2f}  {s['path_m']:6.2f}  "
+        f"{s['transit']:6.1f}  {s['collisions']:3d}  {s['plan_ms']:6.2f}"
+    )
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", help="tuning seeds (default: all but the held-out)")
+    parser.add_argument("--benchmark-dir", default=str(ROOT / "datasets" / "benchmark"))
+    args = parser.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else [s for s in SEEDS if not held_out(s)]
+    if any(held_out(s) for s in seeds):
+        parser.error("held-out seeds are never tuned on")
+    started = time.perf_counter()
+    loaded = load(Path(args.benchmark_dir), seeds)
+    print(f"{len(seeds)} tuning seeds loaded in {time.perf_counter() - started:.0f} s")
+    print(f"  {'policy / setting':<44} {'occl.':>7}  {'moves':>5}  {'path':>6}  {'trans.':>6}  col  {'ms':>6}")
+    base = PolicySettings()
+    reference = {p: score(loaded, p, base) for p in ("paper", "oracle")}
+    for p, s in reference.items():
+        print(line(p, s))
+    picks = {}
+    for policy, values in (("hysteresis", HYSTERESIS_GRID), ("predictive", PREDICTIVE_GRID)):
+        results = []
+        for setting in grid(values):
+            s = score(loaded, policy, replace(base, **setting))
+            results.append((setting, s))
+            print(line(f"{policy} {setting}", s), flush=True)
+        allowed = [r for r in results if r[1]["moves"] <= reference["paper"]["moves"] + 1e-9] or results
+        picks[policy] = min(allowed, key=lambda r: (r[1]["occluded"], r[1]["moves"]))
+    print("picks (fewest occluded frames with no more moves than paper, on the tuning seeds):")
+    for policy, (setting, s) in picks.items():
+        print(line(f"{policy} {setting}", s))
+    print(f"done in {time.perf_counter() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
