@@ -15,6 +15,7 @@ from planner.errors import InputError
 from planner.progress import ProgressBar
 
 EXIT_USER_ERROR = 2
+POLICY_NAMES = ("paper", "hysteresis", "predictive", "oracle")  # planner.policies.POLICIES (tested), kept light here
 
 
 class _Parser(argparse.ArgumentParser):
@@ -671,10 +672,16 @@ def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
     if modes and report._datasets() is None:
         print("dnbv: note: no tracking in the report: the dynamic sequence needs planner.datasets", file=sys.stderr)
         modes = ()
+    benchmark = None
+    if getattr(args, "benchmark_results", None):
+        from planner import tracking_report
+
+        benchmark = tracking_report.read_benchmark(args.benchmark_results)  # before the long work
     sequences = {}
     for mode in modes:
         with ProgressBar(f"sequence {mode}") as bar:
             sequences[mode] = report.load_sequence_frames(args.sequence, mode, dataset_dir, bar, args.labeller)
+    runs = _report_policy_runs(args, sequences.get("full"), dataset_dir)
     with ProgressBar("training") as bar:
         data = report.compute_report(
             frames,
@@ -684,6 +691,8 @@ def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
             sequences,
             report.known_scene_names(dataset_dir) | {f.scene.name for f in frames},
             bar,
+            runs,
+            benchmark,
         )
     root = Path(__file__).resolve().parents[1]
     try:
@@ -711,6 +720,24 @@ def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
     with ProgressBar("figures") as bar:
         path = report.write_report(Path(getattr(args, "directory", None) or args.report), data, inputs, bar)
     return path
+
+
+def _report_policy_runs(args, full, dataset_dir) -> dict:
+    """The tracking policies through the full sequence from its starts, for the report (none
+    without full-mode tracking or with --policy none)."""
+    choice = getattr(args, "policy", None) or "none"
+    if full is None or choice == "none":
+        return {}
+    from planner import datasets, policies, tracking_report
+
+    names = policies.POLICIES if choice == "all" else (choice,)
+    with ProgressBar("policies") as bar:
+        bar("occluding voxels", 0.0)
+        occluders = policies.occluding_voxels(datasets.load_sequence(args.sequence, dataset_dir), full.frame_indices)
+        bar("policies", 0.5)
+        return tracking_report.policy_runs(
+            full, occluders, full.starts or (11, 3, 22), names, policies.PolicySettings(m0=args.m0)
+        )
 
 
 def command_report(args) -> int:
@@ -847,7 +874,7 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--benchmark-dir", help="the benchmark's dataset folder (default datasets/benchmark)")
     track.add_argument(
         "--policy",
-        choices=("paper", "hysteresis", "predictive", "oracle", "all"),
+        choices=(*POLICY_NAMES, "all"),
         help="the arm moving in real time under a tracking policy (or all): occluded fraction, moves, path, "
         "joints, transit frames, planning ms; use with --mode full",
     )
@@ -875,6 +902,17 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("keyframes", "full", "both", "none"),
         default="both",
         help="tracking modes to include (default both)",
+    )
+    rep.add_argument(
+        "--policy",
+        choices=("all", "none", *POLICY_NAMES),
+        default="all",
+        help="tracking policies through the full sequence, the arm in real time (default all; needs full tracking)",
+    )
+    rep.add_argument(
+        "--benchmark-results",
+        metavar="FILE",
+        help="plot a `dnbv track --benchmark --json` output too (the benchmark takes minutes: run it apart)",
     )
     rep.set_defaults(run=command_report)
 

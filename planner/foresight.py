@@ -95,6 +95,7 @@ from scipy.spatial import KDTree
 
 from planner.dome import Dome
 from planner.projection import ProjectionSettings, project_to_views
+from planner.voxels import first_of_each_cell
 
 # ---------------------------------------------------------------------------------------------
 # Predictor
@@ -209,8 +210,8 @@ def registered_shape(
     times = np.asarray(stamps, dtype=np.float64)[-len(recent) :]
     moved = np.concatenate([v + (times[-1] - t) * velocity for v, t in zip(recent, times, strict=True)])
     origin = last[0]
-    cells = np.unique(np.round((moved - origin) / voxel_size).astype(np.int64), axis=0)
-    return origin + cells * voxel_size
+    cells = np.round((moved - origin) / voxel_size).astype(np.int64)
+    return origin + cells[first_of_each_cell(cells)] * voxel_size
 
 
 def new_track(track_id: int, stamp: float, voxels: np.ndarray, velocity: np.ndarray | None = None) -> OccluderTrack:
@@ -326,9 +327,12 @@ def predict_counts(
     horizons = np.asarray(horizons, dtype=np.float64).reshape(-1)
     n_times, n_views = len(horizons), dome.n_views
     counts = np.zeros(n_times * n_views, dtype=np.int64)
-    moved, times = [], []
+    moved, times, still = [], [], []
     for track in tracks:
         if len(track.shape) == 0:
+            continue
+        if not np.any(track.velocity):  # at rest: the same at every horizon, projected once
+            still.append(track.shape)
             continue
         offsets = np.outer(stamp - track.last_stamp + horizons, track.velocity)  # (T, 3) m
         moved.append((track.shape[None, :, :] + offsets[:, None, :]).reshape(-1, 3))
@@ -338,7 +342,11 @@ def predict_counts(
         time_index = np.concatenate(times)
         hit = views >= 0
         counts += np.bincount(time_index[hit] * n_views + views[hit], minlength=n_times * n_views)
-    return counts.reshape(n_times, n_views)
+    counts = counts.reshape(n_times, n_views)
+    if still:
+        views = project_to_views(dome, np.concatenate(still), settings)
+        counts += np.bincount(views[views >= 0], minlength=n_views)[None, :]
+    return counts
 
 
 def default_horizons(horizon: float = 1.0, rate: float = 30.0) -> np.ndarray:
@@ -452,6 +460,7 @@ class _Problem:
     transit: np.ndarray  # (N, N) int64, 0 on the diagonal
     move_penalty: float
     transit_views: np.ndarray  # (N, N, D) int64: the view judged at a move's s-th frame; N = counted occluded
+    blocked: np.ndarray | None = None  # (K, N, N) bool: the move i → j may not start (first transit frame) at k
 
     def transit_occluded(self, leave: int, i: int, j: int) -> int:
         """Occluded frames of the move i → j leaving at frame ``leave`` (its transit frames)."""
@@ -481,7 +490,9 @@ class _Problem:
         return table
 
 
-def _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views=None) -> _Problem:
+def _problem(
+    occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views=None, blocked=None
+) -> _Problem:
     occ = np.asarray(occluded, dtype=bool)
     if occ.ndim != 2:
         raise ValueError(f"occluded: expected (K, N) bool, got shape {occ.shape}")
@@ -517,7 +528,12 @@ def _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty
         if not np.issubdtype(given.dtype, np.integer) or np.any(given < -1) or np.any(given >= n):
             raise ValueError("transit_views: expected 0-based views, or −1 for counted occluded")
         views = np.where(given < 0, n, given).astype(np.int64)
-    return _Problem(occ, holdable, int(start), weighted, transit, float(move_penalty), views)
+    if blocked is not None:
+        blocked = np.asarray(blocked, dtype=bool)
+        if blocked.shape != (occ.shape[0], n, n):
+            raise ValueError(f"blocked: expected (K, N, N) bool with K, N = {occ.shape}, got {blocked.shape}")
+        blocked = blocked & ~np.eye(n, dtype=bool)[None]  # staying is never a move
+    return _Problem(occ, holdable, int(start), weighted, transit, float(move_penalty), views, blocked)
 
 
 def move_count_cost(n_views: int) -> np.ndarray:
@@ -556,6 +572,8 @@ def _walk(views: np.ndarray, problem: _Problem) -> ViewPath | None:
         step = problem.move_cost[held, target]
         if not problem.holdable[target] or not np.isfinite(step) or problem.transit[held, target] != end - k:
             return None
+        if problem.blocked is not None and problem.blocked[min(k, n_frames - 1), held, target]:
+            return None
         moves.append((k, held, target))
         transit_total += end - k
         in_transit = problem.transit_occluded(k, held, target)
@@ -574,11 +592,14 @@ def evaluate_path(
     transit_frames: np.ndarray | None = None,
     move_penalty: float = 1.0,
     transit_views: np.ndarray | None = None,
+    blocked: np.ndarray | None = None,
 ) -> ViewPath:
     """The cost of a path views (K,) (0-based, −1 in transit) under the oracle's model (module
     docstring); ValueError if it is not a valid path (a transit of the wrong length, a move to an
     unreachable view or a forbidden move)."""
-    path = _walk(views, _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views))
+    path = _walk(
+        views, _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views, blocked)
+    )
     if path is None:
         raise ValueError("not a valid path for these moves and transit frames")
     return path
@@ -592,6 +613,7 @@ def oracle_path(
     transit_frames: np.ndarray | None = None,
     move_penalty: float = 1.0,
     transit_views: np.ndarray | None = None,
+    blocked: np.ndarray | None = None,
 ) -> ViewPath:
     """The optimal path with the future known: min occluded frames + λ · Σ move_cost.
 
@@ -599,15 +621,16 @@ def oracle_path(
     before frame 0; move_cost: (N, N) ≥ 0 per move (e.g. `move_count_cost`, joint distance in
     rad; inf forbids); transit_frames: (N, N) int frames in transit per move (None: all 0);
     move_penalty: λ ≥ 0; transit_views: (N, N, D) int, the view judged at each transit frame of
-    each move, −1 counted occluded (None: every transit frame occluded). Ties: fewest moves, then
-    staying, then the lowest view.
+    each move, −1 counted occluded (None: every transit frame occluded); blocked: (K, N, N) bool,
+    moves that may not start at frame k (a swept volume meeting that frame's occupied voxels).
+    Ties: fewest moves, then staying, then the lowest view.
 
     Dynamic programming over C[r, j], the best cost of frames 0..r−1 ending on view j (row 0: the
     start, cost 0): C[r, j] = occ[r−1, j] + min_i C[r−1−d_ij, i] + o_ij(r−1−d_ij) + λ c_ij, with
     o_ij(k) the occluded transit frames of the move leaving at frame k (d_ij without
     transit_views), the diagonal (d = o = c = 0) being "stay". O(K · N² · D) time for the transit
     table, then one (N, N) gather per frame; O(K · N²) memory."""
-    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views)
+    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views, blocked)
     occ, n_frames, n = problem.occluded, problem.occluded.shape[0], problem.occluded.shape[1]
     best = np.full((n_frames + 1, n), np.inf)
     moves = np.zeros((n_frames + 1, n), dtype=np.int64)
@@ -622,6 +645,8 @@ def oracle_path(
         rows = r - 1 - problem.transit  # [i, j]: the row the move leaves from
         valid = allowed & (rows >= 0)
         safe_rows = np.where(valid, rows, 0)
+        if problem.blocked is not None:  # a move starts at its row (the first transit frame, or arrival)
+            valid &= ~problem.blocked[safe_rows, source, target]
         step = in_transit[safe_rows, source, target] + problem.move_cost
         total = np.where(valid, best[safe_rows, source] + step, np.inf)
         n_moves = moves[safe_rows, source] + (source != source.T)
@@ -657,10 +682,11 @@ def brute_force_path(
     transit_frames: np.ndarray | None = None,
     move_penalty: float = 1.0,
     transit_views: np.ndarray | None = None,
+    blocked: np.ndarray | None = None,
 ) -> ViewPath:
     """Reference for `oracle_path`: every assignment of a view or −1 (transit) to each frame,
     (N+1)^K of them, the valid one of least cost (then fewest moves). Tiny K and N only."""
-    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views)
+    problem = _problem(occluded, reachable, start, move_cost, transit_frames, move_penalty, transit_views, blocked)
     n_frames, n = problem.occluded.shape
     if (n + 1) ** n_frames > 2_000_000:
         raise ValueError(f"brute force over {(n + 1) ** n_frames} paths: too many")

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -50,7 +50,9 @@ class PolicySettings:
     """weights, m0: eq. 15's; dwell_s: s at rest before a hysteresis move; margin: P_total gain a
     hysteresis move needs when the held view is free; horizon_s: the prediction's reach;
     gain_frames: predicted visible frames a predictive move must win by; move_penalty: the
-    oracle's λ (occluded frames a move is worth); limits: the UR10's joint limits."""
+    oracle's λ (occluded frames a move is worth); limits: the UR10's joint limits;
+    prediction_step_s: the spacing of the predicted times; candidates: eq. 15's best views a
+    predictive choice weighs against staying."""
 
     weights: Weights = field(default_factory=Weights.paper)
     m0: int = 3
@@ -60,6 +62,8 @@ class PolicySettings:
     gain_frames: int = 3
     move_penalty: float = 3.0
     limits: JointLimits = UR10_LIMITS
+    prediction_step_s: float = 0.1
+    candidates: int = 12
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,11 +280,10 @@ def simulate(
     )
 
 
-def _safe_target(robot, kinematics, at: int, target: int, seen_in_world: np.ndarray, frame, avoid: bool):
-    """(the view to move to, 1 if the chosen move's sweep meets the frame's voxels else 0)."""
-    from planner.sweep import detour, occupied_obstacles, sweep_collides
+def _obstacles(robot, kinematics, at: int, seen_in_world: np.ndarray, frame):
+    from planner.sweep import occupied_obstacles
 
-    obstacles = occupied_obstacles(
+    return occupied_obstacles(
         seen_in_world,
         frame.dome.target_in_world,
         frame.grid.voxel_size,
@@ -288,10 +291,25 @@ def _safe_target(robot, kinematics, at: int, target: int, seen_in_world: np.ndar
         robot,
         kinematics.joints[at],
     )
-    if not sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides:
+
+
+def move_collides(robot, kinematics, at: int, target: int, seen_in_world: np.ndarray, frame) -> bool:
+    """Whether the move at → target's swept volume (the links' capsules) meets the occupied voxels."""
+    from planner.sweep import sweep_collides
+
+    obstacles = _obstacles(robot, kinematics, at, seen_in_world, frame)
+    return sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides
+
+
+def _safe_target(robot, kinematics, at: int, target: int, seen_in_world: np.ndarray, frame, avoid: bool):
+    """(the view to move to, 1 if the chosen move's sweep meets the frame's voxels else 0)."""
+    from planner.sweep import detour
+
+    if not move_collides(robot, kinematics, at, target, seen_in_world, frame):
         return target, 0
     if not avoid:
         return target, 1
+    obstacles = _obstacles(robot, kinematics, at, seen_in_world, frame)
     way = detour(robot, at, target, kinematics, obstacles, max_vias=8)
     return (at if way is None else way.views[1]), 0
 
@@ -326,66 +344,117 @@ def hysteresis_chooser(frames: SequenceFrames, settings: PolicySettings) -> Choo
 
 
 def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], settings: PolicySettings) -> Chooser:
-    """occluders: per frame the occluding voxel centres (M, 3), world (the SEEN cone voxels)."""
-    from planner.foresight import OcclusionPredictor, default_horizons
+    """occluders: per frame the occluding voxel centres (M, 3), world (the SEEN cone voxels).
+
+    At rest, eq. 15's ``candidates`` best views and staying are scored by the frames the target
+    would be visible in the camera over a common window — the longest candidate's transit plus
+    the dwell — the camera on the move's own facets in transit (`Move.facets`) and on the view
+    after it. Visibility at offset s: now known at s = 0, then the prediction at the nearest of
+    the horizons (every ``prediction_step_s`` up to ``horizon_s``), the last held beyond it (a
+    longer extrapolation is not trusted: `planner.foresight`'s failure modes). The best moves when
+    it wins by more than ``gain_frames`` and the dwell is over (at once if the held view is
+    occluded); lost with nothing better predicted, eq. 15's choice is taken, as the paper."""
+    from planner.foresight import OcclusionPredictor
+    from planner.projection import inside_dome
 
     first = frames.frames[0]
-    dome = first.dome
-    predictor = OcclusionPredictor(dome, first.scene.projection, settings.m0)
-    horizons = default_horizons(settings.horizon_s, frames.rate_hz)
+    rate = frames.rate_hz
+    predictor = OcclusionPredictor(first.dome, first.scene.projection, settings.m0)
+    horizons = prediction_times(settings.horizon_s, settings.prediction_step_s)
     transits = transits_for(frames, settings.limits)
+    transits.tables()  # every move timed up front: the cell's set-up, not a frame's work
+    dwell = int(np.ceil(settings.dwell_s * rate - 1e-9))
     observed = {-1}
+
+    hemisphere = replace(first.scene.projection, target_clearance=0.0)
 
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
-            predictor.observe(j / frames.rate_hz, occluders[j])
+            # the cone's voxels only: the region around it (`planner.watch`) is for the sweeps —
+            # its people are one cluster with the hand, whose centroid hardly moves (README)
+            voxels = occluders[j]
+            predictor.observe(j / rate, voxels[inside_dome(first.dome, voxels, hemisphere)])
             observed.add(j)
 
     def choose(k: int, held: int, rested: float) -> int:
         observe_up_to(k)
         decision = next_view(frames.frames[k], held, settings.weights, settings.m0)
-        free = ~predictor.predict(horizons).occluded  # (T, N)
-        free[0] &= ~decision.occluded  # now is known, not predicted
-        visible_if_staying = int(free[:, held].sum())
-        best, best_gain = held, 0
-        for view in decision.ranking()[:12]:  # eq. 15's best candidates
-            view = int(view)
-            if view == held:
-                continue
-            arrive = transits.move(held, view).duration
-            gain = int(free[horizons >= arrive, view].sum()) - visible_if_staying
-            if gain > best_gain:
-                best, best_gain = view, gain
-        if decision.occluded[held] and best == held and decision.next != held:
+        candidates = [held] + [int(v) for v in decision.ranking()[: settings.candidates] if v != held]
+        moves = {view: transits.move(held, view).facets for view in candidates[1:]}
+        window = max((len(f) for f in moves.values()), default=0) + dwell + 1
+        on = np.empty((len(candidates), window), dtype=np.int64)  # the view judged at each offset
+        on[0] = held
+        for row, view in enumerate(candidates[1:], start=1):
+            facets = moves[view]
+            on[row, : len(facets)], on[row, len(facets) :] = facets, view
+        free = np.vstack([~decision.occluded, ~predictor.predict(horizons).occluded])  # (1 + T, N)
+        sample = np.minimum(np.round(np.arange(window) / rate / settings.prediction_step_s), len(horizons))
+        visible = free[sample.astype(np.int64)[None, :], on].sum(axis=1)  # (C,)
+        best = int(np.argmax(visible))  # ties: staying, then eq. 15's order
+        gain = int(visible[best] - visible[0])
+        if decision.occluded[held] and best == 0 and decision.next != held:
             return decision.next  # lost and no better prediction: as the paper
-        if best_gain > settings.gain_frames and (rested >= settings.dwell_s or decision.occluded[held]):
-            return best
+        if gain > settings.gain_frames and (rested >= settings.dwell_s or decision.occluded[held]):
+            return candidates[best]
         return held
 
     return choose  # frames passed in transit are observed at the next choice (observe_up_to)
 
 
-def oracle_chooser(frames: SequenceFrames, start: int, settings: PolicySettings) -> Chooser:
-    """The oracle's moves replayed: at frame k it heads for where the DP path goes."""
+def prediction_times(horizon_s: float, step_s: float) -> np.ndarray:
+    """(T,) s: step, 2·step, … up to the horizon (T = round(horizon / step) ≥ 1)."""
+    count = max(int(round(horizon_s / step_s)), 1)
+    return step_s * np.arange(1, count + 1, dtype=np.float64)
+
+
+def oracle_chooser(
+    frames: SequenceFrames, start: int, settings: PolicySettings, occluders: Sequence[np.ndarray] | None = None
+) -> Chooser:
+    """The oracle's moves replayed: at frame k it heads for where the DP path goes.
+
+    With ``occluders`` the DP knows which moves are unsafe when: a planned move whose sweep meets
+    its frame's voxels is blocked at that frame and the path planned again, until every planned
+    move is safe (each move checked once per frame). The simulation then makes them unchanged."""
     from planner.foresight import move_count_cost, oracle_path
 
     first = frames.frames[0]
     kin = first.kinematics
+    n_frames, n = len(frames.frames), first.dome.n_views
     occluded = np.array([occluded_views(f, settings.m0) for f in frames.frames])
-    transit_frames, transit_views = transits_for(frames, settings.limits).tables()
-    path = oracle_path(
-        occluded,
-        kin.reachable,
-        int(start),
-        move_count_cost(first.dome.n_views),
-        transit_frames,
-        settings.move_penalty,
-        transit_views,  # the simulation's own model of the camera in transit
-    )
-    planned = {max(first_in_transit - 1, 0): to for first_in_transit, _, to in path.move_list}  # `Transits.tables`
+    transits = transits_for(frames, settings.limits)
+    transit_frames, transit_views = transits.tables()
+    blocked = np.zeros((n_frames, n, n), dtype=bool)
+    checked: dict[tuple[int, int, int], bool] = {}
+    while True:
+        path = oracle_path(
+            occluded,
+            kin.reachable,
+            int(start),
+            move_count_cost(n),
+            transit_frames,
+            settings.move_penalty,
+            transit_views,  # the simulation's own model of the camera in transit
+            blocked,
+        )
+        # the DP dates a move at its first transit frame, one after the simulation decides it
+        planned = [(max(first_in_transit - 1, 0), i, j) for first_in_transit, i, j in path.move_list]
+        if occluders is None:
+            break
+        unsafe = []
+        for move in planned:
+            if move not in checked:
+                k, i, j = move
+                checked[move] = move_collides(transits.robot, kin, i, j, occluders[k], frames.frames[k])
+            if checked[move]:
+                unsafe.append(move)
+        if not unsafe:
+            break
+        for k, i, j in unsafe:
+            blocked[min(k + 1, n_frames - 1), i, j] = True
+    moves = {k: j for k, _, j in planned}
 
     def choose(k: int, held: int, rested: float) -> int:
-        return planned.get(k, held)
+        return moves.get(k, held)
 
     return choose
 
@@ -411,7 +480,7 @@ def run_policy(
             raise InputError("policy predictive: needs the occluding voxels of every frame")
         chooser = predictive_chooser(frames, occluders, settings)
     else:
-        chooser = oracle_chooser(frames, start, settings)
+        chooser = oracle_chooser(frames, start, settings, occluders)
     return simulate(frames, start, chooser, settings, policy, occluders, avoid=policy != "paper")
 
 

@@ -67,6 +67,8 @@ class ReportData:
     tracking: dict[str, dict[str, SequenceTracking]] = field(default_factory=dict)  # mode -> weights name -> result
     timings: dict[str, float] = field(default_factory=dict)
     sequences: dict[str, SequenceFrames] = field(default_factory=dict)
+    policy_runs: dict = field(default_factory=dict)  # {0-based start: {policy: Run}} (planner.tracking_report)
+    benchmark: list = field(default_factory=list)  # summary rows of `dnbv track --benchmark --json`
 
 
 def _sha256(path: Path) -> str:
@@ -85,8 +87,12 @@ def compute_report(
     sequences: dict[str, SequenceFrames] | None = None,
     known_scenes=None,
     progress: Progress | None = None,
+    policy_runs: dict | None = None,
+    benchmark: list | None = None,
 ) -> ReportData:
-    """Everything the report shows. ``sequences``: {mode: SequenceFrames} already prepared."""
+    """Everything the report shows. ``sequences``: {mode: SequenceFrames} already prepared;
+    policy_runs: `planner.tracking_report.policy_runs` of the full sequence; benchmark: the
+    summary of `dnbv track --benchmark --json` (`planner.tracking_report.read_benchmark`)."""
     import time
 
     frames = list(frames)
@@ -143,6 +149,8 @@ def compute_report(
         tracking,
         timings,
         dict(sequences or {}),
+        dict(policy_runs or {}),
+        list(benchmark or []),
     )
 
 
@@ -609,6 +617,11 @@ def markdown(data: ReportData, figures: dict, inputs: dict) -> str:
         "source; the figure itself is not in the text).",
         "",
     ]
+    from planner import tracking_report
+
+    if data.policy_runs or data.benchmark:
+        sequence = data.sequences["full"].name if "full" in data.sequences else "the sequence"
+        lines += tracking_report.markdown(data.policy_runs, figures, data.benchmark, sequence)
     lines += ["## Inputs", ""]
     for key, value in inputs.items():
         lines.append(f"* {key}: {value}")
@@ -617,6 +630,8 @@ def markdown(data: ReportData, figures: dict, inputs: dict) -> str:
 
 
 def results_json(data: ReportData) -> dict:
+    from planner import tracking_report
+
     return {
         "m0": data.m0,
         "scenes": [a.name for a in data.arrays],
@@ -626,6 +641,7 @@ def results_json(data: ReportData) -> dict:
         "cross_validation": {"paper_alphas": data.cv_paper.to_json(), "chosen_alphas": data.cv_chosen.to_json()},
         "evaluation": {name: e.to_json() for name, e in data.evaluations.items()},
         "tracking": {mode: {w: r.to_json() for w, r in by.items()} for mode, by in data.tracking.items()},
+        "policies": tracking_report.results_json(data.policy_runs, data.benchmark),
         "paper": {"weights": Weights.paper().as_dict(), "alphas": list(PAPER_ALPHAS), **PAPER},
     }
 
@@ -673,6 +689,17 @@ def write_report(
                 data, mode, wname, figures_dir / f"tracking_{mode}_{wname}.png"
             )
             step(f"tracking {mode} {wname}")
+    from planner import tracking_report
+
+    if data.policy_runs:
+        rate = data.sequences["full"].rate_hz if "full" in data.sequences else 30.0
+        figures["timelines"] = "figures/" + tracking_report.figure_timelines(
+            data.policy_runs, rate, figures_dir / "policy_timelines.png"
+        )
+    if data.benchmark:
+        figures["benchmark"] = "figures/" + tracking_report.figure_benchmark(
+            data.benchmark, figures_dir / "policy_benchmark.png"
+        )
     text = markdown(data, figures, inputs)
     path = directory / "report.md"
     path.write_text(text, encoding="utf-8")

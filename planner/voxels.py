@@ -537,3 +537,16 @@ def warm_up() -> None:
     points = np.array([[0.15, 0.25, 0.05], [0.35, 0.05, 0.35], [5.0, 5.0, 5.0]])
     label_voxels(grid, [(np.array([-1.0, -0.5, 1.0]), points)])
     seen_voxel_indices(grid, points)
+
+
+def first_of_each_cell(cells: np.ndarray) -> np.ndarray:
+    """(U,) int64 ascending: the index of the first row of each distinct cell of ``cells`` (M, 3)
+    int64 (lattice indices, any sign; each axis spanning < 2²¹ cells). One int64 key per cell,
+    so a 1-D unique rather than a row sort."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    if len(cells) == 0:
+        return np.zeros(0, dtype=np.int64)
+    low = cells.min(axis=0)
+    key = ((cells[:, 0] - low[0]) << 42) | ((cells[:, 1] - low[1]) << 21) | (cells[:, 2] - low[2])
+    _, first = np.unique(key, return_index=True)
+    return np.sort(first)

@@ -287,14 +287,17 @@ def test_oracle_equals_brute_force(instance):
 def test_oracle_equals_brute_force_when_transit_frames_are_judged_by_view(instance, seed):
     occluded, reachable, start, cost, transit, lam = instance
     n = occluded.shape[1]
-    views = np.random.default_rng(seed).integers(-1, n, (n, n, 3))  # −1: counted occluded
-    oracle = oracle_path(occluded, reachable, start, cost, transit, lam, views)
-    brute = brute_force_path(occluded, reachable, start, cost, transit, lam, views)
+    rng = np.random.default_rng(seed)
+    views = rng.integers(-1, n, (n, n, 3))  # −1: counted occluded
+    blocked = rng.random((len(occluded), n, n)) < 0.3  # unsafe moves, per start frame
+    oracle = oracle_path(occluded, reachable, start, cost, transit, lam, views, blocked)
+    brute = brute_force_path(occluded, reachable, start, cost, transit, lam, views, blocked)
     assert oracle.cost == pytest.approx(brute.cost, abs=1e-9)
-    again = evaluate_path(oracle.views, occluded, reachable, start, cost, transit, lam, views)
+    again = evaluate_path(oracle.views, occluded, reachable, start, cost, transit, lam, views, blocked)
     assert again.cost == pytest.approx(oracle.cost) and again.occluded_frames == oracle.occluded_frames
-    # never worse than counting every transit frame occluded
-    assert oracle.cost <= oracle_path(occluded, reachable, start, cost, transit, lam).cost + 1e-9
+    # never worse than counting every transit frame occluded; never better than with no move blocked
+    assert oracle.cost <= oracle_path(occluded, reachable, start, cost, transit, lam, None, blocked).cost + 1e-9
+    assert oracle.cost >= oracle_path(occluded, reachable, start, cost, transit, lam, views).cost - 1e-9
 
 
 def test_a_transit_frame_over_a_free_view_is_not_occluded():

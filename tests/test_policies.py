@@ -134,6 +134,9 @@ def test_policies_refuse_bad_input(base_frame):
     with pytest.raises(InputError, match="occluding voxels"):
         run_policy("predictive", frames, reachable(base_frame)[0])
     assert POLICIES == ("paper", "hysteresis", "predictive", "oracle")
+    from planner.cli import POLICY_NAMES
+
+    assert POLICY_NAMES == POLICIES
 
 
 def test_dnbv_track_policy_prints_the_metrics(built_datasets):
