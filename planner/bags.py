@@ -78,6 +78,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import shutil
 import struct
 import time
@@ -90,6 +91,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from planner.errors import InputError
+from planner.files import remove_stale, write_failed, write_json
 
 if TYPE_CHECKING:
     from planner.live import SensorFrame
@@ -1535,10 +1537,14 @@ def import_bag(
         raise InputError(f"{out}: already exists (use --force to replace it)")
     cell = source.cell_scene(template)
     cell = replace(cell, name=out.name or cell.name)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = out.parent / f".{out.name}.importing-{os.getpid()}"
-    shutil.rmtree(temporary, ignore_errors=True)
-    temporary.mkdir()
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale(out.parent, re.compile(rf"\.{re.escape(out.name)}\.(?:importing|old)-(?P<pid>\d+)"))
+        temporary = out.parent / f".{out.name}.importing-{os.getpid()}"
+        shutil.rmtree(temporary, ignore_errors=True)
+        temporary.mkdir()
+    except OSError as error:
+        raise write_failed(out, error) from None
     frames, reports, stamps = [], [], []
     try:
         for frame, report in source.frames(progress=progress):
@@ -1569,12 +1575,14 @@ def import_bag(
             "frames": frames,
             "notes": {**summary, "stamps": stamps, "report": reports},
         }
-        (temporary / "sequence.json").write_text(json.dumps(sequence, indent=1))
+        write_json(temporary / "sequence.json", sequence)
         trash = out.parent / f".{out.name}.old-{os.getpid()}"
         if out.exists():
             out.rename(trash)
         temporary.rename(out)
         shutil.rmtree(trash, ignore_errors=True)
+    except OSError as error:
+        raise write_failed(error.filename or out, error) from None
     finally:
         shutil.rmtree(temporary, ignore_errors=True)
     return summary

@@ -177,9 +177,11 @@ def command_plan(args) -> int:
 
 
 def command_demo_scene(args) -> int:
+    from planner.files import check_output_folder
     from planner.scene import write_scene
     from planner.synth import demo_scene
 
+    check_output_folder(args.directory)  # before the (slow) simulation
     path = write_scene(demo_scene(), Path(args.directory))
     print(path)
     return 0
@@ -449,6 +451,8 @@ def command_evaluate(args) -> int:
         return command_label_agreement(args)
     if args.fit:  # check the options before the (slow) scene loading
         training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+    if args.report:
+        report.check_report_folder(args.report)
     if args.weights:
         parse_weights(args.weights)
     frames, dataset_dir = _training_inputs(args)
@@ -714,6 +718,9 @@ def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
 
 
 def command_report(args) -> int:
+    from planner.report import check_report_folder
+
+    check_report_folder(args.directory)  # before the work, and before anything is written
     frames, dataset_dir = _training_inputs(args)
     labels, label_path = _labels_argument(args, dataset_dir, required=args.labels is not None)
     path = _write_report(args, frames, labels, label_path, dataset_dir)
@@ -918,12 +925,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    from planner.files import ignore_file_size_signal
+
+    ignore_file_size_signal()  # over a file-size limit a write fails (EFBIG, one line) instead of killing dnbv
     args = build_parser().parse_args(argv)
     try:
-        return args.run(args)
+        with warnings.catch_warnings():
+            # numpy's overflow/invalid-value warnings on bad input: the input check's one line says it
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return args.run(args)
     except InputError as error:
-        print(f"dnbv: error: {error}", file=sys.stderr)
+        print(f"dnbv: error: {one_line(str(error))}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except RecursionError:
+        print("dnbv: error: input nested too deeply (a spec or label file?)", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
+def one_line(text: str) -> str:
+    """An error message as one line (a value quoted in it may hold newlines)."""
+    return " ".join(text.split("\n")) if "\n" in text else text
 
 
 if __name__ == "__main__":

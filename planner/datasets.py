@@ -50,6 +50,17 @@ from pathlib import Path
 import numpy as np
 
 from planner.errors import InputError
+from planner.files import (
+    WriteError,
+    check_png,
+    ply_bytes,
+    quiet_open3d,
+    remove_stale,
+    write_atomic,
+    write_failed,
+    write_json,
+    write_with,
+)
 from planner.scene import Scene, load_scene, read_spec_file, scene_to_spec
 
 REPO_DIR = Path(__file__).resolve().parents[1]
@@ -269,29 +280,28 @@ def write_capture(capture, directory: Path) -> dict:
     be new (a build writes into a temporary folder). Returns {file: bytes}."""
     import open3d as o3d
 
-    directory.mkdir(parents=True, exist_ok=False)
+    try:
+        directory.mkdir(parents=True, exist_ok=False)
+    except OSError as error:
+        raise write_failed(directory, error) from None
     scene = capture.scene
     files, sizes, depth_files = [], {}, {}
     for cloud in scene.clouds:
         name = f"cloud_{cloud.sensor}.ply"
-        # open3d's stub lists no defaults for Tensor's dtype and device (None at run time: the array's)
-        points = o3d.core.Tensor(cloud.points_in_world.astype(np.float32))  # pyright: ignore[reportCallIssue]
-        tensor = o3d.t.geometry.PointCloud(points)
-        if not o3d.t.io.write_point_cloud(directory / name, tensor, write_ascii=False):
-            raise InputError(f"{directory / name}: could not write the cloud")
+        write_atomic(directory / name, ply_bytes(cloud.points_in_world, "<f4"))
         files.append(name)
     for frame in capture.depth:
         name = f"depth_{frame.sensor.name}.png"
-        # PNG compression level 1: 4.5x faster than the default for 10 % more bytes
-        if not o3d.io.write_image(directory / name, o3d.geometry.Image(frame.depth_mm()), quality=1):
-            raise InputError(f"{directory / name}: could not write the depth image")
+        image = o3d.geometry.Image(frame.depth_mm())
+        with quiet_open3d():  # PNG compression level 1: 4.5x faster than the default for 10 % more bytes
+            write_with(directory / name, lambda tmp, image=image: o3d.io.write_image(tmp, image, quality=1))
         depth_files[frame.sensor.name] = name
     notes = dict(scene.notes)
     notes["depth_images"] = depth_files
     notes["depth_scale"] = 1000.0
     spec = scene_to_spec(scene, files)
     spec["notes"] = notes
-    (directory / "scene.json").write_text(json.dumps(spec, indent=1))
+    write_json(directory / "scene.json", spec)
     for path in directory.iterdir():
         sizes[path.name] = path.stat().st_size
     return sizes
@@ -310,6 +320,7 @@ def load_depth_images(scene_dir) -> dict[str, np.ndarray]:
         path = scene_dir / name
         if not path.is_file():
             raise InputError(f"{path}: depth image not found")
+        check_png(path)
         images[sensor] = np.asarray(o3d.io.read_image(path)).astype(np.float64) / scale
     return images
 
@@ -362,6 +373,15 @@ def _temporary(dataset_dir, name: str) -> Path:
     path = generated_dir(dataset_dir) / f".tmp-{name}-{os.getpid()}-{threading.get_ident()}"
     shutil.rmtree(path, ignore_errors=True)
     return path
+
+
+_LEFTOVERS = (re.compile(r"\.tmp-.+-(?P<pid>\d+)-\d+"), re.compile(r"\.old-.+-(?P<pid>\d+)"))
+
+
+def remove_stale_folders(dataset_dir=None) -> list[Path]:
+    """Remove the ``generated/.tmp-<name>-<pid>-<tid>/`` and ``.old-<name>-<pid>/`` folders of
+    builds whose process is gone (killed mid-build); called by every build under its lock."""
+    return [path for pattern in _LEFTOVERS for path in remove_stale(generated_dir(dataset_dir), pattern)]
 
 
 def _report(progress: Progress | None, message: str, fraction: float) -> None:
@@ -430,7 +450,9 @@ def _run_tasks(
                 return
             if "error" in reply:
                 failures.append(
-                    InputError(reply["error"]) if reply.get("type") == "InputError" else RuntimeError(reply["error"])
+                    (WriteError if reply.get("type") == "WriteError" else InputError)(reply["error"])
+                    if reply.get("type") in ("InputError", "WriteError")
+                    else RuntimeError(reply["error"])
                 )
                 return
             results[i] = reply["result"]
@@ -469,13 +491,19 @@ def _worker_main() -> None:  # pragma: no cover - runs in the worker processes
     stdout (C libraries' own prints are sent to stderr)."""
     import sys
 
+    from planner.files import ignore_file_size_signal
+
+    ignore_file_size_signal()  # Popen restores SIGXFSZ's default in its children: a limit would kill us
     replies = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     for line in sys.stdin:
         try:
             reply = {"result": _build_frame(*json.loads(line))}
         except InputError as error:
-            reply = {"error": str(error), "type": "InputError"}
+            reply = {
+                "error": str(error),
+                "type": type(error).__name__ if isinstance(error, WriteError) else "InputError",
+            }
         except Exception as error:  # noqa: BLE001 - reported to the parent
             reply = {"error": f"{type(error).__name__}: {error}", "type": type(error).__name__}
         replies.write(json.dumps(reply) + "\n")
@@ -532,6 +560,7 @@ def _build_many(names: list[str], dataset_dir, progress: Progress | None, force:
             return False
         started = time.perf_counter()
         specs = {n: read_synth_spec(spec_path(n, dataset_dir)) for n in todo}  # all specs valid before any work
+        remove_stale_folders(dataset_dir)
         root = generated_dir(dataset_dir)
         temporaries: dict[str, Path] = {}
         tasks, owners = [], []
@@ -583,9 +612,16 @@ def _build_many(names: list[str], dataset_dir, progress: Progress | None, force:
                             "fusion": result["stats"],
                         },
                     )
-                    (temporaries[n] / "build.json").write_text(json.dumps(manifest, indent=1))
+                    write_json(temporaries[n] / "build.json", manifest)
             for n in todo:
                 _swap_in(temporaries[n], root / n)
+        except InputError as error:  # name the file the build was making, not its temporary copy
+            message = str(error)
+            for n, path in temporaries.items():
+                message = message.replace(str(path), str(root / n))
+            raise type(error)(message) from None
+        except OSError as error:  # making or renaming the folders (a full disk, a read-only folder)
+            raise write_failed(error.filename or root, error) from None
         finally:
             for path in temporaries.values():
                 shutil.rmtree(path, ignore_errors=True)
@@ -617,7 +653,7 @@ def _finish_sequence(spec, results: list[dict], directory: Path, seconds: float)
         ),
         "occluded": [r["occluded"] for r in results],
     }
-    (directory / "sequence.json").write_text(json.dumps(sequence, indent=1))
+    write_json(directory / "sequence.json", sequence)
     manifest = _manifest(
         "sequence",
         spec.name,
@@ -636,7 +672,7 @@ def _finish_sequence(spec, results: list[dict], directory: Path, seconds: float)
             "frame_seconds": [r["seconds"] for r in results],
         },
     )
-    (directory / "build.json").write_text(json.dumps(manifest, indent=1))
+    write_json(directory / "build.json", manifest)
 
 
 # ---------------------------------------------------------------- loading

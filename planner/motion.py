@@ -93,7 +93,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.errors import InputError
-from planner.files import write_atomic
+from planner.files import write_atomic, write_failed
 from planner.robot import WRAPPED_JOINTS
 
 #: URDF joint names, in the order of every (…, 6) joint array.
@@ -469,10 +469,7 @@ def write_csv(path: Path | str, trajectory: Trajectory, rate_hz: float = DEFAULT
         raise InputError(f"{path}: is a directory; expected a CSV file path")
     _check_parent(path, "CSV file")
     times, q, qd = sample(trajectory, rate_hz)
-    try:
-        write_atomic(path, _csv_text(times, q, qd).encode("utf-8"))
-    except OSError as error:
-        raise InputError(f"{path}: cannot write the CSV file ({error.strerror or error})") from None
+    write_atomic(path, _csv_text(times, q, qd).encode("utf-8"))  # WriteError: "<path>: write failed: ..."
 
 
 @functools.lru_cache(maxsize=1)
@@ -595,7 +592,7 @@ def write_ros2_bag(
         path.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     except OSError as error:
-        raise InputError(f"{path}: cannot write the ROS 2 bag ({error.strerror or error})") from None
+        raise write_failed(path, error) from None
     try:
         bag = staging / path.name  # the storage file is named after the folder: <name>/<name>.db3
         with Writer(bag, version=BAG_VERSION) as writer:
@@ -604,7 +601,6 @@ def write_ros2_bag(
         _fsync_tree(bag)
         _publish_folder(bag, path, staging)
     except (OSError, sqlite3.Error) as error:
-        reason = getattr(error, "strerror", None) or error
-        raise InputError(f"{path}: cannot write the ROS 2 bag ({reason})") from None
+        raise write_failed(path, error) from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)

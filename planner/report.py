@@ -160,10 +160,16 @@ def _plt():
 
 
 def _save(fig, path: Path) -> str:
-    fig.savefig(path, dpi=110, bbox_inches="tight", metadata={"Software": None})
     import matplotlib.pyplot as plt
 
-    plt.close(fig)
+    from planner.files import write_with
+
+    try:
+        write_with(
+            path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
+        )
+    finally:
+        plt.close(fig)
     return path.name
 
 
@@ -633,8 +639,11 @@ def results_json(data: ReportData) -> dict:
 def write_report(
     directory: Path, data: ReportData, inputs: dict | None = None, progress: Progress | None = None
 ) -> Path:
-    """Draw the figures and write ``report.md`` and ``results.json`` into ``directory``."""
-    directory = Path(directory)
+    """Draw the figures and write ``report.md`` and ``results.json`` into ``directory`` (each
+    file a checked write, planner.files; the places checked before anything is written)."""
+    from planner.files import write_atomic
+
+    directory = check_report_folder(directory)
     figures_dir = directory / "figures"
     figures_dir.mkdir(parents=True, exist_ok=True)
     inputs = dict(inputs or {})
@@ -675,12 +684,23 @@ def write_report(
             step(f"tracking {mode} {wname}")
     text = markdown(data, figures, inputs)
     path = directory / "report.md"
-    path.write_text(text, encoding="utf-8")
-    (directory / "results.json").write_text(
-        json.dumps(results_json(data), indent=1, sort_keys=True, default=_json_default) + "\n", encoding="utf-8"
-    )
+    results = json.dumps(results_json(data), indent=1, sort_keys=True, default=_json_default) + "\n"
+    write_atomic(directory / "results.json", results.encode("utf-8"))
+    write_atomic(path, text.encode("utf-8"))  # last: a report.md always matches its results and figures
     step("markdown")
     return path
+
+
+def check_report_folder(directory) -> Path:
+    """The report folder: InputError (one line) unless it and its report.md, results.json and
+    figures/ can be written. The CLI calls it before the work, `write_report` before any write."""
+    from planner.files import check_output_folder, check_output_place
+
+    directory = check_output_folder(directory, "report folder")
+    check_output_folder(directory / "figures", "report folder")
+    for name in ("report.md", "results.json"):
+        check_output_place(directory / name, "report folder")
+    return directory
 
 
 def _json_default(value):

@@ -264,9 +264,19 @@ def read_cloud_file(path: Path) -> np.ndarray:
         raise InputError(f"{path}: cloud file not found")
     if path.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(f"{path}: unsupported cloud format '{path.suffix}' (expected {', '.join(CLOUD_SUFFIXES)})")
+    claimed = None
+    if path.suffix.lower() == ".ply":
+        from planner.files import check_ply
+
+        try:
+            claimed = check_ply(path)  # the header's vertex count against the size, before reading
+        except OSError as error:
+            raise InputError(f"{path}: cannot read the cloud ({error.strerror or error})") from None
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error), _c_stderr_silenced():
         cloud = o3d.io.read_point_cloud(path)  # Open3D's PLY reader prints to C stderr; we report it
     points = np.asarray(cloud.points, dtype=np.float64)
+    if claimed is not None and len(points) != claimed:
+        raise InputError(f"{path}: truncated: header says {claimed} vertices, file holds {len(points)}")
     if points.size == 0:
         raise InputError(f"{path}: no points read (empty or corrupt {path.suffix[1:].upper()} file)")
     return points
@@ -514,23 +524,17 @@ def scene_to_spec(scene: Scene, cloud_files: list[str]) -> dict:
 
 
 def write_scene(scene: Scene, directory: str | Path) -> Path:
-    """Write ``scene`` as ``scene.json`` + one PLY per cloud into ``directory``; returns the spec path.
-    Each file is written to a temporary name first and then renamed, so a failure leaves old data."""
-    import open3d as o3d
+    """Write ``scene`` as ``scene.json`` + one PLY per cloud (float64) into ``directory``; returns
+    the spec path. Every place is checked before anything is written, and each file is a checked
+    write (`planner.files.write_atomic`): a failure leaves the old files and raises WriteError."""
+    from planner.files import check_output_folder, check_output_place, ply_bytes, write_atomic, write_json
 
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    files = []
-    for i, cloud in enumerate(scene.clouds):
-        name = f"cloud_{cloud.sensor or i}.ply"
-        tmp = directory / f".{name}.tmp.ply"
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points_in_world))
-        if not o3d.io.write_point_cloud(tmp, pcd, write_ascii=False):
-            raise InputError(f"{tmp}: could not write the cloud")
-        tmp.replace(directory / name)
-        files.append(name)
+    directory = check_output_folder(directory)
+    names = [f"cloud_{cloud.sensor or i}.ply" for i, cloud in enumerate(scene.clouds)]
+    for name in names + ["scene.json"]:
+        check_output_place(directory / name)
+    for name, cloud in zip(names, scene.clouds, strict=True):
+        write_atomic(directory / name, ply_bytes(cloud.points_in_world, "<f8"))
     spec_path = directory / "scene.json"
-    tmp = directory / ".scene.json.tmp"
-    tmp.write_text(json.dumps(scene_to_spec(scene, files), indent=1))
-    tmp.replace(spec_path)
+    write_json(spec_path, scene_to_spec(scene, names))
     return spec_path

@@ -212,7 +212,7 @@ def test_corrupt_cloud_and_bad_format(tmp_path, spec, demo_dir):
     (tmp_path / "broken.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\ngarbage")
     spec["clouds"][0]["file"] = str(tmp_path / "broken.ply")
     assert_user_error(
-        dnbv("plan", str(write_spec(tmp_path, spec)), "--start", "1", check_exit=None), "broken.ply", "no points"
+        dnbv("plan", str(write_spec(tmp_path, spec)), "--start", "1", check_exit=None), "broken.ply", "not a PLY file"
     )
     (tmp_path / "cloud.txt").write_text("1 2 3\n")
     spec["clouds"][0]["file"] = str(tmp_path / "cloud.txt")

@@ -148,7 +148,7 @@ def test_write_is_atomic(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(files.os, "replace", fail)  # planner.files.write_atomic: every writer's one helper
-    with pytest.raises(OSError):
+    with pytest.raises(files.WriteError, match=r"l\.json: write failed: disk full"):
         write_labels(path, LabelFile("ann", "person", None, T, ()))
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["l.json", "src.json"]  # no temporary left behind

@@ -406,6 +406,6 @@ def test_bad_output_paths(tmp_path, trajectory):
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc (unwritable even for root)")
 def test_unwritable_paths(trajectory):
     for write in (M.write_csv, M.write_ros2_bag):
-        with pytest.raises(InputError, match="cannot write") as error:
+        with pytest.raises(InputError, match="write failed") as error:
             write("/proc/dnbv_motion_test_output", trajectory)
         assert "/proc/dnbv_motion_test_output" in str(error.value)
