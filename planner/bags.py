@@ -75,7 +75,6 @@ the report). `dnbv import-bag` runs it. `BagWriter` writes bags (the tests' and 
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import re
@@ -92,6 +91,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.files import remove_stale, write_failed, write_json
+from planner.validate import parse_json
 
 if TYPE_CHECKING:
     from planner.live import SensorFrame
@@ -478,9 +478,10 @@ def read_calibration(path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputError(f"{path}: calibration file not found")
     try:
-        table = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as error:
         raise InputError(f"{path}: not a valid calibration JSON file ({_one_line(str(error))})") from None
+    table = parse_json(text, str(path), "calibration JSON file")
     if not isinstance(table, dict) or not table:
         raise InputError(f"{path}: expected an object of frame id → 4x4 world←frame transform")
     poses = {}

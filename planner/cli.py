@@ -13,6 +13,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.progress import ProgressBar
+from planner.validate import cli_integer
 
 EXIT_USER_ERROR = 2
 
@@ -25,9 +26,12 @@ class _Parser(argparse.ArgumentParser):
 
 def _int_list(text: str, what: str) -> list[int]:
     try:
-        return [int(part) for part in text.split(",") if part.strip()]
+        values = [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
         raise InputError(f"{what}: expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise InputError(f"{what}: expected comma-separated integers, got {text!r}")
+    return values
 
 
 def parse_weights(text: str):
@@ -60,6 +64,8 @@ def load_scene_argument(name: str, clean: bool = False):
         if name in datasets.list_scenes():
             with ProgressBar(f"building {name}") as bar:
                 return datasets.load_dataset_scene(name, progress=bar)
+        if name in datasets.list_sequences():
+            raise InputError(f"{name} is a sequence: use dnbv track --sequence {name}")
 
     return load_scene(Path(name), clean=clean or None)
 
@@ -251,6 +257,10 @@ def command_label(args) -> int:
         if args.output
         else (labels.RULE_LABELS_PATH if directory is None else directory / "labels" / "rule.json")
     )
+    if not args.check:
+        from planner.files import check_output_place
+
+        check_output_place(output, "--output")  # before the (slow) labelling, and before any write
     with ProgressBar("rule labels") as bar:
         made = labels.make_rule_labels(directory, progress=bar)
     stats = labels.label_statistics(made)
@@ -297,6 +307,8 @@ def _float_list(text: str, what: str, count: int | None = None) -> list[float]:
         values = [float(part) for part in text.split(",") if part.strip()]
     except ValueError:
         raise InputError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise InputError(f"{what}: expected comma-separated numbers, got {text!r}")
     if count is not None and len(values) != count:
         raise InputError(f"{what}: expected {count} numbers, got {len(values)}")
     return values
@@ -745,7 +757,7 @@ def _add_training_options(p, labels_help: str) -> None:
     )
     p.add_argument("--dataset-dir", help="dataset folder (default: the repository's datasets/)")
     p.add_argument("--labels", help=labels_help)
-    p.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    p.add_argument("--m0", type=cli_integer, default=3, help="occlusion threshold (voxels), default 3")
     p.add_argument(
         "--scale",
         choices=("fitted", "none"),
@@ -775,9 +787,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     plan = sub.add_parser("plan", help="next best view for one scene and start view")
     plan.add_argument("scene", help="scene spec (JSON/TOML) or 'demo' for the built-in demo scene")
-    plan.add_argument("--start", type=int, required=True, help="current view, 1-based")
+    plan.add_argument("--start", type=cli_integer, required=True, help="current view, 1-based")
     plan.add_argument("--weights", help="NOCC,VIS,DIST,JT (≥ 0, summing to 1); default: the paper's")
-    plan.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    plan.add_argument("--m0", type=cli_integer, default=3, help="occlusion threshold (voxels), default 3")
     _add_labeller_option(plan)
     plan.add_argument("--occlude", help="views to force occluded, e.g. 1,2,5")
     plan.add_argument("--clean", action="store_true", help="drop NaN/inf/zero points and crop clouds to the workcell")
@@ -792,7 +804,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_training_options(train, "label file for the test agreement (optional)")
     train.add_argument("--alphas", default="0.5,1,2", help="α_s,α_d,α_θ of eq. 13, each > 0 (default the paper's)")
     train.add_argument("--method", choices=("exact", "slsqp"), default="exact", help="exact face enumeration or SLSQP")
-    train.add_argument("--seed", type=int, default=0, help="SLSQP's random start")
+    train.add_argument("--seed", type=cli_integer, default=0, help="SLSQP's random start")
     train.add_argument("--cv", action="store_true", help="cross-validate over all C(n, n/2) splits")
     train.add_argument("--sweep", action="store_true", help="all 64 α in {0.5,1,1.5,2}³, chosen by the paper's rule")
     train.set_defaults(run=command_train)
@@ -826,7 +838,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     track.add_argument("--starts", help="1-based start views, e.g. 11,3,22; default: the sequence's three starts")
     track.add_argument("--weights", help="NOCC,VIS,DIST,JT; default: the paper's")
-    track.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    track.add_argument("--m0", type=cli_integer, default=3, help="occlusion threshold (voxels), default 3")
     track.add_argument("--json", action="store_true", help="print one JSON object")
     track.add_argument(
         "--decisions",
@@ -891,7 +903,7 @@ def build_parser() -> argparse.ArgumentParser:
         "build", help="simulate the missing or stale scenes and sequences (all with --force)"
     )
     ds_build.add_argument("--force", action="store_true", help="rebuild everything")
-    ds_build.add_argument("--workers", type=int, help="worker processes (default: min(2, cores))")
+    ds_build.add_argument("--workers", type=cli_integer, help="worker processes (default: min(2, cores))")
     ds_list = ds_actions.add_parser("list", help="scenes and sequences, their status and occluded views (m0 = 3)")
     ds_list.add_argument("--json", action="store_true", help="print one JSON list")
     for p in (ds_build, ds_list):
@@ -930,8 +942,10 @@ def main(argv: list[str] | None = None) -> int:
     from planner.files import ignore_file_size_signal
 
     ignore_file_size_signal()  # over a file-size limit a write fails (EFBIG, one line) instead of killing dnbv
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
+        refuse_empty_values(parser, args)
         with warnings.catch_warnings():
             # numpy's overflow/invalid-value warnings on bad input: the input check's one line says it
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -942,6 +956,28 @@ def main(argv: list[str] | None = None) -> int:
     except RecursionError:
         print("dnbv: error: input nested too deeply (a spec or label file?)", file=sys.stderr)
         return EXIT_USER_ERROR
+
+
+def _option_names(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """{dest: how the user wrote it (--opt, or the positional's name)} over every subcommand."""
+    names: dict[str, str] = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                for dest, name in _option_names(sub).items():
+                    names.setdefault(dest, name)
+        elif action.dest != "help":
+            names.setdefault(action.dest, action.option_strings[-1] if action.option_strings else action.dest)
+    return names
+
+
+def refuse_empty_values(parser: argparse.ArgumentParser, args) -> None:
+    """An option or argument given as '' (``--weights=``) is an error, never "the default"."""
+    names = None
+    for dest, value in vars(args).items():
+        if isinstance(value, str) and not value.strip():
+            names = names or _option_names(parser)
+            raise InputError(f"{names.get(dest, dest)}: expected a value, got {value!r}")
 
 
 def one_line(text: str) -> str:

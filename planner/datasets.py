@@ -61,7 +61,8 @@ from planner.files import (
     write_json,
     write_with,
 )
-from planner.scene import Scene, load_scene, read_spec_file, scene_to_spec
+from planner.scene import DomeSettings, Scene, check_sizes, load_scene, read_spec_file, scene_to_spec
+from planner.validate import parse_json
 
 REPO_DIR = Path(__file__).resolve().parents[1]
 DEFAULT_DATASET_DIR: Path = REPO_DIR / "datasets"
@@ -142,7 +143,7 @@ def read_manifest(directory: Path) -> dict | None:
     path = Path(directory) / "build.json"
     try:
         manifest = json.loads(path.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     return manifest if isinstance(manifest, dict) and manifest.get("schema") == BUILD_SCHEMA else None
 
@@ -560,6 +561,9 @@ def _build_many(names: list[str], dataset_dir, progress: Progress | None, force:
             return False
         started = time.perf_counter()
         specs = {n: read_synth_spec(spec_path(n, dataset_dir)) for n in todo}  # all specs valid before any work
+        for spec in specs.values():  # and sane sizes (the generated scene.json's checks), before any work
+            common = spec.base if isinstance(spec, SequenceSpec) else spec
+            check_sizes(spec.source, common.workcell_min, common.workcell_max, common.voxel_size, DomeSettings())
         remove_stale_folders(dataset_dir)
         root = generated_dir(dataset_dir)
         temporaries: dict[str, Path] = {}
@@ -809,9 +813,10 @@ def load_sequence_dir(directory) -> Sequence:
 
 def _read_sequence_index(path: Path) -> Sequence:
     try:
-        index = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as error:
         raise InputError(f"{path}: not a valid sequence file ({error})") from None
+    index = parse_json(text, str(path), "sequence file")
     if not isinstance(index, dict) or index.get("schema") != SEQUENCE_SCHEMA:
         raise InputError(f"{path}: field 'schema': expected '{SEQUENCE_SCHEMA}'")
     known = {

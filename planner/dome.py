@@ -33,6 +33,11 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from planner import validate
+from planner.errors import InputError
+
+MAX_SUBDIVISIONS = 7
+
 GOLDEN_RATIO = (1.0 + np.sqrt(5.0)) / 2.0
 _ON_EDGE_TOLERANCE = 1e-12
 
@@ -91,8 +96,7 @@ def icosahedron() -> tuple[np.ndarray, np.ndarray]:
 @lru_cache(maxsize=8)
 def geodesic_sphere(subdivisions: int) -> GeodesicSphere:
     """Subdivide the icosahedron ``subdivisions`` times (each face into four), on the unit sphere."""
-    if not isinstance(subdivisions, (int, np.integer)) or not 0 <= subdivisions <= 7:
-        raise ValueError(f"subdivisions: expected an integer in 0..7, got {subdivisions!r}")
+    validate.integer(subdivisions, "subdivisions", 0, MAX_SUBDIVISIONS)
     vertices, faces = icosahedron()
     vertex_list = [v for v in vertices]
     levels = [faces]
@@ -322,6 +326,23 @@ def geodesic_angles(directions: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(directions @ directions.T, -1.0, 1.0))
 
 
+@lru_cache(maxsize=8)
+def _nearest_facet_angle(subdivisions: int) -> float:
+    sphere = geodesic_sphere(subdivisions)
+    centres = sphere.vertices[sphere.faces].sum(axis=1)
+    return float(np.arccos(np.clip((centres[:, 2] / np.linalg.norm(centres, axis=1)).max(), -1.0, 1.0)))
+
+
+def check_theta_lim(theta_lim: float, subdivisions: int) -> None:
+    """InputError unless θ_lim (rad) keeps at least one facet of the dome at ``subdivisions``."""
+    nearest = _nearest_facet_angle(int(subdivisions))
+    if theta_lim + 1e-9 < nearest:
+        raise InputError(
+            f"theta_lim {np.rad2deg(theta_lim):.2f}° keeps no facet of the dome at {subdivisions} subdivisions "
+            f"(the facet nearest the normal is at {np.rad2deg(nearest):.2f}°)"
+        )
+
+
 def build_dome(
     target_in_world=(0.0, 0.0, 0.0),
     normal_in_world=(0.0, 0.0, 1.0),
@@ -330,25 +351,23 @@ def build_dome(
     subdivisions: int = 2,
 ) -> Dome:
     """Build the dome of views (sec. 4.1). ``theta_lim`` in rad, ``radius`` in metres."""
-    target = np.asarray(target_in_world, dtype=np.float64).reshape(3)
-    normal = np.asarray(normal_in_world, dtype=np.float64).reshape(3)
+    target = validate.array(target_in_world, "dome: target", (3,))
+    normal = validate.array(normal_in_world, "dome: normal", (3,))
     if not (np.all(np.isfinite(target)) and np.all(np.isfinite(normal))):
-        raise ValueError("dome: target and normal must be finite")
+        raise InputError("dome: target and normal must be finite")
     if np.linalg.norm(normal) < 1e-9:
-        raise ValueError("dome: the table normal must be non-zero")
-    if not (np.isfinite(radius) and radius > 0):
-        raise ValueError(f"dome radius: expected > 0 metres, got {radius!r}")
-    if not (np.isfinite(theta_lim) and 0 < theta_lim <= np.pi / 2):
-        raise ValueError(f"theta_lim: expected in (0, 90] degrees, got {np.rad2deg(theta_lim)!r}°")
+        raise InputError("dome: the table normal must be non-zero")
+    radius = validate.number(radius, "dome radius", 0.0, low_open=True)
+    theta_lim = validate.number(theta_lim, "theta_lim (rad)", 0.0, np.pi / 2, low_open=True)
+    subdivisions = validate.integer(subdivisions, "dome subdivisions", 0, MAX_SUBDIVISIONS)
     normal = normal / np.linalg.norm(normal)
     sphere = geodesic_sphere(subdivisions)
     corners = sphere.vertices[sphere.faces]  # (F, 3, 3)
     centres = corners.sum(axis=1)
     centres /= np.linalg.norm(centres, axis=1, keepdims=True)
     theta_all = np.arccos(np.clip(centres[:, 2], -1.0, 1.0))
+    check_theta_lim(theta_lim, subdivisions)
     kept = np.flatnonzero(theta_all <= theta_lim + 1e-9)
-    if len(kept) == 0:
-        raise ValueError(f"theta_lim {np.rad2deg(theta_lim):.2f}° keeps no face at {subdivisions} subdivisions")
     adjacency = _face_adjacency(sphere.faces)
     position_in_kept = {int(f): i for i, f in enumerate(kept)}
     kept_neighbours = [[position_in_kept[g] for g in adjacency[f] if g in position_in_kept] for f in kept]

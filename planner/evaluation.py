@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner import validate
 from planner.errors import InputError
 from planner.objective import WEIGHT_NAMES, Weights
 from planner.training import ARGMAX_TOLERANCE, Behaviour, SceneArrays, as_arrays, behaviour_of, check_m0, decide
@@ -52,9 +53,14 @@ def label_lookup(labels) -> dict[tuple[str, int], int]:
     if hasattr(labels, "lookup"):
         labels = labels.lookup()
     out = {}
-    for key, value in dict(labels).items():
-        scene, start = key
-        out[(str(scene), int(start))] = int(value)
+    try:
+        for key, value in dict(labels).items():
+            scene, start = key
+            out[(str(scene), validate.integer(start, "labels: start"))] = validate.integer(value, "labels: next")
+    except (TypeError, ValueError) as error:
+        if isinstance(error, InputError):
+            raise
+        raise InputError("labels: expected a LabelFile or a mapping {(scene, start): next}") from None
     return out
 
 
@@ -252,11 +258,10 @@ def evaluate(
     """The planner against ``labels`` on every (scene, reachable start) case of ``frames``
     (Frames or `SceneArrays` built at ``m0``). Without labels only the behaviour is reported."""
     m0 = check_m0(m0)
-    try:
-        weights = weights.validated()
-    except ValueError as error:
-        raise InputError(f"weights: {error}") from None
+    weights = validate.instance(weights, "weights", Weights, "planner.objective.Weights").validated()
     arrays = as_arrays(frames, m0)
+    if labels is not None and hasattr(labels, "labels") and not labels.labels:
+        raise InputError(f"{source}: field 'labels': the list is empty; expected at least one label")
     lookup = label_lookup(labels)
     ignored = check_labels(lookup, arrays, source, known_scenes) if lookup else []
     w = weights.as_array()

@@ -28,6 +28,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.files import write_atomic
+from planner.validate import parse_json
 
 LABEL_SCHEMA = "dnbv-labels/1"
 KINDS = ("rule", "person")
@@ -45,7 +46,7 @@ RULE_TEXT = (
     "observation of the generated scene: planner.tracking.prepare_frame's occluder counts plus the spec's forced "
     "occlusions, m0 = 3. The planner's objective and next_view are never used."
 )
-_LABELLER_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_LABELLER_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")  # fullmatch: "$" would let a trailing newline in
 _TOP_FIELDS = ("schema", "labeller", "kind", "rule", "created", "labels")
 _LABEL_FIELDS = ("scene", "start", "next", "by", "time")
 
@@ -95,7 +96,7 @@ def _is_view(value) -> bool:
 
 def validate_labeller(labeller) -> str:
     """The labeller id if it matches [A-Za-z0-9_-]{1,64}; InputError otherwise."""
-    if not isinstance(labeller, str) or not _LABELLER_PATTERN.match(labeller):
+    if not isinstance(labeller, str) or not _LABELLER_PATTERN.fullmatch(labeller):
         raise InputError(f"labeller {labeller!r}: expected 1-64 characters from A-Z a-z 0-9 _ -")
     return labeller
 
@@ -170,11 +171,14 @@ def read_labels(path) -> LabelFile:
         raise InputError(f"{path}: label file not found") from None
     except (OSError, UnicodeDecodeError) as error:
         raise InputError(f"{path}: cannot read the label file ({error})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise InputError(f"{path}: not valid JSON ({error})") from None
-    return _parse(data, str(path))
+    return _parse(parse_json(text, str(path)), str(path))
+
+
+def require_labels(label_file: LabelFile, where) -> LabelFile:
+    """InputError when ``label_file`` holds no label: there is nothing to evaluate or compare."""
+    if not label_file.labels:
+        raise InputError(f"{where}: field 'labels': the list is empty; expected at least one label")
+    return label_file
 
 
 def _natural(name: str):
@@ -363,6 +367,7 @@ __all__ = [
     "person_labels_path",
     "read_labels",
     "remove_label",
+    "require_labels",
     "rule_labels_for_frames",
     "rule_next_view",
     "same_labels",

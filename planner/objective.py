@@ -33,6 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import validate
+from planner.errors import InputError
+
 WEIGHT_NAMES = ("nocc", "vis", "dist", "jt")
 # The paper's weights, printed to three decimals, sum to 0.999: four values each rounded by at most
 # 0.0005 can miss 1 by 0.002, so that much is accepted as "summing to 1".
@@ -55,9 +58,12 @@ class Weights:
 
     @classmethod
     def from_array(cls, values) -> Weights:
-        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        try:
+            values = np.asarray(values, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError, OverflowError):
+            raise InputError(f"weights: expected 4 numbers NOCC,VIS,DIST,JT, got {values!r}") from None
         if values.shape != (4,):
-            raise ValueError(f"weights: expected 4 values NOCC,VIS,DIST,JT, got {values.size}")
+            raise InputError(f"weights: expected 4 values NOCC,VIS,DIST,JT, got {values.size}")
         return cls(*map(float, values))
 
     def as_array(self) -> np.ndarray:
@@ -68,12 +74,13 @@ class Weights:
 
     def validated(self, tolerance: float = SUM_TOLERANCE) -> Weights:
         """Return self if every weight is finite and ≥ 0 and they sum to 1 (within ``tolerance``)."""
+        for name in WEIGHT_NAMES:
+            value = getattr(self, name)
+            if validate.number(value, f"weight w_{name}") < 0:
+                raise InputError(f"weight w_{name}: expected a finite value ≥ 0, got {value!r}")
         w = self.as_array()
-        for name, value in zip(WEIGHT_NAMES, w, strict=True):
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"weight w_{name}: expected a finite value ≥ 0, got {value!r}")
         if abs(w.sum() - 1.0) > tolerance:
-            raise ValueError(f"weights: expected w_nocc + w_vis + w_dist + w_jt = 1, got {w.sum():.6g}")
+            raise InputError(f"weights: expected w_nocc + w_vis + w_dist + w_jt = 1, got {w.sum():.6g}")
         return self
 
 
@@ -141,7 +148,16 @@ def score(
     weights: Weights,
 ) -> Terms:
     """P_total(s_{t+1} | s_t) for every view, eq. 2. All arrays (N,); angles in rad."""
-    candidates = np.asarray(candidates, dtype=bool)
+    theta = validate.array(theta, "theta", (None,))
+    n = len(theta)
+    occluders = validate.array(occluders, "occluders", (n,), np.int64)
+    angle_from_current = validate.array(angle_from_current, "angle_from_current", (n,))
+    joint_distance_from_current = validate.array(joint_distance_from_current, "joint_distance_from_current", (n,))
+    candidates = validate.array(candidates, "candidates", (n,), bool)
+    theta_lim = validate.number(theta_lim, "theta_lim (rad)", 0.0, np.pi / 2, low_open=True)
+    m0 = validate.integer(m0, "m0", 1)
+    sigma_jt = validate.number(sigma_jt, "sigma_jt", 0.0)
+    validate.instance(weights, "weights", Weights, "planner.objective.Weights").validated()
     terms = dict(
         p_vis=p_vis(theta, theta_lim, candidates),
         p_nocc=p_nocc(occluders, m0, candidates),
@@ -166,7 +182,7 @@ def argmax_view(p_total: np.ndarray, candidates: np.ndarray, current: int, toler
     """
     candidates = np.asarray(candidates, dtype=bool)
     if not candidates.any():
-        raise ValueError("no reachable view to choose from")
+        raise InputError("no reachable view to choose from")
     masked = np.where(candidates, p_total, -np.inf)
     best = masked.max()
     ties = np.flatnonzero(masked >= best - tolerance)

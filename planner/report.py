@@ -803,7 +803,7 @@ def read_label_file(path: str | Path | None, dataset_dir: Path | None = None):
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: label file not found")
-    return labels.read_labels(path), path
+    return labels.require_labels(labels.read_labels(path), path), path
 
 
 def load_sequence_frames(

@@ -29,7 +29,6 @@ Bad input raises `planner.errors.InputError` naming the file and field.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import sys
@@ -38,13 +37,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from planner.errors import InputError
 from planner.projection import DEFAULT_ORIGIN_HEIGHT, DEFAULT_TARGET_CLEARANCE, ProjectionSettings
 from planner.robot import RobotMount, default_mount, validate_rigid
 
 SCHEMA = "dnbv-scene/1"
+MAGNITUDE = 1e6  # every number of a spec (m, px, ...) is at most this in magnitude: no overflow downstream
+MIN_VOXELS_PER_SIDE = 4  # voxel_size at most a quarter of the workcell's (and the dome radius') smallest side
 CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
 
@@ -152,6 +152,8 @@ class _Fields:
         value = self.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise self.fail(key, "a finite number", value)
+        if abs(value) > MAGNITUDE:
+            raise self.fail(key, f"a number of magnitude at most {MAGNITUDE:g}", value)
         if positive and value <= 0:
             raise self.fail(key, "a number > 0", value)
         return float(value)
@@ -187,6 +189,8 @@ class _Fields:
             raise self.fail(key, f"a list of {size} numbers", value) from None
         if array.shape != (size,) or not np.all(np.isfinite(array)):
             raise self.fail(key, f"a list of {size} finite numbers", value)
+        if np.any(np.abs(array) > MAGNITUDE):
+            raise self.fail(key, f"a list of {size} numbers of magnitude at most {MAGNITUDE:g}", value)
         return array
 
     def transform(self, key: str, default: Any = ...) -> np.ndarray:
@@ -197,6 +201,8 @@ class _Fields:
             raise self.fail(key, "a 4x4 matrix (nested lists)") from None
         if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
             raise self.fail(key, f"a 4x4 matrix of finite numbers, got shape {matrix.shape}")
+        if np.any(np.abs(matrix) > MAGNITUDE):
+            raise self.fail(key, f"a 4x4 matrix of numbers of magnitude at most {MAGNITUDE:g}")
         try:
             validate_rigid(matrix, self.path(key))
         except ValueError as error:
@@ -238,20 +244,60 @@ def read_workcell(top: _Fields, origin: str, target: np.ndarray, default_min: An
     return lo, hi
 
 
+def check_sizes(origin, workcell_min, workcell_max, voxel_size, dome: DomeSettings) -> None:
+    """Sane sizes relative to the workcell, naming the spec field: ``voxel_size`` at most a quarter
+    of the workcell's smallest side and of the dome radius (else the map is a few voxels and
+    nothing can occlude), ``dome.radius`` at most the workcell's diagonal (the views must be near
+    the cell the robot works in), and a θ_lim that keeps at least one facet of the dome."""
+    if np.prod(np.ceil((workcell_max - workcell_min) / voxel_size)) > 400e6:
+        raise InputError(
+            f"{origin}: field 'voxel_size': expected a size giving at most 4e8 voxels over the workcell, "
+            f"got {voxel_size!r}"
+        )
+    side = float(np.min(workcell_max - workcell_min))
+    if voxel_size > side / MIN_VOXELS_PER_SIDE:
+        raise InputError(
+            f"{origin}: field 'voxel_size': expected at most {side / MIN_VOXELS_PER_SIDE:g} m (a quarter of the "
+            f"workcell's smallest side, {side:g} m), got {voxel_size:g}"
+        )
+    diagonal = float(np.linalg.norm(workcell_max - workcell_min))
+    if dome.radius > diagonal:
+        raise InputError(
+            f"{origin}: field 'dome.radius': expected at most {diagonal:.3g} m (the workcell's diagonal), "
+            f"got {dome.radius:g}"
+        )
+    if voxel_size > dome.radius / MIN_VOXELS_PER_SIDE:
+        raise InputError(
+            f"{origin}: field 'voxel_size': expected at most {dome.radius / MIN_VOXELS_PER_SIDE:g} m (a quarter of "
+            f"the dome radius {dome.radius:g} m), got {voxel_size:g}"
+        )
+    from planner.dome import check_theta_lim
+
+    try:
+        check_theta_lim(dome.theta_lim, dome.subdivisions)
+    except InputError as error:
+        raise InputError(f"{origin}: field 'dome.theta_lim_deg': {error}") from None
+
+
 def read_spec_file(path: Path) -> dict:
     """Parse a JSON or TOML spec into a dict (errors name the file)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: scene spec not found")
-    text = path.read_bytes()
+    from planner.validate import parse_json, parse_toml
+
     try:
-        if path.suffix.lower() == ".toml":
-            return tomllib.loads(text.decode("utf-8"))
-        return json.loads(text)
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as error:
-        raise InputError(
-            f"{path}: not a valid {'TOML' if path.suffix.lower() == '.toml' else 'JSON'} scene spec ({error})"
-        ) from None
+        text = path.read_bytes()
+    except OSError as error:
+        raise InputError(f"{path}: cannot read the scene spec ({error.strerror or error})") from None
+    toml = path.suffix.lower() == ".toml"
+    try:
+        decoded = text.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise InputError(f"{path}: not a valid {'TOML' if toml else 'JSON'} scene spec ({error})") from None
+    if toml:
+        return parse_toml(decoded, str(path), "TOML scene spec")
+    return parse_json(decoded, str(path), "JSON scene spec")
 
 
 def read_cloud_file(path: Path) -> np.ndarray:
@@ -370,8 +416,7 @@ def scene_from_spec(
 
     workcell_min, workcell_max = read_workcell(top, origin, target)
     voxel_size = top.number("voxel_size", 0.01, positive=True)
-    if np.prod(np.ceil((workcell_max - workcell_min) / voxel_size)) > 400e6:
-        raise top.fail("voxel_size", "a size giving at most 4e8 voxels over the workcell", voxel_size)
+    check_sizes(origin, workcell_min, workcell_max, voxel_size, dome)
 
     sensors = []
     for i, entry in enumerate(top.table_list("sensors", [])):
@@ -474,6 +519,11 @@ def scene_from_spec(
 
 def load_scene(path: str | Path, clean: bool | None = None) -> Scene:
     """Load a scene spec (JSON or TOML) and its clouds."""
+    from planner import validate
+
+    validate.instance(path, "path", (str, os.PathLike), "a path to a scene spec")
+    if clean is not None:
+        validate.instance(clean, "clean", bool, "True, False or None")
     path = Path(path)
     return scene_from_spec(read_spec_file(path), str(path), path.parent, clean)
 

@@ -8,10 +8,12 @@ argmax over the reachable views.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from planner import validate
 from planner.dome import Dome, build_dome
 from planner.errors import InputError
 from planner.objective import Terms, Weights, argmax_view, occluded, score
@@ -80,13 +82,13 @@ def prepare_frame(scene: Scene, labeller: str = DEFAULT_LABELLER) -> Frame:
     that can count labelled from the sensors' depth images (the built scene's, else its clouds
     rendered into them), the cell's part built once; "raycast": the reference, a voxel map of the
     whole workcell by ray traversal (`occluder_counts`), whose labels the frame keeps."""
+    validate.instance(scene, "scene", Scene, "a planner.scene.Scene (load_scene)")
+    validate.choice(labeller, "labeller", LABELLERS)
     if labeller == "projective":
         from planner.live import planner_for, sensor_frame_of
 
         live = planner_for(scene)
         return live.cell.frame(live.counts(sensor_frame_of(scene)), scene)
-    if labeller != "raycast":
-        raise InputError(f"labeller {labeller!r}: expected one of {', '.join(LABELLERS)}")
     dome = dome_of(scene)
     grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, scene.voxel_size)
     occluders, labels = occluder_counts(scene, dome, grid)
@@ -131,19 +133,20 @@ def next_view(
     start: 0-based current view (must be reachable); occlude: extra 0-based views forced
     occluded on top of the scene's own forced occlusions and the clouds.
     """
+    validate.instance(frame, "frame", Frame, "a planner.tracking.Frame (prepare_frame)")
     n = frame.dome.n_views
-    if not 0 <= start < n:
-        raise InputError(f"start view {start + 1}: expected an index in 1..{n}")
+    start = validate.index(start, "start", n)
     kin = frame.kinematics
+    if not kin.reachable.any():
+        raise InputError(no_reachable_view(frame))
     if not kin.reachable[start]:
         raise InputError(
             f"start view {start + 1} is unreachable ({kin.reasons[start]}); reachable views: "
             f"{_ranges(np.flatnonzero(kin.reachable) + 1)}"
         )
-    if isinstance(m0, bool) or int(m0) != m0 or m0 < 1:
-        raise InputError(f"m0: expected an integer ≥ 1, got {m0!r}")
-    weights.validated()
-    forced = [i - 1 for i in frame.scene.forced_occlusions] + list(occlude)
+    m0 = validate.integer(m0, "m0", 1)
+    validate.instance(weights, "weights", Weights, "planner.objective.Weights").validated()
+    forced = [i - 1 for i in frame.scene.forced_occlusions] + list(validate.indices(occlude, "occluded", n))
     for i in forced:
         if not 0 <= i < n:
             raise InputError(f"occluded view {i + 1}: expected an index in 1..{n}")
@@ -161,6 +164,32 @@ def next_view(
     )
     chosen = argmax_view(terms.p_total, terms.candidates, start)
     return Decision(start, chosen, terms, counts, occluded(counts, int(m0)), int(m0), weights)
+
+
+UR10_REACH = 1.3  # m, the arm's nominal reach from the base
+
+
+def no_reachable_view(frame: Frame) -> str:
+    """Why no view of the dome is reachable, naming the scene's fields to check (one line)."""
+    scene, dome, kin = frame.scene, frame.dome, frame.kinematics
+    reasons = {r: kin.reasons.count(r) for r in sorted(set(kin.reasons))}
+    base = scene.mount.transform_base_to_world
+    distance = np.linalg.norm(dome.positions_in_world - base[:3, 3], axis=1)
+    why = [
+        f"the views lie {distance.min():.2f}-{distance.max():.2f} m from the robot base (the UR10 reaches "
+        f"about {UR10_REACH} m; fields 'dome.radius' {dome.radius:g}, 'target', 'robot.base_pose')"
+    ]
+    tilt = math.degrees(math.acos(float(np.clip(abs(dome.normal_in_world @ base[:3, 2]), -1.0, 1.0))))
+    if tilt > 30.0:
+        why.append(
+            f"field 'table_normal' {np.round(dome.normal_in_world, 3).tolist()} is {tilt:.0f}° off the base's axis"
+        )
+    return (
+        f"{scene.source}: no view is reachable by the UR10 ({dome.n_views} of {dome.n_views} views out of reach: "
+        + ", ".join(f"{r} {k}" for r, k in reasons.items())
+        + "); "
+        + "; ".join(why)
+    )
 
 
 def _ranges(indices) -> str:

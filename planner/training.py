@@ -143,9 +143,9 @@ def check_alphas(alphas) -> tuple[float, float, float]:
 
 
 def check_m0(m0) -> int:
-    if isinstance(m0, bool) or not isinstance(m0, (int, np.integer)) or m0 < 1:
-        raise InputError(f"m0: expected an integer ≥ 1, got {m0!r}")
-    return int(m0)
+    from planner.validate import integer
+
+    return integer(m0, "m0", 1)
 
 
 def frame_counts(frame: Frame, m0: int, occluders: np.ndarray | None = None) -> np.ndarray:
