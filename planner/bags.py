@@ -481,7 +481,7 @@ def read_calibration(path) -> dict[str, np.ndarray]:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as error:
         raise InputError(f"{path}: not a valid calibration JSON file ({_one_line(str(error))})") from None
-    table = parse_json(text, str(path), "calibration JSON file")
+    table = parse_json(text, str(path), "a valid calibration JSON file")
     if not isinstance(table, dict) or not table:
         raise InputError(f"{path}: expected an object of frame id → 4x4 world←frame transform")
     poses = {}

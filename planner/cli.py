@@ -61,11 +61,9 @@ def load_scene_argument(name: str, clean: bool = False):
     if not Path(name).exists() and "/" not in name:
         from planner import datasets
 
-        if name in datasets.list_scenes():
+        if name in datasets.list_scenes() or name in datasets.list_sequences():  # a sequence: its one line
             with ProgressBar(f"building {name}") as bar:
                 return datasets.load_dataset_scene(name, progress=bar)
-        if name in datasets.list_sequences():
-            raise InputError(f"{name} is a sequence: use dnbv track --sequence {name}")
 
     return load_scene(Path(name), clean=clean or None)
 
@@ -419,8 +417,6 @@ def _weights_or_fit(args, arrays):
     from planner import training
     from planner.objective import Weights
 
-    if args.weights and args.fit:
-        raise InputError("--weights and --fit: give one of them")
     if args.weights:
         return parse_weights(args.weights), "given"
     if args.fit:
@@ -461,6 +457,8 @@ def command_evaluate(args) -> int:
 
     if args.against is not None:
         return command_label_agreement(args)
+    if args.weights and args.fit:
+        raise InputError("--weights and --fit: give one of them")
     if args.fit:  # check the options before the (slow) scene loading
         training.check_alphas(_float_list(args.alphas, "--alphas", 3))
     if args.report:
@@ -951,7 +949,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("ignore", RuntimeWarning)
             return args.run(args)
     except InputError as error:
-        print(f"dnbv: error: {one_line(str(error))}", file=sys.stderr)
+        print(f"dnbv: error: {error}", file=sys.stderr)
         return EXIT_USER_ERROR
     except RecursionError:
         print("dnbv: error: input nested too deeply (a spec or label file?)", file=sys.stderr)
@@ -978,11 +976,6 @@ def refuse_empty_values(parser: argparse.ArgumentParser, args) -> None:
         if isinstance(value, str) and not value.strip():
             names = names or _option_names(parser)
             raise InputError(f"{names.get(dest, dest)}: expected a value, got {value!r}")
-
-
-def one_line(text: str) -> str:
-    """An error message as one line (a value quoted in it may hold newlines)."""
-    return " ".join(text.split("\n")) if "\n" in text else text
 
 
 if __name__ == "__main__":

@@ -689,7 +689,7 @@ def load_dataset_scene(name: str, dataset_dir: Path | None = None, progress: Pro
 
     path = spec_path(name, dataset_dir)
     if _spec_schema(path) == SEQUENCE_SPEC_SCHEMA:
-        raise InputError(f"'{name}' is a sequence, not a scene: use load_sequence('{name}')")
+        raise InputError(f"{name} is a sequence: use dnbv track --sequence {name} (load_sequence in Python)")
     if status(name, dataset_dir) != "built":
         build_scene(name, dataset_dir, progress)
     with _locked(dataset_dir, exclusive=False):
@@ -757,7 +757,7 @@ def load_sequence(name: str = "dynamic", dataset_dir: Path | None = None, progre
 
     path = spec_path(name, dataset_dir)
     if _spec_schema(path) != SEQUENCE_SPEC_SCHEMA:
-        raise InputError(f"'{name}' is a scene, not a sequence: use load_dataset_scene('{name}')")
+        raise InputError(f"{name} is a scene: use dnbv plan {name} (load_dataset_scene in Python)")
     if status(name, dataset_dir) != "built":
         build_sequence(name, dataset_dir, progress)
     with _locked(dataset_dir, exclusive=False):
@@ -816,7 +816,7 @@ def _read_sequence_index(path: Path) -> Sequence:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as error:
         raise InputError(f"{path}: not a valid sequence file ({error})") from None
-    index = parse_json(text, str(path), "sequence file")
+    index = parse_json(text, str(path), "a valid sequence file")
     if not isinstance(index, dict) or index.get("schema") != SEQUENCE_SCHEMA:
         raise InputError(f"{path}: field 'schema': expected '{SEQUENCE_SCHEMA}'")
     known = {

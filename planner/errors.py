@@ -2,4 +2,12 @@
 
 
 class InputError(ValueError):
-    """Bad user input: the message names the file, field or value and what was expected."""
+    """Bad user input: the message names the file, field or value and what was expected.
+
+    Always one line: a newline in a quoted value or a file name is shown as ``\\n``."""
+
+    def __init__(self, message: object = "", *args: object):
+        text = str(message)
+        if "\n" in text or "\r" in text:
+            text = text.replace("\r", "\\r").replace("\n", "\\n")
+        super().__init__(text, *args)

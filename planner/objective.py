@@ -156,7 +156,7 @@ def score(
     candidates = validate.array(candidates, "candidates", (n,), bool)
     theta_lim = validate.number(theta_lim, "theta_lim (rad)", 0.0, np.pi / 2, low_open=True)
     m0 = validate.integer(m0, "m0", 1)
-    sigma_jt = validate.number(sigma_jt, "sigma_jt", 0.0)
+    validate.instance(sigma_jt, "sigma_jt", (int, float, np.floating), "a number (NaN: one reachable view)")
     validate.instance(weights, "weights", Weights, "planner.objective.Weights").validated()
     terms = dict(
         p_vis=p_vis(theta, theta_lim, candidates),

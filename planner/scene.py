@@ -282,7 +282,11 @@ def check_sizes(origin, workcell_min, workcell_max, voxel_size, dome: DomeSettin
 def read_spec_file(path: Path) -> dict:
     """Parse a JSON or TOML spec into a dict (errors name the file)."""
     path = Path(path)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except (OSError, ValueError):  # ValueError: a NUL in the name
+        found = False
+    if not found:
         raise InputError(f"{path}: scene spec not found")
     from planner.validate import parse_json, parse_toml
 
@@ -296,8 +300,8 @@ def read_spec_file(path: Path) -> dict:
     except UnicodeDecodeError as error:
         raise InputError(f"{path}: not a valid {'TOML' if toml else 'JSON'} scene spec ({error})") from None
     if toml:
-        return parse_toml(decoded, str(path), "TOML scene spec")
-    return parse_json(decoded, str(path), "JSON scene spec")
+        return parse_toml(decoded, str(path), "a valid TOML scene spec")
+    return parse_json(decoded, str(path), "a valid JSON scene spec")
 
 
 def read_cloud_file(path: Path) -> np.ndarray:

@@ -103,28 +103,28 @@ def array(value: Any, name: str, shape: tuple[int | None, ...], dtype: Any = np.
     return out
 
 
-def parse_json(text: str | bytes, where: str, what: str = "JSON") -> Any:
-    """``json.loads`` with every failure (bad syntax, nesting too deep for the parser, numbers
-    too large) as one InputError naming ``where``."""
+def parse_json(text: str | bytes, where: str, what: str = "valid JSON") -> Any:
+    """``json.loads`` with every failure (bad syntax, nesting too deep for the parser) as one
+    InputError: "<where>: not <what> (<why>)"."""
     try:
         return json.loads(text)
     except json.JSONDecodeError as error:
-        raise InputError(f"{where}: not valid {what} ({error})") from None
+        raise InputError(f"{where}: not {what} ({error})") from None
     except RecursionError:
-        raise InputError(f"{where}: not valid {what} (nested too deeply)") from None
+        raise InputError(f"{where}: not {what} (nested too deeply)") from None
     except (ValueError, UnicodeDecodeError) as error:
-        raise InputError(f"{where}: not valid {what} ({error})") from None
+        raise InputError(f"{where}: not {what} ({error})") from None
 
 
-def parse_toml(text: str, where: str, what: str = "TOML") -> Any:
+def parse_toml(text: str, where: str, what: str = "valid TOML") -> Any:
     import tomllib
 
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
-        raise InputError(f"{where}: not valid {what} ({error})") from None
+        raise InputError(f"{where}: not {what} ({error})") from None
     except RecursionError:
-        raise InputError(f"{where}: not valid {what} (nested too deeply)") from None
+        raise InputError(f"{where}: not {what} (nested too deeply)") from None
 
 
 def cli_integer(text: str) -> int:
