@@ -331,23 +331,41 @@ def write_atomic(path: Path | str, data: bytes) -> None:
     the old file or the new one, never a torn one, and a failed write keeps the old one and raises
     `WriteError`. The file gets the usual permissions (0666 less the umask), not the 0600 of a
     temporary file: label files and exports are shared by a team."""
-    path = Path(path)
+    _publish(Path(path), lambda tmp: _write_bytes(tmp, data), allow_empty=True)
+
+
+def write_with(path: Path | str, write: Callable[[Path], object]) -> None:
+    """Like `write_atomic` for a library that writes to a path: ``write(tmp)`` writes the file
+    (a result of False counts as a failure: Open3D's writers), which is then checked as the
+    format allows (PLY, PNG; never empty), fsynced and renamed over ``path``."""
+    _publish(Path(path), write, allow_empty=False)
+
+
+def _write_bytes(tmp: Path, data: bytes) -> None:
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        view, written = memoryview(data), 0
+        while written < len(view):
+            count = os.write(fd, view[written:])
+            if count <= 0:
+                raise OSError(f"wrote {written} of {len(view)} bytes")
+            written += count
+    finally:
+        os.close(fd)
+    if os.stat(tmp).st_size != len(data):
+        raise OSError(f"wrote {len(data)} bytes, the file holds {os.stat(tmp).st_size}")
+
+
+def _publish(path: Path, write: Callable[[Path], object], allow_empty: bool) -> None:
+    """``write(tmp)``, check, fsync, rename over ``path``; on any failure remove tmp, keep path."""
     _make_folder(path)
     remove_stale_temporaries(path)
     tmp = temporary_path(path)
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        try:
-            view, written = memoryview(data), 0
-            while written < len(view):
-                count = os.write(fd, view[written:])
-                if count <= 0:
-                    raise OSError(f"wrote {written} of {len(view)} bytes")
-                written += count
-        finally:
-            os.close(fd)
-        if os.stat(tmp).st_size != len(data):
-            raise OSError(f"wrote {len(data)} bytes, the file holds {os.stat(tmp).st_size}")
+        if write(tmp) is False or not tmp.is_file():
+            raise WriteError(f"{path}: write failed: {_likely_reason(tmp)}")
+        if not allow_empty and tmp.stat().st_size == 0:
+            raise WriteError(f"{path}: write failed: nothing was written")
         _finish(tmp, path)
     except OSError as error:
         tmp.unlink(missing_ok=True)
@@ -373,28 +391,6 @@ def _likely_reason(tmp: Path) -> str:
     except OSError:
         pass
     return "the writer reported an error"
-
-
-def write_with(path: Path | str, write: Callable[[Path], object]) -> None:
-    """Like `write_atomic` for a library that writes to a path: ``write(tmp)`` writes the file
-    (a result of False counts as a failure: Open3D's writers), which is then checked as the
-    format allows (PLY, PNG; always non-empty), fsynced and renamed over ``path``."""
-    path = Path(path)
-    _make_folder(path)
-    remove_stale_temporaries(path)
-    tmp = temporary_path(path)
-    try:
-        if write(tmp) is False or not tmp.is_file():
-            raise WriteError(f"{path}: write failed: {_likely_reason(tmp)}")
-        if tmp.stat().st_size == 0:
-            raise WriteError(f"{path}: write failed: nothing was written")
-        _finish(tmp, path)
-    except OSError as error:
-        tmp.unlink(missing_ok=True)
-        raise write_failed(path, error) from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def write_json(path: Path | str, data, indent: int | None = 1) -> None:

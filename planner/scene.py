@@ -23,6 +23,10 @@ the table top at z = 0 with +z up in the shipped scenes). Fields marked * are re
     clean_clouds   false: bad points are an error; true: drop NaN/inf/(0,0,0) points and crop
                    to the workcell (what a Kinect driver's raw output needs)
 
+Sizes relative to the workcell (`check_sizes`): voxel_size at most a quarter of the workcell's
+smallest side and of the dome radius, dome.radius at most the workcell's diagonal, a θ_lim that
+keeps a facet; every number at most `MAGNITUDE` in size.
+
 Bad input raises `planner.errors.InputError` naming the file and field.
 """
 

@@ -106,25 +106,22 @@ def array(value: Any, name: str, shape: tuple[int | None, ...], dtype: Any = np.
 def parse_json(text: str | bytes, where: str, what: str = "valid JSON") -> Any:
     """``json.loads`` with every failure (bad syntax, nesting too deep for the parser) as one
     InputError: "<where>: not <what> (<why>)"."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as error:
-        raise InputError(f"{where}: not {what} ({error})") from None
-    except RecursionError:
-        raise InputError(f"{where}: not {what} (nested too deeply)") from None
-    except (ValueError, UnicodeDecodeError) as error:
-        raise InputError(f"{where}: not {what} ({error})") from None
+    return _parse(json.loads, (json.JSONDecodeError, ValueError, UnicodeDecodeError), text, where, what)
 
 
 def parse_toml(text: str, where: str, what: str = "valid TOML") -> Any:
     import tomllib
 
+    return _parse(tomllib.loads, (tomllib.TOMLDecodeError,), text, where, what)
+
+
+def _parse(loads, errors: tuple[type[Exception], ...], text, where: str, what: str) -> Any:
     try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise InputError(f"{where}: not {what} ({error})") from None
+        return loads(text)
     except RecursionError:
         raise InputError(f"{where}: not {what} (nested too deeply)") from None
+    except errors as error:
+        raise InputError(f"{where}: not {what} ({error})") from None
 
 
 def cli_integer(text: str) -> int:
