@@ -473,7 +473,7 @@ def scene_from_spec(
 
     occlude = top.table_list("occlude", [])
     for value in occlude:
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAGNITUDE:
             raise top.fail("occlude", "a list of 1-based view indices", occlude)
     clean_spec = top.boolean("clean_clouds", False)
     clean = clean_spec if clean is None else (clean or clean_spec)

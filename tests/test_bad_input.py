@@ -158,6 +158,7 @@ SPEC_CASES = [
     ("occlude", [0], "field 'occlude'"),
     ("occlude", ["1"], "field 'occlude'"),
     ("occlude", [45], "occluded view 45"),
+    ("occlude", [10**30], "field 'occlude'"),
     ("clean_clouds", "yes", "field 'clean_clouds'"),
     ("robot.base_pose", "up", "field 'robot.base_pose'"),
     ("robot.base_pose", SKEW, "robot.base_pose"),
