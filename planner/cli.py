@@ -13,6 +13,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.progress import ProgressBar
+from planner.validate import cli_integer
 
 EXIT_USER_ERROR = 2
 POLICY_NAMES = ("paper", "hysteresis", "predictive", "oracle")  # planner.policies.POLICIES (tested), kept light here
@@ -26,9 +27,12 @@ class _Parser(argparse.ArgumentParser):
 
 def _int_list(text: str, what: str) -> list[int]:
     try:
-        return [int(part) for part in text.split(",") if part.strip()]
+        values = [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
         raise InputError(f"{what}: expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise InputError(f"{what}: expected comma-separated integers, got {text!r}")
+    return values
 
 
 def parse_weights(text: str):
@@ -58,7 +62,7 @@ def load_scene_argument(name: str, clean: bool = False):
     if not Path(name).exists() and "/" not in name:
         from planner import datasets
 
-        if name in datasets.list_scenes():
+        if name in datasets.list_scenes() or name in datasets.list_sequences():  # a sequence: its one line
             with ProgressBar(f"building {name}") as bar:
                 return datasets.load_dataset_scene(name, progress=bar)
 
@@ -178,9 +182,11 @@ def command_plan(args) -> int:
 
 
 def command_demo_scene(args) -> int:
+    from planner.files import check_output_folder
     from planner.scene import write_scene
     from planner.synth import demo_scene
 
+    check_output_folder(args.directory)  # before the (slow) simulation
     path = write_scene(demo_scene(), Path(args.directory))
     print(path)
     return 0
@@ -250,6 +256,10 @@ def command_label(args) -> int:
         if args.output
         else (labels.RULE_LABELS_PATH if directory is None else directory / "labels" / "rule.json")
     )
+    if not args.check:
+        from planner.files import check_output_place
+
+        check_output_place(output, "--output")  # before the (slow) labelling, and before any write
     with ProgressBar("rule labels") as bar:
         made = labels.make_rule_labels(directory, progress=bar)
     stats = labels.label_statistics(made)
@@ -296,6 +306,8 @@ def _float_list(text: str, what: str, count: int | None = None) -> list[float]:
         values = [float(part) for part in text.split(",") if part.strip()]
     except ValueError:
         raise InputError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise InputError(f"{what}: expected comma-separated numbers, got {text!r}")
     if count is not None and len(values) != count:
         raise InputError(f"{what}: expected {count} numbers, got {len(values)}")
     return values
@@ -406,8 +418,6 @@ def _weights_or_fit(args, arrays):
     from planner import training
     from planner.objective import Weights
 
-    if args.weights and args.fit:
-        raise InputError("--weights and --fit: give one of them")
     if args.weights:
         return parse_weights(args.weights), "given"
     if args.fit:
@@ -448,8 +458,12 @@ def command_evaluate(args) -> int:
 
     if args.against is not None:
         return command_label_agreement(args)
+    if args.weights and args.fit:
+        raise InputError("--weights and --fit: give one of them")
     if args.fit:  # check the options before the (slow) scene loading
         training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+    if args.report:
+        report.check_report_folder(args.report)
     if args.weights:
         parse_weights(args.weights)
     frames, dataset_dir = _training_inputs(args)
@@ -741,6 +755,9 @@ def _report_policy_runs(args, full, dataset_dir) -> dict:
 
 
 def command_report(args) -> int:
+    from planner.report import check_report_folder
+
+    check_report_folder(args.directory)  # before the work, and before anything is written
     frames, dataset_dir = _training_inputs(args)
     labels, label_path = _labels_argument(args, dataset_dir, required=args.labels is not None)
     path = _write_report(args, frames, labels, label_path, dataset_dir)
@@ -765,7 +782,7 @@ def _add_training_options(p, labels_help: str) -> None:
     )
     p.add_argument("--dataset-dir", help="dataset folder (default: the repository's datasets/)")
     p.add_argument("--labels", help=labels_help)
-    p.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    p.add_argument("--m0", type=cli_integer, default=3, help="occlusion threshold (voxels), default 3")
     p.add_argument(
         "--scale",
         choices=("fitted", "none"),
@@ -795,9 +812,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     plan = sub.add_parser("plan", help="next best view for one scene and start view")
     plan.add_argument("scene", help="scene spec (JSON/TOML) or 'demo' for the built-in demo scene")
-    plan.add_argument("--start", type=int, required=True, help="current view, 1-based")
+    plan.add_argument("--start", type=cli_integer, required=True, help="current view, 1-based")
     plan.add_argument("--weights", help="NOCC,VIS,DIST,JT (≥ 0, summing to 1); default: the paper's")
-    plan.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    plan.add_argument("--m0", type=cli_integer, default=3, help="occlusion threshold (voxels), default 3")
     _add_labeller_option(plan)
     plan.add_argument("--occlude", help="views to force occluded, e.g. 1,2,5")
     plan.add_argument("--clean", action="store_true", help="drop NaN/inf/zero points and crop clouds to the workcell")
@@ -812,7 +829,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_training_options(train, "label file for the test agreement (optional)")
     train.add_argument("--alphas", default="0.5,1,2", help="α_s,α_d,α_θ of eq. 13, each > 0 (default the paper's)")
     train.add_argument("--method", choices=("exact", "slsqp"), default="exact", help="exact face enumeration or SLSQP")
-    train.add_argument("--seed", type=int, default=0, help="SLSQP's random start")
+    train.add_argument("--seed", type=cli_integer, default=0, help="SLSQP's random start")
     train.add_argument("--cv", action="store_true", help="cross-validate over all C(n, n/2) splits")
     train.add_argument("--sweep", action="store_true", help="all 64 α in {0.5,1,1.5,2}³, chosen by the paper's rule")
     train.set_defaults(run=command_train)
@@ -846,7 +863,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     track.add_argument("--starts", help="1-based start views, e.g. 11,3,22; default: the sequence's three starts")
     track.add_argument("--weights", help="NOCC,VIS,DIST,JT; default: the paper's")
-    track.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
+    track.add_argument("--m0", type=cli_integer, default=3, help="occlusion threshold (voxels), default 3")
     track.add_argument("--json", action="store_true", help="print one JSON object")
     track.add_argument(
         "--decisions",
@@ -922,7 +939,7 @@ def build_parser() -> argparse.ArgumentParser:
         "build", help="simulate the missing or stale scenes and sequences (all with --force)"
     )
     ds_build.add_argument("--force", action="store_true", help="rebuild everything")
-    ds_build.add_argument("--workers", type=int, help="worker processes (default: min(2, cores))")
+    ds_build.add_argument("--workers", type=cli_integer, help="worker processes (default: min(2, cores))")
     ds_list = ds_actions.add_parser("list", help="scenes and sequences, their status and occluded views (m0 = 3)")
     ds_list.add_argument("--json", action="store_true", help="print one JSON list")
     for p in (ds_build, ds_list):
@@ -956,12 +973,47 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    import warnings
+
+    from planner.files import ignore_file_size_signal
+
+    ignore_file_size_signal()  # over a file-size limit a write fails (EFBIG, one line) instead of killing dnbv
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
-        return args.run(args)
+        refuse_empty_values(parser, args)
+        with warnings.catch_warnings():
+            # numpy's overflow/invalid-value warnings on bad input: the input check's one line says it
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return args.run(args)
     except InputError as error:
         print(f"dnbv: error: {error}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except RecursionError:
+        print("dnbv: error: input nested too deeply (a spec or label file?)", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
+def _option_names(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """{dest: how the user wrote it (--opt, or the positional's name)} over every subcommand."""
+    names: dict[str, str] = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                for dest, name in _option_names(sub).items():
+                    names.setdefault(dest, name)
+        elif action.dest != "help":
+            names.setdefault(action.dest, action.option_strings[-1] if action.option_strings else action.dest)
+    return names
+
+
+def refuse_empty_values(parser: argparse.ArgumentParser, args) -> None:
+    """An option or argument given as '' (``--weights=``) is an error, never "the default"."""
+    names = None
+    for dest, value in vars(args).items():
+        if isinstance(value, str) and not value.strip():
+            names = names or _option_names(parser)
+            raise InputError(f"{names.get(dest, dest)}: expected a value, got {value!r}")
 
 
 if __name__ == "__main__":

@@ -23,13 +23,16 @@ the table top at z = 0 with +z up in the shipped scenes). Fields marked * are re
     clean_clouds   false: bad points are an error; true: drop NaN/inf/(0,0,0) points and crop
                    to the workcell (what a Kinect driver's raw output needs)
 
+Sizes relative to the workcell (`check_sizes`): voxel_size at most a quarter of the workcell's
+smallest side and of the dome radius, dome.radius at most the workcell's diagonal, a θ_lim that
+keeps a facet; every number at most `MAGNITUDE` in size.
+
 Bad input raises `planner.errors.InputError` naming the file and field.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import sys
@@ -38,13 +41,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from planner.errors import InputError
 from planner.projection import DEFAULT_ORIGIN_HEIGHT, DEFAULT_TARGET_CLEARANCE, ProjectionSettings
 from planner.robot import RobotMount, default_mount, validate_rigid
 
 SCHEMA = "dnbv-scene/1"
+MAGNITUDE = 1e6  # every number of a spec (m, px, ...) is at most this in magnitude: no overflow downstream
+MIN_VOXELS_PER_SIDE = 4  # voxel_size at most a quarter of the workcell's (and the dome radius') smallest side
 CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
 
@@ -152,6 +156,8 @@ class _Fields:
         value = self.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise self.fail(key, "a finite number", value)
+        if abs(value) > MAGNITUDE:
+            raise self.fail(key, f"a number of magnitude at most {MAGNITUDE:g}", value)
         if positive and value <= 0:
             raise self.fail(key, "a number > 0", value)
         return float(value)
@@ -187,6 +193,8 @@ class _Fields:
             raise self.fail(key, f"a list of {size} numbers", value) from None
         if array.shape != (size,) or not np.all(np.isfinite(array)):
             raise self.fail(key, f"a list of {size} finite numbers", value)
+        if np.any(np.abs(array) > MAGNITUDE):
+            raise self.fail(key, f"a list of {size} numbers of magnitude at most {MAGNITUDE:g}", value)
         return array
 
     def transform(self, key: str, default: Any = ...) -> np.ndarray:
@@ -197,6 +205,8 @@ class _Fields:
             raise self.fail(key, "a 4x4 matrix (nested lists)") from None
         if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
             raise self.fail(key, f"a 4x4 matrix of finite numbers, got shape {matrix.shape}")
+        if np.any(np.abs(matrix) > MAGNITUDE):
+            raise self.fail(key, f"a 4x4 matrix of numbers of magnitude at most {MAGNITUDE:g}")
         try:
             validate_rigid(matrix, self.path(key))
         except ValueError as error:
@@ -238,20 +248,64 @@ def read_workcell(top: _Fields, origin: str, target: np.ndarray, default_min: An
     return lo, hi
 
 
+def check_sizes(origin, workcell_min, workcell_max, voxel_size, dome: DomeSettings) -> None:
+    """Sane sizes relative to the workcell, naming the spec field: ``voxel_size`` at most a quarter
+    of the workcell's smallest side and of the dome radius (else the map is a few voxels and
+    nothing can occlude), ``dome.radius`` at most the workcell's diagonal (the views must be near
+    the cell the robot works in), and a θ_lim that keeps at least one facet of the dome."""
+    if np.prod(np.ceil((workcell_max - workcell_min) / voxel_size)) > 400e6:
+        raise InputError(
+            f"{origin}: field 'voxel_size': expected a size giving at most 4e8 voxels over the workcell, "
+            f"got {voxel_size!r}"
+        )
+    side = float(np.min(workcell_max - workcell_min))
+    if voxel_size > side / MIN_VOXELS_PER_SIDE:
+        raise InputError(
+            f"{origin}: field 'voxel_size': expected at most {side / MIN_VOXELS_PER_SIDE:g} m (a quarter of the "
+            f"workcell's smallest side, {side:g} m), got {voxel_size:g}"
+        )
+    diagonal = float(np.linalg.norm(workcell_max - workcell_min))
+    if dome.radius > diagonal:
+        raise InputError(
+            f"{origin}: field 'dome.radius': expected at most {diagonal:.3g} m (the workcell's diagonal), "
+            f"got {dome.radius:g}"
+        )
+    if voxel_size > dome.radius / MIN_VOXELS_PER_SIDE:
+        raise InputError(
+            f"{origin}: field 'voxel_size': expected at most {dome.radius / MIN_VOXELS_PER_SIDE:g} m (a quarter of "
+            f"the dome radius {dome.radius:g} m), got {voxel_size:g}"
+        )
+    from planner.dome import check_theta_lim
+
+    try:
+        check_theta_lim(dome.theta_lim, dome.subdivisions)
+    except InputError as error:
+        raise InputError(f"{origin}: field 'dome.theta_lim_deg': {error}") from None
+
+
 def read_spec_file(path: Path) -> dict:
     """Parse a JSON or TOML spec into a dict (errors name the file)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: scene spec not found")
-    text = path.read_bytes()
     try:
-        if path.suffix.lower() == ".toml":
-            return tomllib.loads(text.decode("utf-8"))
-        return json.loads(text)
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as error:
-        raise InputError(
-            f"{path}: not a valid {'TOML' if path.suffix.lower() == '.toml' else 'JSON'} scene spec ({error})"
-        ) from None
+        found = path.is_file()
+    except (OSError, ValueError):  # ValueError: a NUL in the name
+        found = False
+    if not found:
+        raise InputError(f"{path}: scene spec not found")
+    from planner.validate import parse_json, parse_toml
+
+    try:
+        text = path.read_bytes()
+    except OSError as error:
+        raise InputError(f"{path}: cannot read the scene spec ({error.strerror or error})") from None
+    toml = path.suffix.lower() == ".toml"
+    try:
+        decoded = text.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise InputError(f"{path}: not a valid {'TOML' if toml else 'JSON'} scene spec ({error})") from None
+    if toml:
+        return parse_toml(decoded, str(path), "a valid TOML scene spec")
+    return parse_json(decoded, str(path), "a valid JSON scene spec")
 
 
 def read_cloud_file(path: Path) -> np.ndarray:
@@ -264,9 +318,19 @@ def read_cloud_file(path: Path) -> np.ndarray:
         raise InputError(f"{path}: cloud file not found")
     if path.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(f"{path}: unsupported cloud format '{path.suffix}' (expected {', '.join(CLOUD_SUFFIXES)})")
+    claimed = None
+    if path.suffix.lower() == ".ply":
+        from planner.files import check_ply
+
+        try:
+            claimed = check_ply(path)  # the header's vertex count against the size, before reading
+        except OSError as error:
+            raise InputError(f"{path}: cannot read the cloud ({error.strerror or error})") from None
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error), _c_stderr_silenced():
         cloud = o3d.io.read_point_cloud(path)  # Open3D's PLY reader prints to C stderr; we report it
     points = np.asarray(cloud.points, dtype=np.float64)
+    if claimed is not None and len(points) != claimed:
+        raise InputError(f"{path}: truncated: header says {claimed} vertices, file holds {len(points)}")
     if points.size == 0:
         raise InputError(f"{path}: no points read (empty or corrupt {path.suffix[1:].upper()} file)")
     return points
@@ -360,8 +424,7 @@ def scene_from_spec(
 
     workcell_min, workcell_max = read_workcell(top, origin, target)
     voxel_size = top.number("voxel_size", 0.01, positive=True)
-    if np.prod(np.ceil((workcell_max - workcell_min) / voxel_size)) > 400e6:
-        raise top.fail("voxel_size", "a size giving at most 4e8 voxels over the workcell", voxel_size)
+    check_sizes(origin, workcell_min, workcell_max, voxel_size, dome)
 
     sensors = []
     for i, entry in enumerate(top.table_list("sensors", [])):
@@ -410,7 +473,7 @@ def scene_from_spec(
 
     occlude = top.table_list("occlude", [])
     for value in occlude:
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAGNITUDE:
             raise top.fail("occlude", "a list of 1-based view indices", occlude)
     clean_spec = top.boolean("clean_clouds", False)
     clean = clean_spec if clean is None else (clean or clean_spec)
@@ -464,6 +527,11 @@ def scene_from_spec(
 
 def load_scene(path: str | Path, clean: bool | None = None) -> Scene:
     """Load a scene spec (JSON or TOML) and its clouds."""
+    from planner import validate
+
+    validate.instance(path, "path", (str, os.PathLike), "a path to a scene spec")
+    if clean is not None:
+        validate.instance(clean, "clean", bool, "True, False or None")
     path = Path(path)
     return scene_from_spec(read_spec_file(path), str(path), path.parent, clean)
 
@@ -514,23 +582,17 @@ def scene_to_spec(scene: Scene, cloud_files: list[str]) -> dict:
 
 
 def write_scene(scene: Scene, directory: str | Path) -> Path:
-    """Write ``scene`` as ``scene.json`` + one PLY per cloud into ``directory``; returns the spec path.
-    Each file is written to a temporary name first and then renamed, so a failure leaves old data."""
-    import open3d as o3d
+    """Write ``scene`` as ``scene.json`` + one PLY per cloud (float64) into ``directory``; returns
+    the spec path. Every place is checked before anything is written, and each file is a checked
+    write (`planner.files.write_atomic`): a failure leaves the old files and raises WriteError."""
+    from planner.files import check_output_folder, check_output_place, ply_bytes, write_atomic, write_json
 
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    files = []
-    for i, cloud in enumerate(scene.clouds):
-        name = f"cloud_{cloud.sensor or i}.ply"
-        tmp = directory / f".{name}.tmp.ply"
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points_in_world))
-        if not o3d.io.write_point_cloud(tmp, pcd, write_ascii=False):
-            raise InputError(f"{tmp}: could not write the cloud")
-        tmp.replace(directory / name)
-        files.append(name)
+    directory = check_output_folder(directory)
+    names = [f"cloud_{cloud.sensor or i}.ply" for i, cloud in enumerate(scene.clouds)]
+    for name in names + ["scene.json"]:
+        check_output_place(directory / name)
+    for name, cloud in zip(names, scene.clouds, strict=True):
+        write_atomic(directory / name, ply_bytes(cloud.points_in_world, "<f8"))
     spec_path = directory / "scene.json"
-    tmp = directory / ".scene.json.tmp"
-    tmp.write_text(json.dumps(scene_to_spec(scene, files), indent=1))
-    tmp.replace(spec_path)
+    write_json(spec_path, scene_to_spec(scene, names))
     return spec_path
