@@ -326,33 +326,52 @@ def _labels_argument(args, dataset_dir, required: bool):
     return report.read_label_file(args.labels, dataset_dir)
 
 
+def _reading(args):
+    """The `planner.training.Reading` of eqs. 13-14 that --fit/--theta (train) or --reading name."""
+    from planner import training
+
+    if getattr(args, "reading", None) is not None:
+        return training.Reading.parse(args.reading)
+    return training.Reading(args.fit, args.theta)
+
+
 def command_train(args) -> int:
     import time
 
     from planner import training
 
     alphas = training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+    reading = _reading(args)
     frames, dataset_dir = _training_inputs(args)
     labels, label_path = _labels_argument(args, dataset_dir, required=args.labels is not None)
     lookup = labels.lookup() if labels is not None else None
-    arrays = training.as_arrays(frames, args.m0)
+    arrays = training.as_arrays(frames, args.m0, theta=reading.theta)
     start = time.perf_counter()
-    fit = training.fit_weights(arrays, alphas, args.m0, args.method, scale=args.scale, seed=args.seed)
+    fit = training.fit_weights(arrays, alphas, args.m0, args.method, seed=args.seed, reading=reading)
     fit_ms = (time.perf_counter() - start) * 1e3
+    check = training.check_fit(arrays, alphas, args.m0, reading)
+    same, cases = training.same_decisions(arrays, fit.weights)
     out = {
+        "reading": reading.to_json(),
+        "weights": fit.weights.as_dict(),
+        "distance_to_paper": fit.distance_to_paper,
+        "paper_ordering": training.paper_ordering(fit.weights),
+        "same_decisions": same,
+        "cases": cases,
         "fit": fit.to_json(),
         "fit_ms": fit_ms,
+        "check": check.to_json(),
         "paper_weights": training.PAPER_WEIGHTS.as_dict(),
         "labels": str(label_path) if label_path else None,
     }
     cv = sweep = None
     if args.cv:
-        cv = training.cross_validate(arrays, alphas, args.m0, lookup, scale=args.scale)
+        cv = training.cross_validate(arrays, alphas, args.m0, lookup, reading=reading)
         out["cross_validation"] = cv.to_json()
     if args.sweep:
         start = time.perf_counter()
         with ProgressBar("α sweep") as bar:
-            sweep = training.alpha_sweep(arrays, m0=args.m0, labels=lookup, progress=bar, scale=args.scale)
+            sweep = training.alpha_sweep(arrays, m0=args.m0, labels=lookup, progress=bar, reading=reading)
         out["alpha_sweep"] = sweep.to_json()
         out["alpha_sweep_seconds"] = time.perf_counter() - start
     if args.json:
@@ -361,13 +380,25 @@ def command_train(args) -> int:
     w = fit.weights
     print(
         f"trained on {len(arrays)} scene(s) ({fit.n_pairs} pairs), α = {list(alphas)}, {args.method}, "
-        f"scale {args.scale}"
+        f"reading {reading.name}: fit {reading.text}"
     )
     print(
         f"w = [nocc {w.nocc:.3f}, vis {w.vis:.3f}, dist {w.dist:.3f}, jt {w.jt:.3f}]   "
-        "paper [0.080, 0.238, 0.585, 0.096]"
+        f"paper [0.080, 0.238, 0.585, 0.096]: distance {fit.distance_to_paper:.3f}, the paper's ordering "
+        f"(w_dist > w_vis > w_nocc, w_jt) {'yes' if out['paper_ordering'] else 'no'}, "
+        f"the same next view as the paper's w in {same} of {cases} cases"
     )
-    print(f"residual {fit.residual:.4g} (rms {fit.rms:.4f}), scale s = {fit.scale:.4g}; fit {fit_ms:.2f} ms")
+    print(
+        f"residual {fit.residual:.4g} (rms {fit.rms:.4f}), scale s = {fit.scale:.4g}, offset b = {fit.offset:.4g}; "
+        f"fit {fit_ms:.2f} ms"
+    )
+    flat = check.to_json()["flatness"]
+    print(
+        f"SLSQP from {len(check.slsqp_gaps)} random starts: max |Δw| {max(check.slsqp_gaps):.1e}; "
+        f"{flat['samples_within']} of {flat['samples']} random simplex samples within "
+        f"{100 * check.within:g} % of the best residual: "
+        + ", ".join(f"{k} {lo:.3f}–{hi:.3f}" for k, (lo, hi) in check.flat_range.items())
+    )
     if cv is not None:
         j = cv.to_json()
         spread = j["weights_spread"]
@@ -411,7 +442,9 @@ def _weights_or_fit(args, arrays):
         return parse_weights(args.weights), "given"
     if args.fit:
         alphas = training.check_alphas(_float_list(args.alphas, "--alphas", 3))
-        return training.fit_weights(arrays, alphas, args.m0, scale=args.scale).weights, f"fitted at α = {alphas}"
+        reading = _reading(args)
+        fitted = training.fit_weights(arrays, alphas, args.m0, reading=reading).weights
+        return fitted, f"fitted at α = {alphas} ({reading.name})"
     return Weights.paper(), "paper"
 
 
@@ -449,6 +482,7 @@ def command_evaluate(args) -> int:
         return command_label_agreement(args)
     if args.fit:  # check the options before the (slow) scene loading
         training.check_alphas(_float_list(args.alphas, "--alphas", 3))
+        _reading(args)
     if args.weights:
         parse_weights(args.weights)
     frames, dataset_dir = _training_inputs(args)
@@ -739,15 +773,28 @@ def _add_training_options(p, labels_help: str) -> None:
     p.add_argument("--dataset-dir", help="dataset folder (default: the repository's datasets/)")
     p.add_argument("--labels", help=labels_help)
     p.add_argument("--m0", type=int, default=3, help="occlusion threshold (voxels), default 3")
-    p.add_argument(
-        "--scale",
-        choices=("fitted", "none"),
-        default="fitted",
-        help="fit s·P_total to P̃ with a free scale s (default) or eq. 14 as printed",
-    )
     p.add_argument("--clean", action="store_true", help="drop NaN/inf/zero points of spec clouds")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _add_labeller_option(p)
+
+
+def _add_reading_options(p) -> None:
+    from planner.training import DEFAULT_READING, FITS, THETAS
+
+    p.add_argument(
+        "--fit",
+        choices=FITS,
+        default=DEFAULT_READING.fit,
+        help=f"eq. 14 compares P̃ with s·P_total + b (affine), s·P_total (scale) or P_total as printed (none); "
+        f"default {DEFAULT_READING.fit}",
+    )
+    p.add_argument(
+        "--theta",
+        choices=THETAS,
+        default=DEFAULT_READING.theta,
+        help=f"eq. 13's e^-θ: the current view's θ_t as printed (current) or the new view's θ_t+1 (next); "
+        f"default {DEFAULT_READING.theta}",
+    )
 
 
 def _add_labeller_option(p) -> None:
@@ -785,6 +832,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_training_options(train, "label file for the test agreement (optional)")
     train.add_argument("--alphas", default="0.5,1,2", help="α_s,α_d,α_θ of eq. 13, each > 0 (default the paper's)")
     train.add_argument("--method", choices=("exact", "slsqp"), default="exact", help="exact face enumeration or SLSQP")
+    _add_reading_options(train)
     train.add_argument("--seed", type=int, default=0, help="SLSQP's random start")
     train.add_argument("--cv", action="store_true", help="cross-validate over all C(n, n/2) splits")
     train.add_argument("--sweep", action="store_true", help="all 64 α in {0.5,1,1.5,2}³, chosen by the paper's rule")
@@ -795,6 +843,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--weights", help="NOCC,VIS,DIST,JT; default: the paper's")
     evaluate.add_argument("--fit", action="store_true", help="fit the weights on the scenes at --alphas instead")
     evaluate.add_argument("--alphas", default="0.5,1,2", help="α for --fit")
+    evaluate.add_argument(
+        "--reading", help="FIT/THETA of eqs. 13-14 for --fit (as train's --fit/--theta); default affine/current"
+    )
     evaluate.add_argument("--report", metavar="DIR", help="also write the full report (as `dnbv report DIR`)")
     evaluate.add_argument("--sequence", default="dynamic", help="sequence tracked in the report")
     evaluate.add_argument(

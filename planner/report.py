@@ -7,7 +7,7 @@ data; `write_report` draws the figures (matplotlib, Agg backend) and writes ``re
 
 Reproducible: nothing random except SLSQP's start (seeded), no timestamps, the label file named
 with its SHA-256 and the code with its git commit, so the same inputs give the same results.json
-and figures byte for byte and the same report.md except the measured training time.
+and figures byte for byte and the same report.md except the measured times.
 """
 
 from __future__ import annotations
@@ -25,14 +25,18 @@ import numpy as np
 
 from planner.evaluation import PAPER, Evaluation, evaluate, table_rows
 from planner.objective import WEIGHT_NAMES, Weights
-from planner.sequence_tracking import SequenceFrames, SequenceTracking, track_frames
+from planner.readings import Comparison, compare_readings
+from planner.readings import markdown_lines as readings_markdown
+from planner.sequence_tracking import SequenceFrames, SequenceTracking
 from planner.tracking import Frame
 from planner.training import (
+    DEFAULT_READING,
     PAPER_ALPHAS,
     SELECTION_RULE,
     AlphaSweep,
     CrossValidation,
     FitResult,
+    Reading,
     SceneArrays,
     alpha_sweep,
     as_arrays,
@@ -67,6 +71,7 @@ class ReportData:
     tracking: dict[str, dict[str, SequenceTracking]] = field(default_factory=dict)  # mode -> weights name -> result
     timings: dict[str, float] = field(default_factory=dict)
     sequences: dict[str, SequenceFrames] = field(default_factory=dict)
+    readings: Comparison | None = None  # the protocol under each reading of eqs. 13-14 (planner.readings)
 
 
 def _sha256(path: Path) -> str:
@@ -103,7 +108,7 @@ def compute_report(
     t = time.perf_counter()
     ours = fit_weights(arrays, PAPER_ALPHAS, m0)
     timings["one fit, all scenes"] = time.perf_counter() - t
-    literal = fit_weights(arrays, PAPER_ALPHAS, m0, scale="none")
+    literal = fit_weights(arrays, PAPER_ALPHAS, m0, reading=Reading("none", DEFAULT_READING.theta))
     fit_slsqp = fit_weights(arrays, PAPER_ALPHAS, m0, method="slsqp")
     source = str(label_path) if label_path else "labels"
     evaluations = {}
@@ -113,12 +118,16 @@ def compute_report(
     evaluations["paper"] = evaluate(arrays, lookup, Weights.paper(), m0, source, known_scenes)
     if sweep.best.alphas != PAPER_ALPHAS:
         evaluations["chosen"] = evaluate(arrays, lookup, sweep.best.cv.full.weights, m0, source, known_scenes)
+    t = time.perf_counter()
+    readings = compare_readings(
+        arrays, lookup, m0, sequences, known_scenes=known_scenes, sweeps={DEFAULT_READING: sweep}, source=source
+    )
+    timings["readings (protocol under each)"] = time.perf_counter() - t
     tracking: dict[str, dict[str, SequenceTracking]] = {}
-    for mode, seq in (sequences or {}).items():
-        starts = getattr(seq, "starts", None) or (11, 3, 22)
+    for mode in sequences or {}:  # the readings' runs: the paper's w and ours (the default reading's)
         tracking[mode] = {
-            "paper": track_frames(seq, starts, Weights.paper(), m0),
-            "ours": track_frames(seq, starts, ours.weights, m0),
+            "paper": readings.paper_tracking[mode],
+            "ours": readings.result(DEFAULT_READING).tracking[mode],
         }
     info: dict[str, object] = {}
     if label_path is not None and Path(label_path).is_file():
@@ -143,6 +152,7 @@ def compute_report(
         tracking,
         timings,
         dict(sequences or {}),
+        readings,
     )
 
 
@@ -427,7 +437,8 @@ def markdown(data: ReportData, figures: dict, inputs: dict) -> str:
     lines += [
         "## Summary: ours beside the paper's",
         "",
-        "| quantity | ours (w fitted at α = [0.5, 1, 2]) | the paper's w on our data | paper |",
+        f"| quantity | ours (w fitted at α = [0.5, 1, 2], reading {data.ours.reading.name}) | the paper's w on our "
+        "data | paper |",
         "| --- | --- | --- | --- |",
         f"| cases (scene, reachable start) | {ev.cases} | {ev_paper.cases} | 328 |",
         f"| disagreements with the labels | {disagreement_cell(ev)} | {disagreement_cell(ev_paper)} "
@@ -448,21 +459,23 @@ def markdown(data: ReportData, figures: dict, inputs: dict) -> str:
         "",
     ]
 
+    if data.readings is not None:
+        lines += readings_markdown(data.readings)
     slsqp_gap = np.abs(data.fit_slsqp.weights.as_array() - data.ours.weights.as_array()).max()
     lines += [
         "## Training (sec. 6.1)",
         "",
-        "Eq. 13 with θ_{t+1} (the new view's angle) and d = r·θ_{t+1,t} in metres; eq. 14 over all ordered "
-        "pairs (next, current) of reachable views, staying included. P_total's terms are those the planner "
-        "uses (P_vis, P_dist, P_jt normalised over the reachable views, P_nocc the 0/1 indicator), so "
-        "P_total ≤ 1 while P̃ is of the order of α_s + α_d + α_θ. Fitting eq. 14 as printed then puts all "
-        "weight on the one unnormalised term:",
+        f"Reading {data.ours.reading.name}: eq. 13 with {data.ours.reading.text.split(', ')[1]} and d = r·θ_{{t+1,t}} "
+        "in metres; eq. 14 over all ordered pairs (next, current) of reachable views, staying included. P_total's "
+        "terms are those the planner uses (P_vis, P_dist, P_jt normalised over the reachable views, P_nocc the "
+        "0/1 indicator), so P_total ≤ 1 while P̃ is of the order of α_s + α_d + α_θ. Fitting eq. 14 as printed "
+        "then puts all weight on the one unnormalised term:",
         "",
         f"* eq. 14 as printed (Σw = 1, no scale), α = [0.5, 1, 2]: w = {_w(data.literal.weights)}, "
         f"rms {data.literal.rms:.3f};",
-        f"* with a fitted scale s (min over w ∈ simplex, s ≥ 0 of Σ (s·P_total − P̃)², the planner's argmax is "
-        f"unchanged by s): w = {_w(data.ours.weights)}, s = {data.ours.scale:.2f}, rms {data.ours.rms:.3f} "
-        "— **our weights** in this report;",
+        f"* fitting {data.ours.reading.text.split(', ')[0]} (s ≥ 0, b free; the planner's argmax is unchanged by "
+        f"either): w = {_w(data.ours.weights)}, s = {data.ours.scale:.2f}, b = {data.ours.offset:.2f}, "
+        f"rms {data.ours.rms:.3f} — **our weights** in this report;",
         f"* the paper's way (SLSQP from a random uniform start): w = {_w(data.fit_slsqp.weights)} "
         f"(max difference to the exact solution {slsqp_gap:.1e}).",
         "",
@@ -626,6 +639,7 @@ def results_json(data: ReportData) -> dict:
         "cross_validation": {"paper_alphas": data.cv_paper.to_json(), "chosen_alphas": data.cv_chosen.to_json()},
         "evaluation": {name: e.to_json() for name, e in data.evaluations.items()},
         "tracking": {mode: {w: r.to_json() for w, r in by.items()} for mode, by in data.tracking.items()},
+        "readings": None if data.readings is None else data.readings.to_json(),
         "paper": {"weights": Weights.paper().as_dict(), "alphas": list(PAPER_ALPHAS), **PAPER},
     }
 

@@ -22,9 +22,18 @@ training scenes (eq. 14), with w ≥ 0 and Σw = 1. This module does that, fast 
 
 Method notes (choices where the paper is ambiguous; tested in tests/test_training.py):
 
-* **θ in eq. 13** is θ_{t+1}, the new view's angle. The paper writes e^{−θ_t}, but a term in the
-  current view's angle is the same for every candidate i: it could not "encourage a more
-  vertical viewpoint", which is what the text says it does.
+* **The reading** of eqs. 13–14 is a `Reading` (fit × θ), passed through every function here:
+  ``fit`` "none" (eq. 14 as printed), "scale" (s·P_total) or "affine" (s·P_total + b), and
+  ``theta`` "current" (θ_t in e^{−θ}, as printed) or "next" (θ_{t+1}). The default is
+  **affine/current**, the one reading under which the fit reproduces the paper (on the datasets:
+  w = [0.067, 0.160, 0.751, 0.022], the paper's ordering on all 70 CV splits, the same next view
+  as the paper's w in 328 of 328 cases); see README "Method notes" for every reading's figures.
+* **θ_t, as printed, is exactly invisible to w under the affine fit.** e^{−θ_t} is the same for
+  every candidate i of a current view j, and every term of P_total has the same sum over i for
+  every j (P_vis, P_dist, P_jt sum to 1, P_nocc to the number of free views), so once the offset
+  b has taken the mean, that part of P̃ is orthogonal to every term: w does not depend on α_θ at
+  all (only on α_s : α_d), and the θ part only adds to the residual. Under θ_{t+1} the part
+  varies with the candidate like P_vis does, and the fit puts most weight on P_vis.
 * **d in e^{−d}** is the geodesic distance r·θ_{t+1,t} in metres (eq. 8), as in the paper's
   Table 1 (distances 0.30–0.54 on the 0.7 m dome). In centimetres e^{−d} would be 1 for staying
   and < e^{−7} for any move: a "stay" indicator, not a distance preference.
@@ -33,13 +42,14 @@ Method notes (choices where the paper is ambiguous; tested in tests/test_trainin
   i = next, j = current, *including i = j* (staying is a choice the planner makes, and the pair
   that teaches it when to stay): n² pairs for n reachable views, 41² = 1681 per scene. Unreachable
   views are in no pair (P_total is not defined for them). P̃ is NaN outside the reachable block.
-* **Scale.** Eq. 14 as printed (``scale="none"``) compares P_total, whose terms are normalised
-  (≤ 1, three of them summing to 1 over ~41 views), with P̃ of order α_s + α_d + α_θ; the fit
-  then always puts all weight on the one unnormalised term, P_nocc (w = [1, 0, 0, 0] on every
-  data set we tried). The planner's argmax is unchanged by a positive factor on P_total, so the
-  default (``scale="fitted"``) fits the shape: min over w ∈ Δ and s ≥ 0 of Σ (s·P_total − P̃)²,
-  which is NNLS in v = s·w (`solve_nonnegative_qp`), w = v / Σv.
-* **Residual** is eq. 14's sum of squares (with s); `rms` = sqrt(residual / pairs) compares
+* **Scale and offset.** Eq. 14 as printed (fit "none") compares P_total, whose terms are
+  normalised (≤ 1, three of them summing to 1 over ~41 views), with P̃ of order α_s + α_d + α_θ;
+  the fit then always puts all weight on the one unnormalised term, P_nocc (w = [1, 0, 0, 0] on
+  every data set we tried). The planner's argmax is unchanged by a positive factor and by an
+  offset on P_total, so fit "scale" fits min over w ∈ Δ and s ≥ 0 of Σ (s·P_total − P̃)², NNLS in
+  v = s·w (`solve_nonnegative_qp`), w = v / Σv; fit "affine" adds a free b: for any v the best b
+  is the mean residual, and putting it back leaves the NNLS of the centred quadratic (exact).
+* **Residual** is eq. 14's sum of squares (with s and b); `rms` = sqrt(residual / pairs) compares
   sets of different sizes.
 """
 
@@ -48,7 +58,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -64,6 +74,61 @@ ARGMAX_TOLERANCE = 1e-12  # as planner.objective.argmax_view
 
 Progress = Callable[[str, float], None]
 
+FITS = ("scale", "affine", "none")  # how P_total is compared with P̃ in eq. 14
+THETAS = ("current", "next")  # which view's angle θ is in eq. 13
+FIT_TEXT = {"none": "P_total (eq. 14 as printed)", "scale": "s·P_total", "affine": "s·P_total + b"}
+THETA_TEXT = {"next": "θ_{t+1}", "current": "θ_t (as printed)"}
+
+
+@dataclass(frozen=True)
+class Reading:
+    """How eqs. 13–14 are read: one small value passed through training, the report and the app.
+
+    fit: "scale" fits s·P_total to P̃ (s ≥ 0 free), "affine" fits s·P_total + b (s ≥ 0, b free),
+        "none" is eq. 14 as printed (s = 1, b = 0). A positive scale and an offset leave the
+        planner's argmax unchanged, so the three differ only in which w they find.
+    theta: "next" puts θ_{t+1} (the new view's angle) in eq. 13's e^{−θ}, "current" the current
+        view's θ_t, as printed.
+    """
+
+    fit: str = "affine"
+    theta: str = "current"
+
+    def __post_init__(self):
+        if self.fit not in FITS:
+            raise InputError(f"fit: expected one of {', '.join(FITS)}, got {self.fit!r}")
+        if self.theta not in THETAS:
+            raise InputError(f"theta: expected one of {', '.join(THETAS)}, got {self.theta!r}")
+
+    @property
+    def name(self) -> str:
+        """ "affine/current" and so on; `Reading.parse` reads it back."""
+        return f"{self.fit}/{self.theta}"
+
+    @property
+    def text(self) -> str:
+        """For people: "s·P_total + b, θ_t (as printed)"."""
+        return f"{FIT_TEXT[self.fit]}, {THETA_TEXT[self.theta]}"
+
+    @classmethod
+    def parse(cls, text: str) -> Reading:
+        """ "fit/theta" (or "fit,theta") → Reading; InputError otherwise."""
+        parts = [p.strip() for p in str(text).replace(",", "/").split("/")]
+        if len(parts) != 2:
+            raise InputError(f"reading {text!r}: expected FIT/THETA, e.g. affine/current")
+        return cls(*parts)
+
+    @classmethod
+    def all(cls, fits: Sequence[str] = FITS) -> tuple[Reading, ...]:
+        """Every reading of ``fits`` × `THETAS`, in that order."""
+        return tuple(cls(f, t) for f in fits for t in THETAS)
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "fit": self.fit, "theta": self.theta}
+
+
+DEFAULT_READING = Reading()  # affine/current: see the module's method notes for the evidence
+
 
 # ------------------------------------------------------------------ per-scene arrays
 
@@ -76,8 +141,10 @@ class SceneArrays:
         indexed by position in ``views``: [i, j] = (next views[i], current views[j]).
     terms: (4, n, n) the terms of P_total in the order of `WEIGHT_NAMES` [nocc, vis, dist, jt],
         exactly as `planner.objective.score` computes them for start views[j].
-    parts: (3, n, n) the parts of P̃ (eq. 13) [Ω_{t+1}, e^{−d_{t+1,t}}, e^{−θ_{t+1}}].
-    gram_terms (4, 4) = Σ_ij T_k T_l; cross (4, 3) = Σ_ij T_k S_a; gram_parts (3, 3) = Σ_ij S_a S_b.
+    parts: (3, n, n) the parts of P̃ (eq. 13) [Ω_{t+1}, e^{−d_{t+1,t}}, e^{−θ}], θ = θ_{t+1} (row i)
+        or θ_t (column j) as ``theta_reading`` says (`Reading.theta`; `with_theta` switches).
+    gram_terms (4, 4) = Σ_ij T_k T_l; cross (4, 3) = Σ_ij T_k S_a; gram_parts (3, 3) = Σ_ij S_a S_b;
+    term_sums (4,) = Σ_ij T_k; part_sums (3,) = Σ_ij S_a (the affine fit's offset needs them).
     free: (N,) bool, not occluded (counts < m0 with forced occlusions); occluders: (N,) counts used.
     geodesic: (N, N) rad; joint_distances: (N, N) rad (NaN where unreachable); theta: (N,) rad;
     height: (N,) m, each view's height above the target along the table normal (r cos θ).
@@ -103,6 +170,25 @@ class SceneArrays:
     height: np.ndarray
     reasons: tuple[str, ...]
     sigma_jt: float
+    term_sums: np.ndarray
+    part_sums: np.ndarray
+    theta_reading: str
+
+    def with_theta(self, theta: str) -> SceneArrays:
+        """These arrays with eq. 13's θ read as ``theta`` ("next" or "current"); self if it is."""
+        if theta == self.theta_reading:
+            return self
+        Reading(theta=theta)  # checks the name
+        parts = score_parts(self.free, self.geodesic, self.theta, self.radius, self.views, theta)
+        flat_t, flat_s = self.terms.reshape(4, -1), parts.reshape(3, -1)
+        return replace(
+            self,
+            parts=parts,
+            cross=flat_t @ flat_s.T,
+            gram_parts=flat_s @ flat_s.T,
+            part_sums=flat_s.sum(axis=1),
+            theta_reading=theta,
+        )
 
     @property
     def n_reachable(self) -> int:
@@ -159,8 +245,11 @@ def frame_counts(frame: Frame, m0: int, occluders: np.ndarray | None = None) -> 
     return forced_counts(base, forced, m0)
 
 
-def scene_arrays(frame: Frame, m0: int = 3, occluders: np.ndarray | None = None) -> SceneArrays:
-    """Precompute the per-scene arrays of training and evaluation (see `SceneArrays`).
+def scene_arrays(
+    frame: Frame, m0: int = 3, occluders: np.ndarray | None = None, theta: str = DEFAULT_READING.theta
+) -> SceneArrays:
+    """Precompute the per-scene arrays of training and evaluation (see `SceneArrays`); ``theta``
+    is eq. 13's reading of θ (`Reading.theta`).
 
     ``occluders`` (N,) replaces the frame's counts (a frame of a sequence on the same geometry).
     InputError when fewer than two views are reachable (no transition to train or evaluate).
@@ -189,14 +278,7 @@ def scene_arrays(frame: Frame, m0: int = 3, occluders: np.ndarray | None = None)
         for k, term in enumerate((t.p_nocc, t.p_vis, t.p_dist, t.p_jt)):  # WEIGHT_NAMES order
             terms[k, :, col] = term[views]
     free = counts < m0
-    block = np.ix_(views, views)
-    parts = np.stack(
-        [
-            np.broadcast_to(free[views, None], (len(views), len(views))).astype(np.float64),
-            np.exp(-dome.radius * frame.geodesic[block]),  # d_{t+1,t} = r θ_{t+1,t} in metres
-            np.broadcast_to(np.exp(-dome.theta[views])[:, None], (len(views), len(views))),  # θ_{t+1}
-        ]
-    )
+    parts = score_parts(free, np.asarray(frame.geodesic), np.asarray(dome.theta), float(dome.radius), views, theta)
     flat_t, flat_s = terms.reshape(4, -1), parts.reshape(3, -1)
     return SceneArrays(
         name=name,
@@ -218,20 +300,43 @@ def scene_arrays(frame: Frame, m0: int = 3, occluders: np.ndarray | None = None)
         height=dome.radius * np.cos(np.asarray(dome.theta)),
         reasons=tuple(kin.reasons),
         sigma_jt=float(kin.sigma_jt),
+        term_sums=flat_t.sum(axis=1),
+        part_sums=flat_s.sum(axis=1),
+        theta_reading=theta,
     )
 
 
-def as_arrays(scenes, m0: int = 3, progress: Progress | None = None) -> list[SceneArrays]:
-    """Frames or SceneArrays → SceneArrays (frames are precomputed at ``m0``)."""
+def score_parts(
+    free: np.ndarray, geodesic: np.ndarray, theta: np.ndarray, radius: float, views: np.ndarray, reading: str
+) -> np.ndarray:
+    """(3, n, n) the parts of eq. 13 on the reachable block [i = next, j = current]: Ω_{t+1} (the
+    next view free), e^{−d_{t+1,t}} with d = r θ_{t+1,t} in metres, and e^{−θ}: θ_{t+1} of the
+    next view (``reading`` "next") or θ_t of the current one ("current", as printed)."""
+    n = len(views)
+    angle = np.exp(-theta[views])
+    return np.stack(
+        [
+            np.broadcast_to(free[views, None], (n, n)).astype(np.float64),
+            np.exp(-radius * geodesic[np.ix_(views, views)]),
+            np.broadcast_to(angle[:, None] if reading == "next" else angle[None, :], (n, n)),
+        ]
+    )
+
+
+def as_arrays(
+    scenes, m0: int = 3, progress: Progress | None = None, theta: str = DEFAULT_READING.theta
+) -> list[SceneArrays]:
+    """Frames or SceneArrays → SceneArrays with eq. 13's θ read as ``theta`` (frames are
+    precomputed at ``m0``; arrays of the other θ are switched, their terms reused)."""
     scenes = list(scenes)
     out = []
     for k, item in enumerate(scenes):
         if isinstance(item, SceneArrays):
             if item.m0 != m0:
                 raise InputError(f"scene {item.name}: arrays were built for m0 = {item.m0}, not {m0}")
-            out.append(item)
+            out.append(item.with_theta(theta))
         else:
-            out.append(scene_arrays(item, m0))
+            out.append(scene_arrays(item, m0, theta=theta))
         if progress:
             progress(f"scene {out[-1].name}", (k + 1) / len(scenes))
     names = [a.name for a in out]
@@ -243,13 +348,16 @@ def as_arrays(scenes, m0: int = 3, progress: Progress | None = None) -> list[Sce
 # ------------------------------------------------------------------ eq. 13
 
 
-def prescribed_score(frame: Frame, alphas: tuple[float, float, float] = PAPER_ALPHAS, m0: int = 3) -> np.ndarray:
+def prescribed_score(
+    frame: Frame, alphas: tuple[float, float, float] = PAPER_ALPHAS, m0: int = 3, theta: str = DEFAULT_READING.theta
+) -> np.ndarray:
     """(N, N) P̃[i, j] of eq. 13 for next view i and current view j (0-based):
-    α_s Ω_{t+1} + α_d e^{−d_{t+1,t}} + α_θ e^{−θ_{t+1}}, d in metres, θ in rad.
+    α_s Ω_{t+1} + α_d e^{−d_{t+1,t}} + α_θ e^{−θ}, d in metres, θ in rad: θ_{t+1} of view i
+    (``theta`` "next") or θ_t of view j ("current", as printed).
 
     NaN where i or j is unreachable (no such pair enters the fit)."""
     alphas = check_alphas(alphas)
-    arrays = scene_arrays(frame, m0)
+    arrays = scene_arrays(frame, m0, theta=Reading(theta=theta).theta)
     out = np.full((arrays.n_views, arrays.n_views), np.nan)
     out[np.ix_(arrays.views, arrays.views)] = arrays.score_block(alphas)
     return out
@@ -363,31 +471,90 @@ def solve_nonnegative_qp(Q: np.ndarray, c: np.ndarray, tolerance: float = 1e-10)
     return out[0] if single else out
 
 
-SCALES = ("fitted", "none")
+def _offset_moments(fit: str, term_sum, target_sum, n_pairs, batch_shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(m (…, 4), t (…,), N (…,)): Σ T_k, Σ P̃ and the pair count of the quadratic, zeros unless
+    ``fit`` is "affine" (then all three are required)."""
+    if fit != "affine":
+        return np.zeros((*batch_shape, 4)), np.zeros(batch_shape), np.zeros(batch_shape)
+    if term_sum is None or target_sum is None or n_pairs is None:
+        raise InputError("the affine fit needs the sums of the terms and of P̃ and the number of pairs")
+    m = np.broadcast_to(np.asarray(term_sum, dtype=np.float64), (*batch_shape, 4))
+    t = np.broadcast_to(np.asarray(target_sum, dtype=np.float64), batch_shape)
+    n = np.broadcast_to(np.asarray(n_pairs, dtype=np.float64), batch_shape)
+    return m, t, n
 
 
-def solve_weights(Q: np.ndarray, c: np.ndarray, scale: str = "fitted") -> tuple[np.ndarray, np.ndarray]:
-    """The weights of eq. 14 for the quadratic (Q, c), exactly, and the scale s of P_total.
+def solve_weights(
+    Q: np.ndarray,
+    c: np.ndarray,
+    fit: str = "scale",
+    term_sum: np.ndarray | None = None,
+    target_sum: np.ndarray | None = None,
+    n_pairs: np.ndarray | float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The weights of eq. 14 for the quadratic (Q, c), exactly, with the scale s and offset b of
+    P_total (`Reading.fit`). Returns (w, s, b); batched: (B, 4, 4), (B, 4) → (B, 4), (B,), (B,).
 
-    scale "none": eq. 14 as printed, min_{w ∈ Δ} Σ (P_total − P̃)² (s = 1).
-    scale "fitted": min_{w ∈ Δ, s ≥ 0} Σ (s·P_total − P̃)²; with v = s·w this is NNLS in v
-    (`solve_nonnegative_qp`), w = v / Σv, s = Σv. If v = 0 (P̃ uncorrelated with every term) the
-    weights are eq. 14's as printed and s = 0. Batched: (B, 4, 4), (B, 4) → (B, 4), (B,)."""
-    if scale not in SCALES:
-        raise InputError(f"scale: expected one of {', '.join(SCALES)}, got {scale!r}")
+    "none": eq. 14 as printed, min_{w ∈ Δ} Σ (P_total − P̃)² (s = 1, b = 0).
+    "scale": min_{w ∈ Δ, s ≥ 0} Σ (s·P_total − P̃)²; with v = s·w this is NNLS in v
+        (`solve_nonnegative_qp`), w = v / Σv, s = Σv (b = 0).
+    "affine": min_{w ∈ Δ, s ≥ 0, b} Σ (s·P_total + b − P̃)²: the same QP extended with a free b.
+        For any v, b* = (t − mᵀv) / N (m = Σ T_k, t = Σ P̃, N pairs: ``term_sum``, ``target_sum``,
+        ``n_pairs``), and putting b* back leaves the NNLS of the centred quadratic
+        Q − m mᵀ/N, c − m t/N: exact, as the scale fit.
+    If v = 0 (P̃ uncorrelated with every term) w is eq. 14's as printed and s = 0."""
+    if fit not in FITS:
+        raise InputError(f"fit: expected one of {', '.join(FITS)}, got {fit!r}")
     Q = np.asarray(Q, dtype=np.float64)
     c = np.asarray(c, dtype=np.float64)
-    if scale == "none":
+    m, t, n = _offset_moments(fit, term_sum, target_sum, n_pairs, c.shape[:-1])
+    if fit == "none":
         w = solve_simplex_qp(Q, c)
-        return w, np.ones(w.shape[:-1])
-    v = solve_nonnegative_qp(Q, c)
+        return w, np.ones(w.shape[:-1]), np.zeros(w.shape[:-1])
+    if fit == "affine":
+        inv_n = 1.0 / np.maximum(n, 1.0)
+        Qv = Q - np.einsum("...k,...l->...kl", m, m) * inv_n[..., None, None]
+        cv = c - m * (t * inv_n)[..., None]
+        Qv = 0.5 * (Qv + np.swapaxes(Qv, -1, -2))
+    else:
+        Qv, cv = Q, c
+    v = solve_nonnegative_qp(Qv, cv)
     s = v.sum(axis=-1)
+    b = (t - np.einsum("...k,...k->...", m, v)) / np.maximum(n, 1.0) if fit == "affine" else np.zeros(s.shape)
     zero = s <= 0
     w = np.where(zero[..., None], 0.0, v / np.where(zero, 1.0, s)[..., None])
     if np.any(zero):
-        fallback = solve_simplex_qp(Q, c)
-        w = np.where(zero[..., None], fallback, w)
-    return w, s
+        w = np.where(zero[..., None], solve_simplex_qp(Q, c), w)
+    return w, s, b
+
+
+def best_scale_offset(
+    Q: np.ndarray,
+    c: np.ndarray,
+    w: np.ndarray,
+    fit: str = "scale",
+    term_sum: np.ndarray | None = None,
+    target_sum: float | None = None,
+    n_pairs: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The best (s, b) of `Reading.fit` for fixed weights w (K, 4) or (4,): the residual profiled
+    over the scale and offset, as the fit itself treats them. "none": (1, 0); "scale":
+    s = max(0, cᵀw / wᵀQw); "affine": the 2 × 2 least squares in (s, b), s clamped at 0."""
+    w = np.asarray(w, dtype=np.float64)
+    q = np.einsum("...k,kl,...l->...", w, Q, w)
+    g = w @ c
+    if fit == "none":
+        return np.ones(q.shape), np.zeros(q.shape)
+    if fit == "scale":
+        return np.maximum(g / np.maximum(q, 1e-300), 0.0), np.zeros(q.shape)
+    m, t, n = _offset_moments(fit, term_sum, target_sum, n_pairs, ())
+    a = w @ m
+    det = q * n - a * a
+    ok = det > 1e-12 * np.maximum(q * n, 1e-300)
+    s = np.where(ok, (g * n - a * t) / np.where(ok, det, 1.0), 0.0)
+    s = np.maximum(s, 0.0)
+    b = (t - s * a) / max(float(n), 1.0)
+    return s, b
 
 
 def solve_simplex_slsqp(
@@ -395,69 +562,73 @@ def solve_simplex_slsqp(
     c: np.ndarray,
     seed: int | None = 0,
     start: np.ndarray | None = None,
-    scale: str = "none",
+    fit: str = "none",
     tolerance: float = 1e-16,
     max_iterations: int = 1000,
-) -> tuple[np.ndarray, float]:
+    term_sum: np.ndarray | None = None,
+    target_sum: float | None = None,
+    n_pairs: float | None = None,
+) -> tuple[np.ndarray, float, float]:
     """The paper's way: start from uniform random weights normalised to sum 1 (``seed``), then a
     constrained solver (scipy SLSQP in place of Matlab's fmincon) with w ∈ [0, 1], Σw = 1.
 
-    scale "none": over w alone (s = 1); "fitted": over (w, s), s ≥ 0, started at the best s for
-    the random w. The quadratic is scaled by its trace so ``tolerance`` is relative.
-    Returns (w, s)."""
+    fit "none": over w alone (s = 1, b = 0); "scale": over (w, s), s ≥ 0; "affine": over
+    (w, s, b), b free (``term_sum``, ``target_sum``, ``n_pairs`` as `solve_weights`). The scale
+    and offset start at their best for the random w (`best_scale_offset`). The quadratic is
+    scaled by its trace so ``tolerance`` is relative. Returns (w, s, b)."""
     from scipy.optimize import minimize
 
-    if scale not in SCALES:
-        raise InputError(f"scale: expected one of {', '.join(SCALES)}, got {scale!r}")
+    if fit not in FITS:
+        raise InputError(f"fit: expected one of {', '.join(FITS)}, got {fit!r}")
     Q = np.asarray(Q, dtype=np.float64)
     c = np.asarray(c, dtype=np.float64)
     d = len(c)
+    m, t, n = (np.asarray(x, dtype=np.float64) for x in _offset_moments(fit, term_sum, target_sum, n_pairs, ()))
     if start is None:
         start = np.random.default_rng(seed).uniform(0.0, 1.0, size=d)
         start = start / start.sum()
     start = np.asarray(start, dtype=np.float64)
     k = 1.0 / max(float(np.trace(Q)), 1e-300)
-    Qs, cs = Q * k, c * k
-    sum_to_one = {
-        "type": "eq",
-        "fun": lambda x: float(x[:d].sum() - 1.0),
-        "jac": lambda x: np.concatenate([np.ones(d), np.zeros(len(x) - d)]),
-    }
-    options = {"ftol": tolerance, "maxiter": max_iterations}
-    if scale == "none":
-        result = minimize(
-            lambda w: float(w @ Qs @ w - 2.0 * cs @ w),
-            start,
-            jac=lambda w: 2.0 * (Qs @ w - cs),
-            method="SLSQP",
-            bounds=[(0.0, 1.0)] * d,
-            constraints=[sum_to_one],
-            options=options,
-        )
-        w, s = result.x, 1.0
-    else:
-        s0 = max(float(cs @ start) / max(float(start @ Qs @ start), 1e-300), 0.0)
+    Qs, cs, ms, ts, ns = Q * k, c * k, m * k, float(t) * k, float(n) * k
+    free_s, free_b = fit != "none", fit == "affine"
 
-        def f(x):
-            w, s = x[:d], x[d]
-            return float(s * s * (w @ Qs @ w) - 2.0 * s * (cs @ w))
+    def unpack(x):
+        return x[:d], (x[d] if free_s else 1.0), (x[d + 1] if free_b else 0.0)
 
-        def grad(x):
-            w, s = x[:d], x[d]
-            return np.concatenate([2.0 * s * s * (Qs @ w) - 2.0 * s * cs, [2.0 * s * (w @ Qs @ w) - 2.0 * (cs @ w)]])
+    def f(x):
+        w, s, b = unpack(x)
+        return float(s * s * (w @ Qs @ w) + 2.0 * s * b * (ms @ w) + ns * b * b - 2.0 * s * (cs @ w) - 2.0 * b * ts)
 
-        result = minimize(
-            f,
-            np.concatenate([start, [s0]]),
-            jac=grad,
-            method="SLSQP",
-            bounds=[(0.0, 1.0)] * d + [(0.0, None)],
-            constraints=[sum_to_one],
-            options=options,
-        )
-        w, s = result.x[:d], float(result.x[d])
+    def grad(x):
+        w, s, b = unpack(x)
+        out = [2.0 * s * s * (Qs @ w) + 2.0 * s * b * ms - 2.0 * s * cs]
+        if free_s:
+            out.append([2.0 * s * (w @ Qs @ w) + 2.0 * b * (ms @ w) - 2.0 * (cs @ w)])
+        if free_b:
+            out.append([2.0 * s * (ms @ w) + 2.0 * ns * b - 2.0 * ts])
+        return np.concatenate(out)
+
+    s0, b0 = best_scale_offset(Q, c, start, fit, m, float(t), float(n))
+    x0 = np.concatenate([start, [float(s0)] if free_s else [], [float(b0)] if free_b else []])
+    bounds = [(0.0, 1.0)] * d + ([(0.0, None)] if free_s else []) + ([(None, None)] if free_b else [])
+    result = minimize(
+        f,
+        x0,
+        jac=grad,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=[
+            {
+                "type": "eq",
+                "fun": lambda x: float(x[:d].sum() - 1.0),
+                "jac": lambda x: np.concatenate([np.ones(d), np.zeros(len(x) - d)]),
+            }
+        ],
+        options={"ftol": tolerance, "maxiter": max_iterations},
+    )
+    w, s, b = unpack(result.x)
     w = np.clip(w, 0.0, None)
-    return w / w.sum(), s
+    return w / w.sum(), float(s), float(b)
 
 
 def kkt_violation(Q: np.ndarray, c: np.ndarray, w: np.ndarray, support_tolerance: float = 1e-9) -> float:
@@ -478,11 +649,26 @@ def kkt_violation(Q: np.ndarray, c: np.ndarray, w: np.ndarray, support_tolerance
 # ------------------------------------------------------------------ fitting
 
 
+def weight_distance(weights, other: Weights = PAPER_WEIGHTS) -> float:
+    """L2 distance between two weight vectors (by default to the paper's w)."""
+    w = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights, dtype=np.float64)
+    return float(np.linalg.norm(w - other.as_array()))
+
+
+def paper_ordering(weights) -> bool:
+    """Whether w has the paper's ordering: w_dist > w_vis > w_nocc and w_vis > w_jt
+    (paper: [0.080, 0.238, 0.585, 0.096])."""
+    nocc, vis, dist, jt = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights)
+    return bool(dist > vis > max(nocc, jt))
+
+
 @dataclass(frozen=True)
 class FitResult:
-    """Weights minimising eq. 14 on the training scenes.
+    """Weights minimising eq. 14 on the training scenes, under ``reading``.
 
-    residual: eq. 14's sum of squares at the weights; n_pairs: the (next, current) pairs summed."""
+    residual: eq. 14's sum of squares Σ (s·P_total + b − P̃)² at the weights; n_pairs: the
+    (next, current) pairs summed; scale s and offset b as the reading fits them (1 and 0 for
+    eq. 14 as printed)."""
 
     weights: Weights
     residual: float
@@ -490,12 +676,17 @@ class FitResult:
     alphas: tuple[float, float, float] = PAPER_ALPHAS
     method: str = "exact"
     scenes: tuple[str, ...] = ()
-    scale_mode: str = "fitted"
-    scale: float = 1.0  # s of Σ (s·P_total − P̃)²; 1 for scale_mode "none"
+    reading: Reading = DEFAULT_READING
+    scale: float = 1.0
+    offset: float = 0.0
 
     @property
     def rms(self) -> float:
         return math.sqrt(self.residual / self.n_pairs) if self.n_pairs else float("nan")
+
+    @property
+    def distance_to_paper(self) -> float:
+        return weight_distance(self.weights)
 
     def to_json(self) -> dict:
         return {
@@ -505,20 +696,27 @@ class FitResult:
             "n_pairs": self.n_pairs,
             "alphas": list(self.alphas),
             "method": self.method,
-            "scale_mode": self.scale_mode,
+            "reading": self.reading.to_json(),
             "scale": self.scale,
+            "offset": self.offset,
+            "distance_to_paper": self.distance_to_paper,
+            "paper_ordering": paper_ordering(self.weights),
             "scenes": list(self.scenes),
         }
 
 
 @dataclass(frozen=True)
 class Quadratic:
-    """Eq. 14 as wᵀQw − 2cᵀw + β summed over a set of scenes, with c and β linear/quadratic in α."""
+    """Eq. 14 over a set of scenes as a quadratic in u = [s·w, b], with c and β linear and
+    quadratic in α: Σ (s·P_total + b − P̃)² = s² wᵀGw + 2sb mᵀw + N b² − 2s wᵀXα − 2b pᵀα + αᵀYα
+    (G = gram_terms, X = cross, Y = gram_parts, m = term_sums, p = part_sums, N = n_pairs)."""
 
     gram_terms: np.ndarray  # (4, 4)
     cross: np.ndarray  # (4, 3)
     gram_parts: np.ndarray  # (3, 3)
     n_pairs: int
+    term_sums: np.ndarray  # (4,)
+    part_sums: np.ndarray  # (3,)
 
     @classmethod
     def of(cls, arrays: Iterable[SceneArrays]) -> Quadratic:
@@ -528,25 +726,52 @@ class Quadratic:
             sum((a.cross for a in arrays), np.zeros((4, 3))),
             sum((a.gram_parts for a in arrays), np.zeros((3, 3))),
             sum(a.n_pairs for a in arrays),
+            sum((a.term_sums for a in arrays), np.zeros(4)),
+            sum((a.part_sums for a in arrays), np.zeros(3)),
         )
 
-    def residual(self, w: np.ndarray, alphas, scale: float = 1.0) -> float:
-        """Σ (s·P_total − P̃)² from the Gram matrices (clamped at 0 against round-off)."""
+    def moments(self, alphas) -> dict:
+        """The keyword arguments of `solve_weights` / `solve_simplex_slsqp` for the offset."""
+        return {
+            "term_sum": self.term_sums,
+            "target_sum": float(self.part_sums @ np.asarray(alphas, dtype=np.float64)),
+            "n_pairs": float(self.n_pairs),
+        }
+
+    def solve(self, alphas, fit: str = "scale") -> tuple[np.ndarray, float, float]:
+        """(w, s, b) of eq. 14 under ``fit``, exactly (`solve_weights`)."""
+        w, s, b = solve_weights(self.gram_terms, self.cross @ np.asarray(alphas), fit, **self.moments(alphas))
+        return w, float(s), float(b)
+
+    def residual(self, w: np.ndarray, alphas, scale: float = 1.0, offset: float = 0.0) -> float:
+        """Σ (s·P_total + b − P̃)² from the Gram matrices (clamped at 0 against round-off)."""
+        return float(max(self.residuals(np.asarray(w)[None], alphas, np.array([scale]), np.array([offset]))[0], 0.0))
+
+    def residuals(self, W: np.ndarray, alphas, scales: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """(K,) the residual for K weight vectors (K, 4) with their scales and offsets (K,)."""
         alphas = np.asarray(alphas, dtype=np.float64)
-        value = (
-            scale * scale * (w @ self.gram_terms @ w)
-            - 2.0 * scale * (w @ (self.cross @ alphas))
+        return (
+            scales**2 * np.einsum("kn,nl,kl->k", W, self.gram_terms, W)
+            + 2.0 * scales * offsets * (W @ self.term_sums)
+            + self.n_pairs * offsets**2
+            - 2.0 * scales * (W @ (self.cross @ alphas))
+            - 2.0 * offsets * float(self.part_sums @ alphas)
             + alphas @ self.gram_parts @ alphas
         )
-        return float(max(value, 0.0))
 
 
-def residual(arrays: Iterable[SceneArrays], weights, alphas, scale: float = 1.0) -> float:
-    """Eq. 14 summed directly over the pairs (no Gram shortcut): Σ_s Σ_ij (s·P_total − P̃)²."""
-    return float(sum(np.sum((scale * a.p_total(weights) - a.score_block(alphas)) ** 2) for a in arrays))
+def residual(arrays: Iterable[SceneArrays], weights, alphas, scale: float = 1.0, offset: float = 0.0) -> float:
+    """Eq. 14 summed directly over the pairs (no Gram shortcut): Σ_s Σ_ij (s·P_total + b − P̃)²."""
+    return float(sum(np.sum((scale * a.p_total(weights) + offset - a.score_block(alphas)) ** 2) for a in arrays))
 
 
 METHODS = ("exact", "slsqp")
+
+
+def _check_reading(reading) -> Reading:
+    if not isinstance(reading, Reading):
+        raise InputError(f"reading: expected a planner.training.Reading, got {reading!r}")
+    return reading
 
 
 def fit_weights(
@@ -556,39 +781,115 @@ def fit_weights(
     method: str = "exact",
     progress: Progress | None = None,
     seed: int | None = 0,
-    scale: str = "fitted",
+    reading: Reading = DEFAULT_READING,
 ) -> FitResult:
-    """w* of eq. 14 on ``frames`` (Frames or precomputed `SceneArrays`).
+    """w* of eq. 14 on ``frames`` (Frames or precomputed `SceneArrays`) under ``reading``.
 
     method "exact": face enumeration (`solve_weights`); "slsqp": the paper's random start and
-    constrained solver (`solve_simplex_slsqp`, ``seed`` for the start).
-    scale "fitted" (default): min over w ∈ Δ and s ≥ 0 of Σ (s·P_total − P̃)²; "none": eq. 14 as
-    printed (s = 1). See the module's method notes for why."""
+    constrained solver (`solve_simplex_slsqp`, ``seed`` for the start). See `Reading` and the
+    module's method notes for the readings of eqs. 13–14."""
     alphas = check_alphas(alphas)
+    reading = _check_reading(reading)
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if scale not in SCALES:
-        raise InputError(f"scale: expected one of {', '.join(SCALES)}, got {scale!r}")
-    arrays = as_arrays(frames, check_m0(m0), progress)
+    arrays = as_arrays(frames, check_m0(m0), progress, reading.theta)
     if not arrays:
         raise InputError("training needs at least one scene")
     quad = Quadratic.of(arrays)
-    c = quad.cross @ np.asarray(alphas)
     if method == "exact":
-        w, s = solve_weights(quad.gram_terms, c, scale)
+        w, s, b = quad.solve(alphas, reading.fit)
     else:
-        w, s = solve_simplex_slsqp(quad.gram_terms, c, seed=seed, scale=scale)
-    s = float(s)
+        w, s, b = solve_simplex_slsqp(
+            quad.gram_terms, quad.cross @ np.asarray(alphas), seed=seed, fit=reading.fit, **quad.moments(alphas)
+        )
     return FitResult(
         Weights.from_array(w),
-        residual(arrays, w, alphas, s),
+        residual(arrays, w, alphas, s, b),
         quad.n_pairs,
         alphas,
         method,
         tuple(a.name for a in arrays),
-        scale,
+        reading,
         s,
+        b,
     )
+
+
+@dataclass(frozen=True)
+class FitCheck:
+    """The exact fit against SLSQP from random starts, and how flat eq. 14 is around the optimum.
+
+    slsqp_gaps: per seed, max |w_slsqp − w_exact|; slsqp_excess: per seed, the relative excess of
+    SLSQP's residual over the exact one. flat_range: per weight, (min, max) over the random simplex
+    samples whose residual (profiled over s and b) is within ``within`` (relative) of the optimum,
+    the optimum included; flat_samples: how many of ``samples`` were."""
+
+    exact: FitResult
+    slsqp_gaps: tuple[float, ...]
+    slsqp_excess: tuple[float, ...]
+    samples: int
+    within: float
+    flat_samples: int
+    flat_range: dict[str, tuple[float, float]]
+
+    def to_json(self) -> dict:
+        return {
+            "reading": self.exact.reading.to_json(),
+            "weights": self.exact.weights.as_dict(),
+            "slsqp_seeds": len(self.slsqp_gaps),
+            "slsqp_max_weight_gap": max(self.slsqp_gaps),
+            "slsqp_max_residual_excess": max(self.slsqp_excess),
+            "flatness": {
+                "samples": self.samples,
+                "within_relative": self.within,
+                "samples_within": self.flat_samples,
+                "range": {k: list(v) for k, v in self.flat_range.items()},
+            },
+        }
+
+
+def check_fit(
+    frames: Sequence,
+    alphas=PAPER_ALPHAS,
+    m0: int = 3,
+    reading: Reading = DEFAULT_READING,
+    seeds: Iterable[int] = range(5),
+    samples: int = 100_000,
+    within: float = 1e-3,
+    sample_seed: int = 0,
+) -> FitCheck:
+    """`FitCheck`: the exact fit, SLSQP from each of ``seeds``' random starts, and the range of w
+    over ``samples`` uniform simplex samples whose residual is within ``within`` of the best."""
+    alphas = check_alphas(alphas)
+    reading = _check_reading(reading)
+    arrays = as_arrays(frames, check_m0(m0), theta=reading.theta)
+    exact = fit_weights(arrays, alphas, m0, reading=reading)
+    quad = Quadratic.of(arrays)
+    c = quad.cross @ np.asarray(alphas)
+    gaps, excess = [], []
+    for seed in seeds:
+        w, s, b = solve_simplex_slsqp(quad.gram_terms, c, seed=seed, fit=reading.fit, **quad.moments(alphas))
+        gaps.append(float(np.abs(w - exact.weights.as_array()).max()))
+        excess.append((quad.residual(w, alphas, s, b) - exact.residual) / max(exact.residual, 1e-300))
+    W = np.random.default_rng(sample_seed).dirichlet(np.ones(4), size=samples)
+    s, b = best_scale_offset(quad.gram_terms, c, W, reading.fit, **quad.moments(alphas))
+    values = quad.residuals(W, alphas, s, b)
+    near = W[values <= exact.residual * (1.0 + within)]
+    near = np.concatenate([near, exact.weights.as_array()[None]])
+    flat_range = {name: (float(near[:, k].min()), float(near[:, k].max())) for k, name in enumerate(WEIGHT_NAMES)}
+    return FitCheck(exact, tuple(gaps), tuple(excess), samples, within, len(near) - 1, flat_range)
+
+
+def same_decisions(arrays: Iterable[SceneArrays], weights, other: Weights = PAPER_WEIGHTS) -> tuple[int, int]:
+    """(cases where ``weights`` and ``other`` choose the same next view, cases): over every
+    (scene, reachable start), 328 on the datasets."""
+    same = cases = 0
+    a = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights, dtype=np.float64)
+    for arr in arrays:
+        nxt = decide(arr, np.stack([a, other.as_array()]))
+        same += int((nxt[0] == nxt[1]).sum())
+        cases += arr.n_reachable
+    return same, cases
 
 
 # ------------------------------------------------------------------ the fitted planner's behaviour
@@ -753,6 +1054,7 @@ class SplitResult:
     labelled: int  # labelled test cases
     agreements: int
     scale: float = 1.0
+    offset: float = 0.0
 
     @property
     def train_rms(self) -> float:
@@ -772,6 +1074,7 @@ class SplitResult:
             "test": list(self.test),
             "weights": self.weights.as_dict(),
             "scale": self.scale,
+            "offset": self.offset,
             "train_residual": self.train_residual,
             "test_residual": self.test_residual,
             "train_rms": self.train_rms,
@@ -834,13 +1137,15 @@ class CrossValidation:
         }
 
 
-def _cv_core(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, splits, scale: str) -> dict:
+def _cv_core(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, splits, fit: str) -> dict:
     """Vectorised CV for many α at once. alpha_matrix (A, 3). Returns arrays indexed [a, split]."""
     A, P = len(alpha_matrix), len(splits)
     S = len(arrays)
     G = np.stack([a.gram_terms for a in arrays])  # (S, 4, 4)
     X = np.stack([a.cross for a in arrays])  # (S, 4, 3)
     Y = np.stack([a.gram_parts for a in arrays])  # (S, 3, 3)
+    M = np.stack([a.term_sums for a in arrays])  # (S, 4)
+    PA = np.stack([a.part_sums for a in arrays]) @ alpha_matrix.T  # (S, A): Σ P̃ per scene
     pairs = np.array([a.n_pairs for a in arrays], dtype=np.float64)
     train_mask = np.zeros((P, S))
     for p, (train, _) in enumerate(splits):
@@ -849,12 +1154,23 @@ def _cv_core(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, splits
     XA = np.einsum("skm,am->ask", X, alpha_matrix)  # (A, S, 4)
     YA = np.einsum("am,smn,an->as", alpha_matrix, Y, alpha_matrix)  # (A, S)
     c = np.einsum("ps,ask->apk", train_mask, XA)  # (A, P, 4)
-    W, s = solve_weights(np.broadcast_to(Q[None], (A, P, 4, 4)).reshape(A * P, 4, 4), c.reshape(A * P, 4), scale)
-    W, scales = W.reshape(A, P, 4), s.reshape(A, P)
-    # Per-scene residual for each (a, p): s² wᵀG_s w − 2 s wᵀ XA_s + YA_s.
+    W, s, b = solve_weights(
+        np.broadcast_to(Q[None], (A, P, 4, 4)).reshape(A * P, 4, 4),
+        c.reshape(A * P, 4),
+        fit,
+        term_sum=np.broadcast_to((train_mask @ M)[None], (A, P, 4)).reshape(A * P, 4),
+        target_sum=(train_mask @ PA).T.reshape(A * P),
+        n_pairs=np.broadcast_to((train_mask @ pairs)[None], (A, P)).reshape(A * P),
+    )
+    W, scales, offsets = W.reshape(A, P, 4), s.reshape(A, P), b.reshape(A, P)
+    # Per-scene residual for each (a, p): s² wᵀG_s w + 2 s b wᵀm_s + N_s b² − 2 s wᵀ XA_s − 2 b Σ_s P̃ + YA_s.
+    sc, of = scales[..., None], offsets[..., None]
     per_scene = (
-        scales[..., None] ** 2 * np.einsum("apk,skl,apl->aps", W, G, W)
-        - 2.0 * scales[..., None] * np.einsum("apk,ask->aps", W, XA)
+        sc**2 * np.einsum("apk,skl,apl->aps", W, G, W)
+        + 2.0 * sc * of * np.einsum("apk,sk->aps", W, M)
+        + of**2 * pairs[None, None]
+        - 2.0 * sc * np.einsum("apk,ask->aps", W, XA)
+        - 2.0 * of * PA.T[:, None, :]
         + YA[:, None, :]
     )
     per_scene = np.maximum(per_scene, 0.0)
@@ -870,7 +1186,14 @@ def _cv_core(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, splits
         behaviour += rows * test_of[None, :, None]
         agreement += _agreement_batch(arr, nxt, labels).reshape(A, P, 2) * test_of[None, :, None]
     return dict(
-        W=W, s=scales, per_scene=per_scene, train_mask=train_mask, pairs=pairs, behaviour=behaviour, agreement=agreement
+        W=W,
+        s=scales,
+        b=offsets,
+        per_scene=per_scene,
+        train_mask=train_mask,
+        pairs=pairs,
+        behaviour=behaviour,
+        agreement=agreement,
     )
 
 
@@ -881,17 +1204,18 @@ def cross_validate(
     labels: Mapping[tuple[str, int], int] | None = None,
     train_size: int | None = None,
     progress: Progress | None = None,
-    scale: str = "fitted",
+    reading: Reading = DEFAULT_READING,
 ) -> CrossValidation:
     """Train on every C(n, n/2) split of the scenes and test on the rest (sec. 7.1: 70 splits).
 
     labels: optional {(scene, start 1-based): next 1-based} for the test agreement."""
     alphas = check_alphas(alphas)
     m0 = check_m0(m0)
-    arrays = as_arrays(frames, m0, progress)
+    reading = _check_reading(reading)
+    arrays = as_arrays(frames, m0, progress, reading.theta)
     splits = splits_of(len(arrays), train_size)
-    core = _cv_core(arrays, np.array([alphas]), labels, splits, scale)
-    return _cross_validation(arrays, alphas, splits, core, 0, fit_weights(arrays, alphas, m0, scale=scale))
+    core = _cv_core(arrays, np.array([alphas]), labels, splits, reading.fit)
+    return _cross_validation(arrays, alphas, splits, core, 0, fit_weights(arrays, alphas, m0, reading=reading))
 
 
 def _cross_validation(arrays, alphas, splits, core, a: int, full: FitResult) -> CrossValidation:
@@ -905,6 +1229,7 @@ def _cross_validation(arrays, alphas, splits, core, a: int, full: FitResult) -> 
                 test=tuple(names[i] for i in test),
                 weights=Weights.from_array(core["W"][a, p]),
                 scale=float(core["s"][a, p]),
+                offset=float(core["b"][a, p]),
                 train_residual=float(core["per_scene"][a, p][mask].sum()),
                 test_residual=float(core["per_scene"][a, p][~mask].sum()),
                 train_pairs=int(core["pairs"][mask].sum()),
@@ -960,6 +1285,7 @@ class AlphaSweep:
     rows: tuple[AlphaRow, ...]
     chosen: int
     rule: str = SELECTION_RULE
+    reading: Reading = DEFAULT_READING
 
     @property
     def best(self) -> AlphaRow:
@@ -984,6 +1310,7 @@ class AlphaSweep:
     def to_json(self) -> dict:
         out = {
             "rule": self.rule,
+            "reading": self.reading.to_json(),
             "chosen": list(self.best.alphas),
             "n_combinations": len(self.rows),
             "rows": [r.to_json() for r in self.rows],
@@ -1009,21 +1336,22 @@ def alpha_sweep(
     train_size: int | None = None,
     progress: Progress | None = None,
     chunk: int = 8,
-    scale: str = "fitted",
+    reading: Reading = DEFAULT_READING,
 ) -> AlphaSweep:
     """Cross-validate every α of ``grid`` (default `alpha_grid()`: 64 combinations) and choose one
     by `SELECTION_RULE`. ``chunk`` α are solved per vectorised batch (progress after each)."""
     m0 = check_m0(m0)
+    reading = _check_reading(reading)
     grid = [check_alphas(a) for a in (alpha_grid() if grid is None else grid)]
     if not grid:
         raise InputError("alpha sweep: empty grid")
-    arrays = as_arrays(frames, m0)
+    arrays = as_arrays(frames, m0, theta=reading.theta)
     splits = splits_of(len(arrays), train_size)
     rows: list[AlphaRow] = []
     for start in range(0, len(grid), chunk):
         block = np.array(grid[start : start + chunk])
-        core = _cv_core(arrays, block, labels, splits, scale)
-        full_core = _full_fit(arrays, block, labels, scale)
+        core = _cv_core(arrays, block, labels, splits, reading.fit)
+        full_core = _full_fit(arrays, block, labels, reading.fit)
         for a in range(len(block)):
             alphas = check_alphas(block[a])  # the grid's, checked above: the same floats
             w_full = full_core["W"][a]
@@ -1034,8 +1362,9 @@ def alpha_sweep(
                 alphas,
                 "exact",
                 tuple(x.name for x in arrays),
-                scale,
+                reading,
                 float(full_core["s"][a]),
+                float(full_core["b"][a]),
             )
             rows.append(
                 AlphaRow(
@@ -1050,21 +1379,28 @@ def alpha_sweep(
             progress(f"α sweep {len(rows)}/{len(grid)}", len(rows) / len(grid))
     keys = [r.key() for r in rows]
     chosen = min(range(len(rows)), key=lambda k: (keys[k], k))
-    return AlphaSweep(tuple(rows), chosen)
+    return AlphaSweep(tuple(rows), chosen, reading=reading)
 
 
-def _full_fit(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, scale: str) -> dict:
+def _full_fit(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, fit: str) -> dict:
     quad = Quadratic.of(arrays)
     c = alpha_matrix @ quad.cross.T  # (A, 4)
-    W, s = solve_weights(np.broadcast_to(quad.gram_terms, (len(c), 4, 4)), c, scale)
-    res = np.array([quad.residual(w, al, sc) for w, al, sc in zip(W, alpha_matrix, s, strict=True)])
+    W, s, b = solve_weights(
+        np.broadcast_to(quad.gram_terms, (len(c), 4, 4)),
+        c,
+        fit,
+        term_sum=quad.term_sums,
+        target_sum=alpha_matrix @ quad.part_sums,
+        n_pairs=float(quad.n_pairs),
+    )
+    res = np.array([quad.residual(w, al, sc, of) for w, al, sc, of in zip(W, alpha_matrix, s, b, strict=True)])
     behaviour = np.zeros((len(c), 6))
     agreement = np.zeros((len(c), 2))
     for arr in arrays:
         nxt = decide(arr, W)
         behaviour += _behaviour_batch(arr, nxt)
         agreement += _agreement_batch(arr, nxt, labels)
-    return dict(W=W, s=s, residual=res, behaviour=behaviour, agreement=agreement)
+    return dict(W=W, s=s, b=b, residual=res, behaviour=behaviour, agreement=agreement)
 
 
 __all__ = [
@@ -1097,5 +1433,15 @@ __all__ = [
     "solve_simplex_slsqp",
     "solve_weights",
     "splits_of",
-    "SCALES",
+    "DEFAULT_READING",
+    "FITS",
+    "THETAS",
+    "FitCheck",
+    "Reading",
+    "best_scale_offset",
+    "check_fit",
+    "paper_ordering",
+    "same_decisions",
+    "score_parts",
+    "weight_distance",
 ]

@@ -26,3 +26,11 @@ def base_frame(scene):
     from planner.tracking import prepare_frame
 
     return prepare_frame(scene)
+
+
+@pytest.fixture(scope="session")
+def dataset_frames(built_datasets):
+    """Every dataset scene's prepared frame (counts, dome, UR10 configurations), loaded once."""
+    from planner.tracking import prepare_frame
+
+    return [prepare_frame(built_datasets.load_dataset_scene(n)) for n in built_datasets.list_scenes()]

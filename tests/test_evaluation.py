@@ -218,6 +218,16 @@ def test_report_writes_markdown_figures_and_json(frames, tmp_path):
     # the numbers in the Markdown are the computed ones
     ev = data.evaluations["ours"]
     assert f"{len(ev.disagreements)} of {ev.labelled}" in text
+    # every reading's protocol beside the paper's; the default's is the report's "ours"
+    assert "## The readings of eqs. 13–14 side by side" in text and "affine/current **(default)**" in text
+    readings = results["readings"]["readings"]
+    assert [r["reading"]["name"] for r in readings] == [r.name for r in T.Reading.all(("affine", "scale", "none"))]
+    default = data.readings.result(T.DEFAULT_READING)
+    assert np.allclose(default.weights.as_array(), data.ours.weights.as_array())
+    assert data.tracking["keyframes"]["ours"] is default.tracking["keyframes"]
+    assert readings[0]["same_decisions"] == T.same_decisions(data.arrays, data.ours.weights)[0]
+    assert readings[0]["cases"] == ev.cases and readings[0]["agreements"] == ev.agreements
+    assert set(results["readings"]["moves"]) >= {"labels_mean_move_cm", "nearest_free_mean_cm", "neighbour_mean_cm"}
 
 
 # ------------------------------------------------------------------ CLI
@@ -267,6 +277,28 @@ def test_cli_train_json_matches_the_api(spec_files, capsys):
     slsqp = json.loads(out)["fit"]["weights"]
     exact = T.fit_weights(frames, T.PAPER_ALPHAS).weights.as_array()
     assert np.abs(np.array(list(slsqp.values())) - exact).max() < 1e-6
+
+
+@pytest.mark.parametrize("options, reading", [((), T.DEFAULT_READING), (("--fit", "scale", "--theta", "next"), None)])
+def test_cli_train_json_carries_the_reading_distance_and_same_decisions(spec_files, capsys, options, reading):
+    reading = reading or T.Reading("scale", "next")
+    scenes = ",".join(str(p) for p in spec_files[:2])
+    code, out, err = run_cli(capsys, "train", "--scenes", scenes, *options, "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    from planner.scene import load_scene
+
+    frames = [prepare_frame(load_scene(p)) for p in spec_files[:2]]
+    fit = T.fit_weights(frames, T.PAPER_ALPHAS, reading=reading)
+    assert result["reading"] == reading.to_json()
+    assert np.allclose(list(result["weights"].values()), fit.weights.as_array(), atol=1e-12)
+    assert result["distance_to_paper"] == pytest.approx(T.weight_distance(fit.weights))
+    assert (result["same_decisions"], result["cases"]) == T.same_decisions(T.as_arrays(frames), fit.weights)
+    assert result["check"]["slsqp_max_weight_gap"] < 1e-6 and result["check"]["flatness"]["samples"] > 0
+    code, out, err = run_cli(capsys, "train", "--scenes", scenes, *options)
+    assert code == 0 and f"reading {reading.name}" in out and "random simplex samples within 0.1 %" in out
+    code, out, err = run_cli(capsys, "evaluate", "--scenes", scenes, "--fit", "--reading", "fitted/next")
+    assert code == 2 and one_error_line(err) and "fit: expected one of" in err
 
 
 def test_cli_train_sweep_text_and_progress(spec_files, capsys):
@@ -395,12 +427,11 @@ def test_cli_report_without_labels(spec_files, tmp_path, capsys):
 # ------------------------------------------------------------------ the shipped datasets and rule labels
 
 
-def test_rule_labels_on_the_datasets(built_datasets):
-    datasets = built_datasets
+def test_rule_labels_on_the_datasets(dataset_frames):
     from planner import labels
 
     label_file = labels.read_labels(labels.RULE_LABELS_PATH)
-    frames = [prepare_frame(datasets.load_dataset_scene(n)) for n in datasets.list_scenes()]
+    frames = dataset_frames
     result = E.evaluate(frames, label_file, Weights.paper(), source=str(labels.RULE_LABELS_PATH))
     assert result.labelled == result.cases == sum(int(f.kinematics.reachable.sum()) for f in frames)
 

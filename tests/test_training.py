@@ -37,7 +37,7 @@ def scene_arrays(frames):
 def test_prescribed_score_is_eq13_with_new_view_angle_and_metres(base_frame):
     frame = variant(base_frame, "x", 3)
     alphas = (0.5, 1.0, 2.0)
-    p = T.prescribed_score(frame, alphas, m0=3)
+    p = T.prescribed_score(frame, alphas, m0=3, theta="next")
     reachable = frame.kinematics.reachable
     free = frame.occluders < 3
     r = frame.dome.radius
@@ -45,7 +45,8 @@ def test_prescribed_score_is_eq13_with_new_view_angle_and_metres(base_frame):
         for j in np.flatnonzero(reachable)[::5]:
             d_metres = r * np.arccos(np.clip(frame.dome.directions[i] @ frame.dome.directions[j], -1, 1))
             expected = 0.5 * free[i] + 1.0 * np.exp(-d_metres) + 2.0 * np.exp(-frame.dome.theta[i])
-            assert p[i, j] == pytest.approx(expected, rel=1e-12)
+            # abs: arccos of a dot product within rounding of 1 (i = j) is ~1e-8, BLAS-order dependent
+            assert p[i, j] == pytest.approx(expected, rel=1e-12, abs=1e-7)
     # unreachable rows and columns are not pairs
     assert np.all(np.isnan(p[~reachable])) and np.all(np.isnan(p[:, ~reachable]))
     # staying scores e^0 for the distance part
@@ -55,12 +56,16 @@ def test_prescribed_score_is_eq13_with_new_view_angle_and_metres(base_frame):
 
 def test_prescribed_score_angle_term_follows_the_next_view_not_the_current(base_frame):
     frame = replace(base_frame, occluders=np.zeros(base_frame.dome.n_views, dtype=np.int64))
-    only_theta = T.prescribed_score(frame, (1e-9, 1e-9, 1.0))
+    only_theta = T.prescribed_score(frame, (1e-9, 1e-9, 1.0), theta="next")
     views = np.flatnonzero(frame.kinematics.reachable)
     block = only_theta[np.ix_(views, views)]
     # rows (next views) differ, columns (current views) do not: θ_{t+1}, not θ_t
     assert np.allclose(block, block[:, :1], atol=1e-8)
     assert np.ptp(block[:, 0]) > 0.2
+    # as printed (θ_t): the current view's angle, the same for every candidate
+    printed = T.prescribed_score(frame, (1e-9, 1e-9, 1.0), theta="current")[np.ix_(views, views)]
+    assert np.allclose(printed, block.T, atol=1e-8)
+    assert np.allclose(printed, printed[:1, :], atol=1e-8)
 
 
 def test_forced_occlusions_enter_the_score(base_frame):
@@ -124,10 +129,10 @@ def test_decide_breaks_ties_like_the_planner(base_frame):
 
 def test_residual_is_eq14_summed_over_all_reachable_pairs_staying_included(frames):
     alphas = (0.5, 1.0, 2.0)
-    fit = T.fit_weights(frames[:2], alphas, scale="none")
+    fit = T.fit_weights(frames[:2], alphas, reading=T.Reading("none", "next"))
     brute, pairs = 0.0, 0
     for frame in frames[:2]:
-        score = T.prescribed_score(frame, alphas)
+        score = T.prescribed_score(frame, alphas, theta="next")
         for j in np.flatnonzero(frame.kinematics.reachable):
             p = next_view(frame, int(j), fit.weights, 3).terms.p_total
             for i in np.flatnonzero(frame.kinematics.reachable):
@@ -139,16 +144,17 @@ def test_residual_is_eq14_summed_over_all_reachable_pairs_staying_included(frame
 
 def test_eq14_as_printed_puts_all_weight_on_the_unnormalised_term(scene_arrays):
     # P_total ≤ 1 (three terms sum to 1 over ~41 views) while P̃ ~ α_s + α_d + α_θ: documented finding
-    fit = T.fit_weights(scene_arrays, T.PAPER_ALPHAS, scale="none")
-    assert fit.weights.nocc == pytest.approx(1.0)
+    for theta in T.THETAS:
+        fit = T.fit_weights(scene_arrays, T.PAPER_ALPHAS, reading=T.Reading("none", theta))
+        assert fit.weights.nocc == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("scale", ["none", "fitted"])
-def test_exact_and_slsqp_reach_the_same_optimum(scene_arrays, scale):
+@pytest.mark.parametrize("reading", T.Reading.all(), ids=lambda r: r.name)
+def test_exact_and_slsqp_reach_the_same_optimum(scene_arrays, reading):
     for train, alphas in ((scene_arrays[:4], T.PAPER_ALPHAS), (scene_arrays[2:], (2.0, 0.5, 1.5))):
-        exact = T.fit_weights(train, alphas, method="exact", scale=scale)
+        exact = T.fit_weights(train, alphas, method="exact", reading=reading)
         for seed in (0, 1, 2):
-            paper_way = T.fit_weights(train, alphas, method="slsqp", scale=scale, seed=seed)
+            paper_way = T.fit_weights(train, alphas, method="slsqp", reading=reading, seed=seed)
             assert np.abs(exact.weights.as_array() - paper_way.weights.as_array()).max() < 1e-6
             assert paper_way.residual == pytest.approx(exact.residual, rel=1e-9)
             assert paper_way.residual >= exact.residual * (1 - 1e-12)
@@ -156,7 +162,7 @@ def test_exact_and_slsqp_reach_the_same_optimum(scene_arrays, scale):
 
 def test_fitted_scale_is_nnls_in_s_times_w(scene_arrays):
     alphas = (1.0, 1.5, 0.5)
-    fit = T.fit_weights(scene_arrays, alphas)
+    fit = T.fit_weights(scene_arrays, alphas, reading=T.Reading("scale", "current"))
     A = np.concatenate([a.terms.reshape(4, -1) for a in scene_arrays], axis=1).T
     b = np.concatenate([a.score_block(alphas).reshape(-1) for a in scene_arrays])
     v, _ = nnls(A, b)  # independent solver
@@ -287,8 +293,10 @@ def test_cross_validation_covers_every_split(scene_arrays):
         test = [a for a in scene_arrays if a.name in split.test]
         fit = T.fit_weights(train, T.PAPER_ALPHAS)
         assert np.allclose(split.weights.as_array(), fit.weights.as_array(), atol=1e-12)
+        assert (split.scale, split.offset) == pytest.approx((fit.scale, fit.offset), rel=1e-9)
         assert split.train_residual == pytest.approx(fit.residual, rel=1e-8)
-        assert split.test_residual == pytest.approx(T.residual(test, fit.weights, T.PAPER_ALPHAS, fit.scale), rel=1e-8)
+        test_residual = T.residual(test, fit.weights, T.PAPER_ALPHAS, fit.scale, fit.offset)
+        assert split.test_residual == pytest.approx(test_residual, rel=1e-8)
         behaviour = T.Behaviour.empty()
         for a in test:
             behaviour = behaviour + T.behaviour_of(a, T.decide(a, fit.weights.as_array()))
@@ -368,3 +376,111 @@ def test_training_on_the_datasets(built_datasets):
     assert fit.weights.as_array().sum() == pytest.approx(1.0)
     slsqp = T.fit_weights(frames, T.PAPER_ALPHAS, method="slsqp")
     assert np.abs(fit.weights.as_array() - slsqp.weights.as_array()).max() < 1e-6
+
+
+# ------------------------------------------------------------------ readings of eqs. 13-14 (issue 12)
+
+
+def planted(arr, w, s, b):
+    """``arr`` with P̃ = s·P_total(w) + b exactly: parts [P_total(w), ±1, 0] at α = (s, |b|, 1)."""
+    parts = np.stack([arr.p_total(w), np.full(arr.terms.shape[1:], np.sign(b) or 1.0), np.zeros(arr.terms.shape[1:])])
+    flat_t, flat_s = arr.terms.reshape(4, -1), parts.reshape(3, -1)
+    return replace(
+        arr, parts=parts, cross=flat_t @ flat_s.T, gram_parts=flat_s @ flat_s.T, part_sums=flat_s.sum(axis=1)
+    )
+
+
+@pytest.mark.parametrize("b", [0.7, -0.35])
+def test_affine_fit_recovers_a_planted_w_s_and_b_exactly(scene_arrays, b):
+    w, s = np.array([0.1, 0.25, 0.5, 0.15]), 6.0
+    data = [planted(a, w, s, b) for a in scene_arrays[:3]]
+    alphas = (s, abs(b), 1.0)
+    affine = T.Reading("affine", "current")
+    fit = T.fit_weights(data, alphas, reading=affine)
+    assert np.allclose(fit.weights.as_array(), w, atol=1e-9)
+    assert (fit.scale, fit.offset) == pytest.approx((s, b), rel=1e-9)
+    assert fit.residual < 1e-12 * T.residual(data, w, alphas, 0.0, 0.0)
+    # the paper's way from random starts finds it too; the scale alone cannot fit the offset
+    check = T.check_fit(data, alphas, reading=affine, seeds=range(3), samples=2000)
+    assert max(check.slsqp_gaps) < 1e-6 and check.flat_range["dist"] == pytest.approx((0.5, 0.5), abs=1e-9)
+    assert T.fit_weights(data, alphas, reading=T.Reading("scale", "current")).residual > 1e3 * fit.residual + 1e-6
+    # every CV split sees the same planted weights
+    cv = T.cross_validate(data, alphas, reading=affine)
+    assert np.allclose(cv.weights, w, atol=1e-9) and all(sp.offset == pytest.approx(b) for sp in cv.splits)
+
+
+def test_affine_offset_is_the_mean_residual_and_the_fit_is_least_squares(scene_arrays):
+    alphas = (1.0, 1.5, 0.5)
+    for theta in T.THETAS:
+        arrays = [a.with_theta(theta) for a in scene_arrays[:3]]
+        fit = T.fit_weights(arrays, alphas, reading=T.Reading("affine", theta))
+        A = np.concatenate([a.terms.reshape(4, -1) for a in arrays], axis=1).T
+        y = np.concatenate([a.score_block(alphas).reshape(-1) for a in arrays])
+        v, b = fit.scale * fit.weights.as_array(), fit.offset
+        assert b == pytest.approx(np.mean(y - A @ v), rel=1e-9)
+        # against an independent solver: NNLS on the centred columns
+        reference, _ = nnls(A - A.mean(axis=0), y - y.mean())
+        assert np.allclose(v, reference, rtol=1e-7, atol=1e-9)
+        assert fit.residual == pytest.approx(np.sum((A @ v + b - y) ** 2), rel=1e-9)
+
+
+def test_theta_as_printed_does_not_move_the_affine_weights(scene_arrays):
+    # e^{−θ_t} is constant over the candidates and every term has the same column sum for every
+    # current view: after the offset it is orthogonal to P_total, so w depends on α_s : α_d only
+    affine = T.Reading("affine", "current")
+    w = [T.fit_weights(scene_arrays, (0.5, 1.0, a), reading=affine).weights.as_array() for a in (0.5, 1.0, 2.0)]
+    assert np.allclose(w[0], w[1], atol=1e-12) and np.allclose(w[0], w[2], atol=1e-12)
+    assert not np.allclose(w[0], T.fit_weights(scene_arrays, (1.0, 1.0, 2.0), reading=affine).weights.as_array())
+    nxt = T.Reading("affine", "next")
+    assert not np.allclose(
+        T.fit_weights(scene_arrays, (0.5, 1.0, 0.5), reading=nxt).weights.as_array(),
+        T.fit_weights(scene_arrays, (0.5, 1.0, 2.0), reading=nxt).weights.as_array(),
+    )
+
+
+def test_flatness_range_holds_the_optimum_and_only_near_optimal_samples(scene_arrays):
+    check = T.check_fit(scene_arrays[:4], reading=T.Reading("affine", "current"), seeds=(0, 1), samples=20_000)
+    w = check.exact.weights.as_array()
+    for k, name in enumerate(("nocc", "vis", "dist", "jt")):
+        low, high = check.flat_range[name]
+        assert low <= w[k] <= high
+    assert max(check.slsqp_gaps) < 1e-6 and max(check.slsqp_excess) < 1e-9
+    json = check.to_json()
+    assert json["flatness"]["samples"] == 20_000 and json["reading"]["name"] == "affine/current"
+
+
+def test_readings_are_typed_values():
+    assert T.DEFAULT_READING == T.Reading("affine", "current") == T.Reading.parse("affine/current")
+    assert T.Reading.parse("scale,next") == T.Reading("scale", "next")
+    assert len(T.Reading.all()) == 6 and len(set(T.Reading.all(("scale", "affine")))) == 4
+    for bad in (lambda: T.Reading("fitted"), lambda: T.Reading(theta="t"), lambda: T.Reading.parse("affine")):
+        with pytest.raises(InputError):
+            bad()
+    with pytest.raises(InputError, match="reading"):
+        T.fit_weights([], reading="affine")
+
+
+def test_same_decisions_distance_and_ordering(scene_arrays):
+    assert T.same_decisions(scene_arrays, T.PAPER_WEIGHTS) == (sum(a.n_reachable for a in scene_arrays),) * 2
+    assert T.weight_distance(T.PAPER_WEIGHTS) == 0.0
+    assert T.paper_ordering(T.PAPER_WEIGHTS) and not T.paper_ordering(Weights(0.1, 0.6, 0.2, 0.1))
+    same, cases = T.same_decisions(scene_arrays, Weights(1.0, 0.0, 0.0, 0.0))
+    assert same < cases
+
+
+def test_the_default_reading_reproduces_the_paper_on_every_cv_split(dataset_frames):
+    """The evidence for the default (README, Method notes) on each of the 70 splits: only the
+    affine fit with θ_t has the paper's ordering; it is the nearest reading to the paper's w; and
+    it chooses the paper's w's next view in every test case."""
+    arrays = T.as_arrays(dataset_frames, 3)
+    readings = T.Reading.all(("scale", "affine"))
+    cvs = {r: T.cross_validate(arrays, T.PAPER_ALPHAS, reading=r) for r in readings}
+    assert all(len(cv.splits) == 70 for cv in cvs.values())
+    by_name = {a.name: a for a in arrays}
+    for p, split in enumerate(cvs[T.DEFAULT_READING].splits):
+        assert T.paper_ordering(split.weights), split.train
+        distances = {r: T.weight_distance(cvs[r].splits[p].weights) for r in readings}
+        assert min(distances, key=distances.__getitem__) == T.DEFAULT_READING
+        assert not any(T.paper_ordering(cvs[r].splits[p].weights) for r in readings if r != T.DEFAULT_READING)
+        same, cases = T.same_decisions([by_name[n] for n in split.test], split.weights)
+        assert same == cases
