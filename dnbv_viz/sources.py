@@ -380,15 +380,20 @@ def read_labels(path: Path):
 # ---------------------------------------------------------------- training
 
 
-def fit_weights(frames, alphas, m0: int, progress: Progress | None = None):
-    """planner.training.fit_weights(frames, alphas, m0, method="exact", progress)."""
+def fit_weights(
+    frames, alphas, m0: int, progress: Progress | None = None, reading: training.Reading = training.DEFAULT_READING
+):
+    """planner.training.fit_weights(frames, alphas, m0, method="exact", progress, reading)."""
     with PLANNER_LOCK:
-        return training.fit_weights(list(frames), alphas=tuple(alphas), m0=int(m0), method="exact", progress=progress)
+        return training.fit_weights(
+            list(frames), alphas=tuple(alphas), m0=int(m0), method="exact", progress=progress, reading=reading
+        )
 
 
-def prescribed_column(frame, alphas, m0: int, start0: int) -> np.ndarray:
-    """P̃[:, start] of planner.training.prescribed_score (eq. 13); NaN at unreachable views."""
-    return np.asarray(training.prescribed_score(frame, tuple(alphas), int(m0)))[:, start0]
+def prescribed_column(frame, alphas, m0: int, start0: int, theta: str = training.DEFAULT_READING.theta) -> np.ndarray:
+    """P̃[:, start] of planner.training.prescribed_score (eq. 13, θ read as ``theta``); NaN at
+    unreachable views."""
+    return np.asarray(training.prescribed_score(frame, tuple(alphas), int(m0), theta))[:, start0]
 
 
 # ---------------------------------------------------------------- exports

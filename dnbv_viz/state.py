@@ -32,7 +32,7 @@ import numpy as np
 
 from planner.objective import Weights
 from planner.tracking import Frame
-from planner.training import PAPER_ALPHAS
+from planner.training import DEFAULT_READING, PAPER_ALPHAS, Reading
 
 PAPER_M0 = 3
 TOPICS = ("inputs", "shown", "playback", "labelling", "selection", "display", "fit", "status")
@@ -160,12 +160,15 @@ class Display:
 
 @dataclass(frozen=True, eq=False)
 class Fit:
-    """ "Fit w from α": the result waits as a preview until applied."""
+    """ "Fit w from α": the result waits as a preview until applied. reading: how eqs. 13-14 are
+    read by the fit (`planner.training.Reading`, the default affine/current; the result carries
+    the reading it was fitted with)."""
 
     running: bool = False
     result: Any = None
     text: str = ""
     applied: bool = False
+    reading: Reading = DEFAULT_READING
 
 
 @dataclass(frozen=True)

@@ -483,12 +483,21 @@ def test_fit_w_from_alpha_uses_planner_training(demo):
     assert wait_for(
         lambda: "residual" in demo.panels.weights.fit_result.content and demo.panels.weights.fit_apply.visible
     )
+    assert "distance to the paper's w" in demo.panels.weights.fit_result.content
     demo.panels.weights.fit_apply.value = "apply"
     assert np.allclose(raw_weights(demo), expected.weights.as_array())
     assert "applied" in demo.panels.weights.fit_result.content and not demo.panels.weights.fit_apply.visible
     demo.panels.weights.reset.value = True
     assert np.allclose(raw_weights(demo), Weights.paper().as_array()) and demo.state.inputs.alphas == (0.5, 1.0, 2.0)
     assert demo.panels.weights.fit_result.content == ""  # reset clears the fit's text
+    # the folder shows which reading the fit uses and switches it; the result says its distance to the paper's w
+    weights = demo.panels.weights
+    assert weights.reading.value == "affine/current" and "θ_t (as printed)" in weights.reading_text.content
+    weights.reading.value = "scale/next"
+    assert demo.state.fit.reading == training.Reading("scale", "next")
+    assert "s·P_total, θ_{t+1}" in weights.reading_text.content and "default" not in weights.reading_text.content
+    weights.reading.value = "affine/current"
+    assert demo.state.fit.reading == training.DEFAULT_READING
 
 
 # ---------------------------------------------------------------- dynamic sequence

@@ -195,6 +195,8 @@ def test_page_connects_and_the_canvas_is_not_blank(main_page, studio):
     decision = session.state.shown.decision
     assert decision.next != decision.start, "the first view shows no move"
     assert f"start {decision.start + 1} → next {decision.next + 1}" in text and "44 views" in text
+    # the Weights folder says which reading "fit w from α" uses (a dropdown switches it)
+    assert "fit reading" in text and "s·P_total + b, θ_t (as printed)" in text
     # the target has a label, drawn over the 3D view, so it is never hidden inside the cloud
     assert "/workcell/target_label" in {node.name for node in session.view.workcell.nodes}
 

@@ -34,7 +34,7 @@ from planner.evaluation import label_agreement
 from planner.objective import WEIGHT_NAMES, Weights
 from planner.sequence_tracking import track
 from planner.tracking import next_view
-from planner.training import PAPER_ALPHAS
+from planner.training import DEFAULT_READING, PAPER_ALPHAS, Reading, weight_distance
 
 # ---------------------------------------------------------------- scenes, sequence, helpers
 
@@ -997,3 +997,24 @@ def test_fit_is_a_preview_until_applied(app, fitting):
     fitting.discard_fit()
     assert not fitting.apply_fit() and app.notes[-1][0] == "warning"
     assert "weights" not in app.state.status.progress
+
+
+def test_fit_uses_the_chosen_reading_and_reports_the_distance_to_the_papers_w(app, fitting):
+    assert app.state.fit.reading == DEFAULT_READING == Reading("affine", "current")
+    frames = [app.library.static(name).frame for name in STATIC]
+    from dnbv_viz.sources import fit_weights
+
+    for reading in (Reading("scale", "next"), DEFAULT_READING):
+        fitting.set_reading(reading.name)
+        assert app.state.fit.reading == reading
+        fitting.fit()
+        assert wait_for(lambda: app.state.fit.result is not None, timeout=30), app.state.fit.text
+        result = app.state.fit.result
+        expected = fit_weights(frames, app.state.inputs.alphas, app.state.inputs.m0, reading=reading)
+        assert result.reading == reading
+        assert np.allclose(result.weights.as_array(), expected.weights.as_array(), atol=1e-9)
+        assert f"reading {reading.name}" in app.state.fit.text
+        assert f"distance to the paper's w {weight_distance(result.weights):.3f}" in app.state.fit.text
+    with pytest.raises(InputError, match="fit: expected one of"):
+        fitting.set_reading("fitted/next")
+    assert app.state.fit.reading == DEFAULT_READING

@@ -12,8 +12,16 @@ from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.sources import DEFAULT_DATASET_DIR, DEMO, EXPORT_NAME, describe_error, fit_weights, write_atomic
 from planner.errors import InputError
+from planner.training import DEFAULT_READING, Reading, paper_ordering, weight_distance
 
 PRESETS_SCHEMA = "dnbv-weight-presets/1"
+READINGS = Reading.all()  # the choices of "fit w from α", the default (affine/current) first
+
+
+def reading_text(reading: Reading) -> str:
+    """What the Weights folder says about the reading the fit uses."""
+    default = " — the default: the one reading that reproduces the paper" if reading == DEFAULT_READING else ""
+    return f"fit w from α compares P̃ with {reading.text}{default}"
 
 
 def presets_path(dataset_dir: Path | None) -> Path:
@@ -75,11 +83,17 @@ class FittingController:
         state = self.store.snapshot()
         if state.fit.running:
             return
-        alphas, m0 = state.inputs.alphas, state.inputs.m0
+        alphas, m0, reading = state.inputs.alphas, state.inputs.m0, state.fit.reading
         self.store.edit("fit", running=True, result=None, text="", applied=False)
-        self._worker.submit(lambda: self._fit(alphas, m0))
+        self._worker.submit(lambda: self._fit(alphas, m0, reading))
 
-    def _fit(self, alphas, m0: int) -> None:
+    def set_reading(self, reading: Reading | str) -> None:
+        """The reading of eqs. 13-14 the next fit uses (a Reading or its name, "affine/current");
+        a preview fitted under another reading stays, and says which it was."""
+        reading = reading if isinstance(reading, Reading) else Reading.parse(reading)
+        self.store.edit("fit", reading=reading)
+
+    def _fit(self, alphas, m0: int, reading: Reading = DEFAULT_READING) -> None:
         library, progress = self.ctx.library, self.ctx.progress("weights")
         names = [n for n in library.catalog.static_names() if n != DEMO] or [DEMO]
         frames = []
@@ -92,8 +106,10 @@ class FittingController:
                     self.ctx.notify(f"Fit: scene {name} skipped", describe_error(error), "warning")
             if not frames:
                 raise InputError("no scene could be loaded")
-            progress("fitting w (exact, over the simplex)", 0.5)
-            result = fit_weights(frames, alphas, m0, progress=lambda message, f: progress(message, 0.5 + 0.5 * f))
+            progress(f"fitting w (exact, {reading.name})", 0.5)
+            result = fit_weights(
+                frames, alphas, m0, progress=lambda message, f: progress(message, 0.5 + 0.5 * f), reading=reading
+            )
         except Exception as error:
             self.store.edit("fit", running=False, text=f"⚠ fit failed: {describe_error(error)}")
             self.ctx.notify("Fit w from α failed", describe_error(error), "error")
@@ -103,7 +119,9 @@ class FittingController:
         w = result.weights
         text = (
             f"fitted on {len(frames)} scene(s), {result.n_pairs} pairs, α = {', '.join(f'{a:g}' for a in alphas)}, "
-            f"m0 = {m0}: w = [{w.nocc:.3f}, {w.vis:.3f}, {w.dist:.3f}, {w.jt:.3f}], residual {result.residual:.4g}"
+            f"m0 = {m0}, reading {reading.name}: w = [{w.nocc:.3f}, {w.vis:.3f}, {w.dist:.3f}, {w.jt:.3f}], "
+            f"residual {result.residual:.4g}; distance to the paper's w {weight_distance(w):.3f}, the paper's "
+            f"ordering (w_dist > w_vis > w_nocc, w_jt) {'yes' if paper_ordering(w) else 'no'}"
         )
         self.store.edit("fit", running=False, result=result, text=text, applied=False)
         self.ctx.notify(

@@ -70,7 +70,9 @@ def chart_data(state: AppState) -> tuple[np.ndarray, ...] | None:
     terms, w = decision.terms, decision.weights
     p_total = np.nan_to_num(np.asarray(terms.p_total, dtype=np.float64))
     try:
-        column = np.nan_to_num(prescribed_column(frame, state.inputs.alphas, state.inputs.m0, decision.start))
+        column = np.nan_to_num(
+            prescribed_column(frame, state.inputs.alphas, state.inputs.m0, decision.start, state.fit.reading.theta)
+        )
     except Exception:  # the prescribed score is a guide here; the plan does not depend on it
         column = np.zeros(n)
     columns = [

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from dnbv_viz.controllers.fitting import FittingController
+from dnbv_viz.controllers.fitting import READINGS, FittingController, reading_text
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.panels.common import Binder, ProgressBar, pct, set_prop
 from dnbv_viz.state import AppState, Store
@@ -92,6 +92,18 @@ class WeightsPanel:
                 "m0",
             )
             self.agreement = gui.add_markdown("")
+            self.reading = binder.on_update(
+                gui.add_dropdown(
+                    "fit reading",
+                    tuple(r.name for r in READINGS),
+                    initial_value=store.snapshot().fit.reading.name,
+                    hint="how 'fit w from α' reads eqs. 13-14: FIT/THETA, fit affine (s·P_total + b), scale "
+                    "(s·P_total) or none (as printed); θ current (θ_t, as printed) or next (θ_t+1)",
+                ),
+                lambda e: fitting.set_reading(self.reading.value),
+                "Fit reading",
+            )
+            self.reading_text = gui.add_markdown("")
             self.fit = binder.on_click(
                 gui.add_button(
                     "fit w from α",
@@ -140,6 +152,9 @@ class WeightsPanel:
         set_prop(self.agreement, "content", agreement_text(state))
         self.progress.render(state)
         fit = state.fit
+        with self.binder.quiet():
+            set_prop(self.reading, "value", fit.reading.name)
+        set_prop(self.reading_text, "content", f"<small>{reading_text(fit.reading)}</small>")
         text = fit.text
         if fit.result is not None:
             text += " — applied" if fit.applied else " — a preview: apply to plan with it"
