@@ -169,6 +169,22 @@ def test_target_below_the_base_no_view_tilted_less_than_12_degrees():
     np.testing.assert_array_equal(views.reachable, outside_wrist_cylinder(positions, target, R.default_mount()))
 
 
+@pytest.mark.parametrize(
+    "target, group",
+    [((-0.12, -0.12, 0.03), [1, 5, 6]), ((0.12, -0.12, 0.03), [2, 7, 8]), ((0.12, 0.12, 0.03), [3, 8, 9])],
+)
+def test_a_target_0_17_m_off_the_axis_diagonally_leaves_a_group_near_the_top_like_the_papers(target, group):
+    # benchmarks/unreachable_views.py: the wrist cylinder under the base cuts the top of the dome, not
+    # one azimuth across three rings as for the demo's target 0.255 m off the axis (issue 12)
+    target = np.array(target)
+    positions = dome_positions(target)
+    views = R.solve_views(positions, target)
+    assert (np.flatnonzero(~views.reachable) + 1).tolist() == group
+    theta = polar_azimuth_deg((positions - target) / DOME_RADIUS)[:, 0]
+    assert theta[np.array(group) - 1].max() < 21.0
+    np.testing.assert_array_equal(views.reachable, outside_wrist_cylinder(positions, target, R.default_mount()))
+
+
 def test_one_consistent_branch_along_the_sweep(demo):
     positions, views = demo
     joints = views.joints[views.reachable]
