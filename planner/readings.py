@@ -248,7 +248,8 @@ def label_moves(arrays: Sequence[SceneArrays], labels: Mapping[tuple[str, int], 
     labels_mean_move_cm: the labels' own moves (label ≠ start); nearest_free_cm: from every
     occluded start (with a free reachable view), the distance to its nearest free reachable view,
     the least any planner that leaves occluded views must move; neighbour_cm: the mean distance
-    between adjacent views (one facet step); occluded_starts: how many starts those are."""
+    between adjacent views (one facet step); occluded_starts: how many starts those are, and
+    one_step_starts: how many of them have a free view one facet step away."""
     moves, nearest, neighbours = [], [], []
     for arr in arrays:
         cm = arr.radius * arr.geodesic * 100.0
@@ -268,10 +269,12 @@ def label_moves(arrays: Sequence[SceneArrays], labels: Mapping[tuple[str, int], 
     def mean(values) -> float | None:
         return float(np.mean(values)) if values else None
 
+    one_step = max(neighbours, default=0.0) * (1.0 + 1e-9)
     return {
         "labels_moves": len(moves),
         "labels_mean_move_cm": mean(moves),
         "occluded_starts": len(nearest),
+        "one_step_starts": int(sum(d <= one_step for d in nearest)),
         "nearest_free_mean_cm": mean(nearest),
         "neighbour_mean_cm": mean(neighbours),
         "neighbour_range_cm": [float(min(neighbours)), float(max(neighbours))] if neighbours else None,
@@ -369,8 +372,8 @@ def markdown_lines(comparison: Comparison) -> list[str]:
             "**What sets the mean move** (geodesic, over the cases that move; paper 14.4 cm): the labels' own "
             f"moves {cm(m['labels_mean_move_cm'])} over {m['labels_moves']} moves; from the {m['occluded_starts']} "
             f"occluded starts the nearest free reachable view is {cm(m['nearest_free_mean_cm'])} away on average "
-            f"(the least a planner that leaves occluded views can move); one facet step is "
-            f"{cm(m['neighbour_mean_cm'])}.",
+            f"(the least a planner that leaves occluded views can move), one facet step "
+            f"({cm(m['neighbour_mean_cm'])}) for {m['one_step_starts']} of them.",
             "",
         ]
     lines += [f"Computed in {comparison.seconds:.1f} s.", ""]
