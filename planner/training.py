@@ -206,12 +206,16 @@ class SceneArrays:
 
     def p_total(self, weights) -> np.ndarray:
         """(n, n) P_total[i, j] on the reachable block for ``weights`` (Weights or (4,) array)."""
-        w = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights, dtype=np.float64)
-        return np.tensordot(w, self.terms, axes=1)
+        return np.tensordot(weight_array(weights), self.terms, axes=1)
 
     def score_block(self, alphas) -> np.ndarray:
         """(n, n) P̃[i, j] on the reachable block (eq. 13)."""
         return np.tensordot(np.asarray(alphas, dtype=np.float64), self.parts, axes=1)
+
+
+def weight_array(weights) -> np.ndarray:
+    """(4,) float64 [nocc, vis, dist, jt] from a `Weights` or anything array-like."""
+    return weights.as_array() if isinstance(weights, Weights) else np.asarray(weights, dtype=np.float64)
 
 
 def check_alphas(alphas) -> tuple[float, float, float]:
@@ -651,14 +655,13 @@ def kkt_violation(Q: np.ndarray, c: np.ndarray, w: np.ndarray, support_tolerance
 
 def weight_distance(weights, other: Weights = PAPER_WEIGHTS) -> float:
     """L2 distance between two weight vectors (by default to the paper's w)."""
-    w = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights, dtype=np.float64)
-    return float(np.linalg.norm(w - other.as_array()))
+    return float(np.linalg.norm(weight_array(weights) - other.as_array()))
 
 
 def paper_ordering(weights) -> bool:
     """Whether w has the paper's ordering: w_dist > w_vis > w_nocc and w_vis > w_jt
     (paper: [0.080, 0.238, 0.585, 0.096])."""
-    nocc, vis, dist, jt = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights)
+    nocc, vis, dist, jt = weight_array(weights)
     return bool(dist > vis > max(nocc, jt))
 
 
@@ -884,7 +887,7 @@ def same_decisions(arrays: Iterable[SceneArrays], weights, other: Weights = PAPE
     """(cases where ``weights`` and ``other`` choose the same next view, cases): over every
     (scene, reachable start), 328 on the datasets."""
     same = cases = 0
-    a = weights.as_array() if isinstance(weights, Weights) else np.asarray(weights, dtype=np.float64)
+    a = weight_array(weights)
     for arr in arrays:
         nxt = decide(arr, np.stack([a, other.as_array()]))
         same += int((nxt[0] == nxt[1]).sum())

@@ -277,6 +277,12 @@ def test_prescribed_score_in_the_plot_follows_alpha(demo):
         :, state.inputs.start
     ]
     assert np.allclose(demo.panels.inspect.plot.data[6], np.nan_to_num(column))  # NaN (unreachable) drawn as 0
+    # the column follows the fit reading's θ: θ_t (as printed, the default) or θ_{t+1}
+    assert state.fit.reading.theta == "current"
+    demo.panels.weights.reading.value = "affine/next"
+    nxt = training.prescribed_score(state.shown.frame, state.inputs.alphas, state.inputs.m0, theta="next")
+    assert np.allclose(demo.panels.inspect.plot.data[6], np.nan_to_num(nxt[:, state.inputs.start]))
+    demo.panels.weights.reading.value = "affine/current"
 
 
 def test_voxel_layers(demo):

@@ -163,7 +163,9 @@ class InspectPanel:
                 gui.add_button("make this the start view", disabled=True), lambda e: inspect.make_start(), "Start view"
             )
         self._preview_shown: object = None
-        store.subscribe(("shown", "selection", "labelling", "inputs", "playback"), self.render)
+        store.subscribe(
+            ("shown", "selection", "labelling", "inputs", "playback", "fit"), self.render
+        )  # fit: P̃ follows its θ
 
     def render(self, state: AppState, changed: frozenset[str]) -> None:
         frame = state.shown.frame
