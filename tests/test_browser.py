@@ -151,7 +151,11 @@ def gui_input(page, label: str, kind: str) -> sync_api.Locator:
 def open_folder(page, title: str, probe: str) -> None:
     """Expand the GUI folder ``title`` unless its row ``probe`` is already visible."""
     if not page.get_by_text(probe, exact=True).first.is_visible():
-        page.get_by_text(title, exact=True).first.click()
+        header = page.get_by_text(title, exact=True).first
+        # the control panel scrolls on its own: bring the folder's title into it first (a long panel
+        # left Playwright's own scrolling waiting on a title below the fold in a second tab)
+        header.evaluate("(element) => element.scrollIntoView({block: 'center'})")
+        header.click()
     page.get_by_text(probe, exact=True).first.wait_for(state="visible", timeout=30_000)
 
 
