@@ -154,8 +154,9 @@ def open_folder(page, title: str, probe: str) -> None:
         header = page.get_by_text(title, exact=True).first
         # the control panel scrolls on its own: bring the folder's title into it first (a long panel
         # left Playwright's own scrolling waiting on a title below the fold in a second tab)
-        header.evaluate("(element) => element.scrollIntoView({block: 'center'})")
-        header.click()
+        # (a second tab's software-rendered first frames can hold its main thread for a while: wait longer)
+        header.evaluate("(element) => element.scrollIntoView({block: 'center'})", timeout=90_000)
+        header.click(timeout=90_000)
     page.get_by_text(probe, exact=True).first.wait_for(state="visible", timeout=30_000)
 
 
