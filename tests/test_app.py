@@ -277,6 +277,12 @@ def test_prescribed_score_in_the_plot_follows_alpha(demo):
         :, state.inputs.start
     ]
     assert np.allclose(demo.panels.inspect.plot.data[6], np.nan_to_num(column))  # NaN (unreachable) drawn as 0
+    # the column follows the fit reading's θ: θ_t (as printed, the default) or θ_{t+1}
+    assert state.fit.reading.theta == "current"
+    demo.panels.weights.reading.value = "affine/next"
+    nxt = training.prescribed_score(state.shown.frame, state.inputs.alphas, state.inputs.m0, theta="next")
+    assert np.allclose(demo.panels.inspect.plot.data[6], np.nan_to_num(nxt[:, state.inputs.start]))
+    demo.panels.weights.reading.value = "affine/current"
 
 
 def test_voxel_layers(demo):
@@ -483,12 +489,21 @@ def test_fit_w_from_alpha_uses_planner_training(demo):
     assert wait_for(
         lambda: "residual" in demo.panels.weights.fit_result.content and demo.panels.weights.fit_apply.visible
     )
+    assert "distance to the paper's w" in demo.panels.weights.fit_result.content
     demo.panels.weights.fit_apply.value = "apply"
     assert np.allclose(raw_weights(demo), expected.weights.as_array())
     assert "applied" in demo.panels.weights.fit_result.content and not demo.panels.weights.fit_apply.visible
     demo.panels.weights.reset.value = True
     assert np.allclose(raw_weights(demo), Weights.paper().as_array()) and demo.state.inputs.alphas == (0.5, 1.0, 2.0)
     assert demo.panels.weights.fit_result.content == ""  # reset clears the fit's text
+    # the folder shows which reading the fit uses and switches it; the result says its distance to the paper's w
+    weights = demo.panels.weights
+    assert weights.reading.value == "affine/current" and "θ_t (as printed)" in weights.reading_text.content
+    weights.reading.value = "scale/next"
+    assert demo.state.fit.reading == training.Reading("scale", "next")
+    assert "s·P_total, θ_{t+1}" in weights.reading_text.content and "default" not in weights.reading_text.content
+    weights.reading.value = "affine/current"
+    assert demo.state.fit.reading == training.DEFAULT_READING
 
 
 # ---------------------------------------------------------------- dynamic sequence

@@ -151,7 +151,12 @@ def gui_input(page, label: str, kind: str) -> sync_api.Locator:
 def open_folder(page, title: str, probe: str) -> None:
     """Expand the GUI folder ``title`` unless its row ``probe`` is already visible."""
     if not page.get_by_text(probe, exact=True).first.is_visible():
-        page.get_by_text(title, exact=True).first.click()
+        header = page.get_by_text(title, exact=True).first
+        # the control panel scrolls on its own: bring the folder's title into it first (a long panel
+        # left Playwright's own scrolling waiting on a title below the fold in a second tab)
+        # (a second tab's software-rendered first frames can hold its main thread for a while: wait longer)
+        header.evaluate("(element) => element.scrollIntoView({block: 'center'})", timeout=90_000)
+        header.click(timeout=90_000)
     page.get_by_text(probe, exact=True).first.wait_for(state="visible", timeout=30_000)
 
 
@@ -195,6 +200,8 @@ def test_page_connects_and_the_canvas_is_not_blank(main_page, studio):
     decision = session.state.shown.decision
     assert decision.next != decision.start, "the first view shows no move"
     assert f"start {decision.start + 1} → next {decision.next + 1}" in text and "44 views" in text
+    # the Weights folder says which reading "fit w from α" uses (a dropdown switches it)
+    assert "fit reading" in text and "s·P_total + b, θ_t (as printed)" in text
     # the target has a label, drawn over the 3D view, so it is never hidden inside the cloud
     assert "/workcell/target_label" in {node.name for node in session.view.workcell.nodes}
 

@@ -70,7 +70,9 @@ def chart_data(state: AppState) -> tuple[np.ndarray, ...] | None:
     terms, w = decision.terms, decision.weights
     p_total = np.nan_to_num(np.asarray(terms.p_total, dtype=np.float64))
     try:
-        column = np.nan_to_num(prescribed_column(frame, state.inputs.alphas, state.inputs.m0, decision.start))
+        column = np.nan_to_num(
+            prescribed_column(frame, state.inputs.alphas, state.inputs.m0, decision.start, state.fit.reading.theta)
+        )
     except Exception:  # the prescribed score is a guide here; the plan does not depend on it
         column = np.zeros(n)
     columns = [
@@ -161,7 +163,9 @@ class InspectPanel:
                 gui.add_button("make this the start view", disabled=True), lambda e: inspect.make_start(), "Start view"
             )
         self._preview_shown: object = None
-        store.subscribe(("shown", "selection", "labelling", "inputs", "playback"), self.render)
+        store.subscribe(
+            ("shown", "selection", "labelling", "inputs", "playback", "fit"), self.render
+        )  # fit: P̃ follows its θ
 
     def render(self, state: AppState, changed: frozenset[str]) -> None:
         frame = state.shown.frame
