@@ -30,7 +30,6 @@ from planner.scene import Cloud, Scene, read_spec_file
 from planner.synth import FusionSettings, fuse
 from planner.tracking import Decision, Frame, dome_of, next_view, occluder_counts
 from planner.voxels import VoxelGrid, seen_voxel_indices
-from planner.watch import WatchRegion
 
 LABELLERS = ("projective", "raycast")
 
@@ -100,7 +99,6 @@ class Cell:
         self.dome = dome_of(scene)
         self.grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, scene.voxel_size)
         self.cone = Cone.build(self.dome, self.grid, scene.projection, scene.sensors)
-        self.watch = WatchRegion.build(self.dome, self.grid, scene.projection, scene.sensors, scene.mount.table_top_z)
         self.kinematics: ViewKinematics = solve_views(self.dome.positions_in_world, scene.target_in_world, scene.mount)
         self.geodesic = self.dome.geodesic_angles()
         self.key = cell_key(scene)
@@ -160,13 +158,13 @@ class LivePlanner:
         """m_t (N,) int64 for the frame (the labeller's buffers are reused)."""
         if self.labeller_name == "raycast":
             return self._raycast_counts(frame)
-        return self.counts_and_occluders(frame, watch=False)[0]
+        return self.counts_and_occluders(frame)[0]
 
-    def counts_and_occluders(self, frame: SensorFrame, watch: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(m_t (N,) int64, occupied voxel centres (M, 3) world m) from one projective labelling:
-        the counts the planner decides on, and the occupied space `planner.foresight` tracks and
-        the swept-volume checks avoid — the cone's SEEN voxels and, with ``watch``, the surface
-        voxels of the region around the dome (`planner.watch`: occluders before they enter)."""
+    def counts_and_occluders(self, frame: SensorFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(m_t (N,) int64, the SEEN voxel centres of the dome's cone (M, 3) world m) from one
+        projective labelling: the counts the planner decides on, and the occupied space
+        `planner.foresight` tracks and the swept-volume checks avoid (README, Method notes: only
+        the cone is labelled, so occluders and obstacles outside it are not seen)."""
         from planner.voxels import VoxelLabel
 
         depths = self.depths_of(frame)
@@ -177,8 +175,6 @@ class LivePlanner:
             extra = seen_voxel_indices(self.cell.grid, np.asarray(frame.extra, dtype=np.float64))
         cone = self.cell.cone
         seen = cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN])
-        if watch:
-            seen = np.concatenate([seen, self.cell.watch.voxels(depths)])
         return self.labeller.counts(labels, self.count_unseen, extra), seen
 
     def _raycast_counts(self, frame: SensorFrame) -> np.ndarray:

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,6 +43,7 @@ from planner.sequence_tracking import SequenceFrames, occluded_views
 from planner.tracking import next_view
 
 POLICIES = ("paper", "hysteresis", "predictive", "oracle")
+ORACLE_REPLANS = 50
 
 
 @dataclass(frozen=True)
@@ -355,7 +356,6 @@ def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], 
     it wins by more than ``gain_frames`` and the dwell is over (at once if the held view is
     occluded); lost with nothing better predicted, eq. 15's choice is taken, as the paper."""
     from planner.foresight import OcclusionPredictor
-    from planner.projection import inside_dome
 
     first = frames.frames[0]
     rate = frames.rate_hz
@@ -366,14 +366,9 @@ def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], 
     dwell = int(np.ceil(settings.dwell_s * rate - 1e-9))
     observed = {-1}
 
-    hemisphere = replace(first.scene.projection, target_clearance=0.0)
-
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
-            # the cone's voxels only: the region around it (`planner.watch`) is for the sweeps —
-            # its people are one cluster with the hand, whose centroid hardly moves (README)
-            voxels = occluders[j]
-            predictor.observe(j / rate, voxels[inside_dome(first.dome, voxels, hemisphere)])
+            predictor.observe(j / rate, occluders[j])
             observed.add(j)
 
     def choose(k: int, held: int, rested: float) -> int:
@@ -414,7 +409,8 @@ def oracle_chooser(
 
     With ``occluders`` the DP knows which moves are unsafe when: a planned move whose sweep meets
     its frame's voxels is blocked at that frame and the path planned again, until every planned
-    move is safe (each move checked once per frame). The simulation then makes them unchanged."""
+    move is safe (each move checked once per frame; at most `ORACLE_REPLANS` plans, after which
+    the simulation's avoidance handles what is left). The simulation then makes them unchanged."""
     from planner.foresight import move_count_cost, oracle_path
 
     first = frames.frames[0]
@@ -425,7 +421,7 @@ def oracle_chooser(
     transit_frames, transit_views = transits.tables()
     blocked = np.zeros((n_frames, n, n), dtype=bool)
     checked: dict[tuple[int, int, int], bool] = {}
-    while True:
+    for _ in range(ORACLE_REPLANS):
         path = oracle_path(
             occluded,
             kin.reachable,
