@@ -259,6 +259,7 @@ class DomeLayer:
         self.path_nodes: list = []
         self.path_markers: dict[int, Any] = {}
         self.shown: dict[str, Any] = {}  # what each frustum / arrow / outline shows now
+        self._camera_path: np.ndarray | None = None  # the drawn policy path's points (K, 3)
 
     @property
     def dome(self) -> Dome:
@@ -487,6 +488,38 @@ class DomeLayer:
     @staticmethod
     def _path_lift(k: int) -> float:
         return ARROW_LIFT + 0.012 * (k + 1)
+
+    def draw_camera_path(self, positions_in_world: np.ndarray | None, occluded: np.ndarray | None) -> None:
+        """A policy's camera path (K, 3) world m, at rest on the views and through the air in
+        transit (FK), red where the target is occluded in the camera, white elsewhere; None: none."""
+        for key in ("camera_path", "camera_now"):
+            node = self.nodes.pop(key, None)
+            if node is not None:
+                node.remove()
+        if positions_in_world is None or occluded is None or len(positions_in_world) < 2:
+            return
+        points = np.asarray(positions_in_world, dtype=np.float64)
+        d = self.dome
+        lifted = d.target_in_world + (points - d.target_in_world) * (1 + ARROW_LIFT / d.radius)
+        segments = np.stack([lifted[:-1], lifted[1:]], axis=1)
+        colours = np.where(np.asarray(occluded[1:], bool)[:, None], [[214, 39, 40]], [[255, 255, 255]])
+        self.nodes["camera_path"] = self.scene.add_line_segments(
+            "/dome/policy_path",
+            segments.astype(np.float32),
+            colors=np.repeat(colours[:, None, :], 2, axis=1).astype(np.uint8),
+            thickness=5.0,
+            thickness_units="screen",
+        )
+        self.nodes["camera_now"] = self.scene.add_icosphere(
+            "/dome/policy_path_now", radius=0.022, color=(255, 255, 255), position=lifted[0], cast_shadow=False
+        )
+        self._camera_path = lifted
+
+    def move_camera_marker(self, k: int) -> None:
+        """Put the policy path's marker where the camera is at frame k."""
+        node, path = self.nodes.get("camera_now"), self._camera_path
+        if node is not None and path is not None and len(path):
+            node.position = path[min(max(int(k), 0), len(path) - 1)]
 
     def move_path_markers(self, views: list[int | None]) -> None:
         """Put path k's marker on view ``views[k]`` (the view held in the shown frame)."""

@@ -68,6 +68,7 @@ class SceneView:
         self._cloud_key: tuple | None = None
         self._static_clouds: tuple[object, int, Clouds] | None = None  # (prepared, points, clouds)
         self._paths_key: tuple | None = None
+        self._policy_key: tuple | None = None
         store.subscribe(TOPICS, self.redraw)
 
     def stop(self) -> None:
@@ -199,3 +200,19 @@ class SceneView:
         if tracks:
             k = state.shown.frame_index
             self.dome.move_path_markers([int(t.path[k]) if k < len(t.path) else None for t in tracks.values()])
+        self._draw_policy_path(state)
+
+    def _draw_policy_path(self, state: AppState) -> None:
+        """The chosen policy's camera path (the arm in real time) and where the camera is now."""
+        playback = state.playback
+        shown = state.shown.sequence is not None and playback.show_paths
+        run = playback.policy_runs.get(playback.policy) if shown else None
+        key = (id(run), shown)
+        if key != self._policy_key:
+            if run is None:
+                self.dome.draw_camera_path(None, None)
+            else:
+                self.dome.draw_camera_path(run.camera_positions_in_world, run.occluded)
+            self._policy_key = key
+        if run is not None:
+            self.dome.move_camera_marker(state.shown.frame_index)

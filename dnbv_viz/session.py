@@ -23,6 +23,7 @@ from dnbv_viz.controllers import (
 )
 from dnbv_viz.controllers.display import DisplayController
 from dnbv_viz.controllers.fitting import FittingController
+from dnbv_viz.controllers.policies import PoliciesController
 from dnbv_viz.panels.common import Binder
 from dnbv_viz.panels.dynamic import DynamicPanel
 from dnbv_viz.panels.export import ExportPanel
@@ -72,6 +73,7 @@ class Session:
         self.display = DisplayController(self.ctx)
         self.fitting = FittingController(self.ctx, self.planning)
         self.playback = PlaybackController(self.ctx, self.planning)
+        self.policies = PoliciesController(self.ctx)
         self.labelling = LabellingController(self.ctx, self.planning)
         self.inspect = InspectController(self.ctx, self.planning)
         self.export = ExportController(self.ctx, self.planning, self.playback)
@@ -87,7 +89,7 @@ class Session:
             ),
             inspect=InspectPanel(gui, binder, self.store, self.inspect),
             weights=WeightsPanel(gui, binder, self.store, self.planning, self.fitting),
-            dynamic=DynamicPanel(gui, binder, self.store, self.playback),
+            dynamic=DynamicPanel(gui, binder, self.store, self.playback, self.policies),
             labelling=LabellingPanel(gui, binder, self.store, self.labelling, library),
             export=ExportPanel(gui, binder, self.store, self.export),
         )

@@ -93,7 +93,10 @@ class Shown:
 class Playback:
     """The sequence's playback. path: the views held at frames 0, 1, … when tracking from the
     sequence's start at the current w and m0 (grows while playing); tracks: start (0-based) →
-    `planner.sequence_tracking.Track` from each of the sequence's starts (the paths drawn)."""
+    `planner.sequence_tracking.Track` from each of the sequence's starts (the paths drawn).
+    policy: the tracking policy whose camera path is drawn (`planner.policies.POLICIES`);
+    policy_runs: policy → `planner.policies.Run` from the input start, the arm in real time
+    (the timelines), for ``policy_key`` (start, w, m0); policy_note: why there are none."""
 
     playing: bool = False
     speed: float = 1.0
@@ -102,6 +105,10 @@ class Playback:
     tracks: Mapping[int, Any] = field(default_factory=lambda: EMPTY)
     paths_note: str = ""
     show_paths: bool = True
+    policy: str = "predictive"
+    policy_runs: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
+    policy_key: tuple = ()
+    policy_note: str = ""
 
 
 @dataclass(frozen=True, eq=False)

@@ -509,6 +509,46 @@ def test_fit_w_from_alpha_uses_planner_training(demo):
 # ---------------------------------------------------------------- dynamic sequence
 
 
+def test_the_dynamic_folder_shows_every_policys_timeline_and_draws_the_chosen_path(studio):
+    from planner.policies import POLICIES, PolicySettings, occluding_voxels, run_policy
+    from planner.sequence_tracking import SequenceFrames
+
+    assert studio.planning.select_scene("stand-in")
+    sequence, start = studio.state.shown.sequence, studio.state.inputs.start
+    assert wait_for(lambda: len(studio.state.playback.policy_runs) == len(POLICIES), timeout=120)
+    runs = studio.state.playback.policy_runs
+    # the same planner.policies.run_policy as `dnbv track --policy`, on the same frames
+    frames = [studio.library.light_frame("stand-in", sequence, k).frame for k in range(sequence.n_frames)]
+    seq = SequenceFrames("stand-in", "full", sequence.rate_hz, np.arange(len(frames)), tuple(frames), {})
+    occluders = studio.policies._occluders[1]  # the app's, read once (what the policies saw)
+    assert len(occluders) == len(occluding_voxels(sequence, np.arange(sequence.n_frames)))
+    settings = PolicySettings(weights=studio.state.inputs.weights(), m0=studio.state.inputs.m0)
+    for policy in POLICIES:
+        expected = run_policy(policy, seq, start, settings, occluders)
+        assert np.array_equal(runs[policy].held, expected.held) and runs[policy].moves == expected.moves
+    d = studio.panels.dynamic
+    html = d.timeline.content
+    assert all(policy in html for policy in POLICIES) and html.count("flex:1;height:9px") == 4 * sequence.n_frames
+    # the chosen policy's camera path over the dome, its marker where the camera is in the shown frame
+    d.policy.value = "oracle"
+    assert studio.state.playback.policy == "oracle" and "<b>oracle</b>" in d.timeline.content
+    dome = studio.view.dome
+    assert "camera_path" in dome.nodes
+    d.frame.value = 2
+    marker = np.asarray(dome.nodes["camera_now"].position)
+    camera = runs["oracle"].camera_positions_in_world[2]
+    target = studio.state.shown.frame.dome.target_in_world
+    from dnbv_viz.layers import ARROW_LIFT
+
+    radius = studio.state.shown.frame.dome.radius
+    assert np.allclose(marker - target, (camera - target) * (1 + ARROW_LIFT / radius), atol=1e-5)
+    # another start: the runs are recomputed from it
+    other = next(s - 1 for s in sequence.starts if s - 1 != start)
+    d.track_from.value = str(other + 1)
+    assert wait_for(lambda: len(studio.state.playback.policy_runs) == len(POLICIES), timeout=120)
+    assert all(run.start == other for run in studio.state.playback.policy_runs.values())
+
+
 def test_dynamic_sequence_tracking_playback_and_paths(studio):
     assert studio.planning.select_scene("stand-in")
     sequence = studio.state.shown.sequence

@@ -7,9 +7,11 @@ import math
 import viser
 
 from dnbv_viz.controllers.playback import PlaybackController
+from dnbv_viz.controllers.policies import PoliciesController
 from dnbv_viz.layers import PATH_COLOURS
 from dnbv_viz.panels.common import Binder, ProgressBar, set_prop
 from dnbv_viz.state import AppState, Store
+from planner.policies import POLICIES
 
 KEYFRAMES = ("a", "b", "c", "d", "e")
 
@@ -31,8 +33,57 @@ def legend_html(state: AppState) -> str:
     return "<small>" + "<br>".join(rows) + "</small>"
 
 
+STRIP_COLOURS = {  # (occluded, moving) → colour of a frame's cell in a policy's timeline
+    (False, False): "#c7e9c0",
+    (True, False): "#d62728",
+    (False, True): "#6baed6",
+    (True, True): "#7b3294",
+}
+
+
+def policy_timeline_html(state: AppState) -> str:
+    """Per policy: its figures and a strip of the sequence's frames — target occluded in the
+    camera (red), arm moving (blue), both (purple), neither (green) — the shown frame outlined."""
+    playback = state.playback
+    if not playback.policy_runs:
+        return f"<small>policies: {playback.policy_note or 'computing …'}</small>"
+    k = -1 if playback.playing else state.shown.frame_index  # no per-frame resend while playing
+    rows = []
+    for policy, run in playback.policy_runs.items():
+        moving = run.held < 0
+        for decided, *_ in run.moves:
+            moving[decided] = True
+        cells = "".join(
+            f"<span style='flex:1;height:9px;background:{STRIP_COLOURS[bool(o), bool(m)]};"
+            + ("outline:2px solid #000;z-index:1;" if i == k else "")
+            + "'></span>"
+            for i, (o, m) in enumerate(zip(run.occluded, moving, strict=True))
+        )
+        figures = run.metrics()
+        collisions = "–" if figures["collisions"] is None else figures["collisions"]
+        name = f"<b>{policy}</b>" if policy == playback.policy else policy
+        rows.append(
+            f"{name}: {100 * figures['occluded_fraction']:.0f} % occluded, {figures['moves']} moves, "
+            f"{figures['path_m']:.2f} m, {figures['transit_frames']} in transit, {collisions} collisions, "
+            f"{figures['plan_ms_per_frame']:.1f} ms"
+            f"<div style='display:flex;gap:0;margin:1px 0 5px 0'>{cells}</div>"
+        )
+    legend = (
+        "<span style='color:#d62728'>■</span> occluded <span style='color:#6baed6'>■</span> moving "
+        "<span style='color:#7b3294'>■</span> both"
+    )
+    return f"<small>arm in real time, from the start view ({legend}):<br>" + "".join(rows) + "</small>"
+
+
 class DynamicPanel:
-    def __init__(self, gui: viser.GuiApi, binder: Binder, store: Store, playback: PlaybackController):
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        binder: Binder,
+        store: Store,
+        playback: PlaybackController,
+        policies: PoliciesController,
+    ):
         self.binder = binder
         with gui.add_folder("Dynamic", expand_by_default=False):
             self.status = gui.add_markdown("choose **dynamic** in the Scene folder")
@@ -66,8 +117,14 @@ class DynamicPanel:
                 lambda e: playback.set_show_paths(self.show_paths.value),
                 "Paths",
             )
+            self.policy = binder.on_update(
+                gui.add_dropdown("policy (path drawn)", POLICIES, initial_value=store.snapshot().playback.policy),
+                lambda e: policies.set_policy(str(self.policy.value)),
+                "Policy",
+            )
             self.progress = ProgressBar(gui, "dynamic")
             self.legend = gui.add_html("")
+            self.timeline = gui.add_html("")
         store.subscribe(("shown", "playback", "status"), self.render)
 
     def render(self, state: AppState, changed: frozenset[str]) -> None:
@@ -82,6 +139,7 @@ class DynamicPanel:
         if not active:
             set_prop(self.status, "content", "choose **dynamic** in the Scene folder")
             set_prop(self.legend, "content", "")
+            set_prop(self.timeline, "content", "")
             return
         k = state.shown.frame_index
         with self.binder.quiet():
@@ -105,3 +163,6 @@ class DynamicPanel:
             + f"keyframes: {keyframes}",
         )
         set_prop(self.legend, "content", legend_html(state))
+        set_prop(self.timeline, "content", policy_timeline_html(state))
+        with self.binder.quiet():
+            set_prop(self.policy, "value", playback.policy)
