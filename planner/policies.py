@@ -15,13 +15,13 @@ Policies (`POLICIES`):
   P_total beats the held view's by more than ``margin``; and not before ``dwell_s`` at rest.
 * ``predictive`` (with hysteresis) — each facet's occlusion over the next ``horizon_s`` is
   predicted from the occluders' motion (`planner.foresight.OcclusionPredictor`: clustered
-  occluding voxels, constant-velocity tracks); each candidate is scored by the predicted frames
-  it would be free on arrival (transit frames count as not visible), staying by its own; a move is
-  taken when it wins by more than ``gain_frames`` predicted frames, among the views eq. 15 ranks
-  (ties by P_total).
+  occluding voxels, constant-velocity tracks); staying and eq. 15's best candidates are scored
+  by the frames the target would be visible over the transit and the dwell, in transit on the
+  move's own facets (`predictive_chooser`); a move is taken when it wins by more than
+  ``gain_frames`` frames (ties: staying, then eq. 15's order).
 * ``oracle`` — dynamic programming over the whole sequence with the future known
-  (`planner.foresight.oracle_path`: occluded frames + λ · moves, each move's transit frames from
-  its duration): the lower bound on occluded frames for the move penalty λ.
+  (`planner.foresight.oracle_path` in this module's model of a moving camera, `Transits.tables`;
+  unsafe moves blocked per frame): the lower bound on occluded frames + λ · moves.
 
 Metrics per run (`Run.metrics`): the fraction of frames with the target occluded in the camera,
 moves, camera path length (m, the camera's positions along the joint trajectory), joint travel
