@@ -20,12 +20,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out  # noqa: E402
+from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out, summarise  # noqa: E402
 from planner.policies import PolicySettings, run_policy  # noqa: E402
 
 HYSTERESIS_GRID = {"dwell_s": (0.0, 0.5, 1.0), "margin": (0.02, 0.05, 0.1, 0.2)}
@@ -39,17 +37,18 @@ def load(folder: Path, seeds) -> list[tuple]:
 
 def score(loaded, policy: str, settings: PolicySettings) -> dict:
     rows = [
-        run_policy(policy, frames, start, settings, occluders).metrics()
+        {"held_out": False, **run_policy(policy, frames, start, settings, occluders).metrics()}
         for frames, occluders, starts in loaded
         for start in starts
     ]
+    (summary,) = summarise(rows)  # the benchmark's own means (one split, one policy)
     return {
-        "occluded": float(np.mean([r["occluded_fraction"] for r in rows])),
-        "moves": float(np.mean([r["moves"] for r in rows])),
-        "path_m": float(np.mean([r["path_m"] for r in rows])),
-        "transit": float(np.mean([r["transit_frames"] for r in rows])),
-        "collisions": int(sum(r["collisions"] or 0 for r in rows)),
-        "plan_ms": float(np.median([r["plan_ms_per_frame"] for r in rows])),
+        "occluded": summary["occluded_fraction"],
+        "moves": summary["moves"],
+        "path_m": summary["path_m"],
+        "transit": summary["transit_frames"],
+        "collisions": summary["collisions"],
+        "plan_ms": summary["plan_ms_per_frame"],
     }
 
 
