@@ -6,9 +6,10 @@ Loads each tuning sequence once (frames, occluding voxels), then runs `hysteresi
 `predictive` over a small grid of their settings, from every start, and prints per setting the
 mean occluded fraction, moves, path, transit frames and collisions beside `paper`'s and
 `oracle`'s. The pick: the fewest occluded frames among the settings with no more moves than
-`paper` (ties: fewer moves). The held-out seeds (`planner.dynamic_benchmark.HELD_OUT`) are
-refused: their figures come from `dnbv track --benchmark` with the defaults, never from here.
-The defaults of `planner.policies.PolicySettings` are this script's picks (README, Method notes).
+`paper` (ties: fewer moves), or among all of them if none has (said so). The held-out seeds
+(`planner.dynamic_benchmark.HELD_OUT`) are refused: their figures come from
+`dnbv track --benchmark` with the defaults, never from here. The defaults of
+`planner.policies.PolicySettings` are among this script's best (README, Method notes).
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ sys.path.insert(0, str(ROOT))
 from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out, summarise  # noqa: E402
 from planner.policies import PolicySettings, run_policy  # noqa: E402
 
-HYSTERESIS_GRID = {"dwell_s": (0.0, 0.5, 1.0), "margin": (0.02, 0.05, 0.1, 0.2)}
-PREDICTIVE_GRID = {"horizon_s": (0.5, 0.75, 1.0), "gain_frames": (1, 3, 6), "dwell_s": (0.25, 0.5, 1.0)}
+HYSTERESIS_GRID = {"dwell_s": (0.5, 1.0), "margin": (0.05, 0.2)}
+PREDICTIVE_GRID = {"gain_frames": (1, 3, 6), "dwell_s": (0.25, 0.5, 1.0)}
 
 
 def load(folder: Path, seeds) -> list[tuple]:
@@ -86,8 +87,10 @@ def main(argv=None) -> int:
             s = score(loaded, policy, replace(base, **setting))
             results.append((setting, s))
             print(line(f"{policy} {setting}", s), flush=True)
-        allowed = [r for r in results if r[1]["moves"] <= reference["paper"]["moves"] + 1e-9] or results
-        picks[policy] = min(allowed, key=lambda r: (r[1]["occluded"], r[1]["moves"]))
+        allowed = [r for r in results if r[1]["moves"] <= reference["paper"]["moves"] + 1e-9]
+        if not allowed:
+            print(f"  ({policy}: no setting has no more moves than paper; the pick is among all)")
+        picks[policy] = min(allowed or results, key=lambda r: (r[1]["occluded"], r[1]["moves"]))
     print("picks (fewest occluded frames with no more moves than paper, on the tuning seeds):")
     for policy, (setting, s) in picks.items():
         print(line(f"{policy} {setting}", s))
