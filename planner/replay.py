@@ -9,6 +9,7 @@ datasets' sequence).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -41,15 +42,17 @@ class BagSequence:
         chosen = starts or tuple(s for s in DEFAULT_STARTS if s <= len(reachable) and reachable[s - 1])
         self.starts = chosen or (int(np.flatnonzero(reachable)[0]) + 1,)
         self._last: tuple[int, SensorFrame] | None = None
+        self._reading = threading.Lock()  # one reader at a time: the app's workers share the bag
 
     def sensor_frame(self, k: int) -> SensorFrame:
         if isinstance(k, bool) or not 0 <= int(k) < self.n_frames:
             raise InputError(f"bag {self.name}: frame {k!r}: expected an index in 0..{self.n_frames - 1}")
-        if self._last is not None and self._last[0] == int(k):
-            return self._last[1]
-        frame, _ = self.source.frame(int(k))
-        self._last = (int(k), frame)
-        return frame
+        with self._reading:
+            if self._last is not None and self._last[0] == int(k):
+                return self._last[1]
+            frame, _ = self.source.frame(int(k))
+            self._last = (int(k), frame)
+            return frame
 
     def frame(self, k: int) -> Scene:
         from planner.projective import back_project

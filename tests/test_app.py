@@ -545,8 +545,12 @@ def test_the_dynamic_folder_shows_every_policys_timeline_and_draws_the_chosen_pa
     # another start: the runs are recomputed from it
     other = next(s - 1 for s in sequence.starts if s - 1 != start)
     d.track_from.value = str(other + 1)
-    assert wait_for(lambda: len(studio.state.playback.policy_runs) == len(POLICIES), timeout=120)
-    assert all(run.start == other for run in studio.state.playback.policy_runs.values())
+
+    def recomputed() -> bool:
+        runs = studio.state.playback.policy_runs
+        return len(runs) == len(POLICIES) and all(run.start == other for run in runs.values())
+
+    assert wait_for(recomputed, timeout=120)
 
 
 def test_dynamic_sequence_tracking_playback_and_paths(studio):

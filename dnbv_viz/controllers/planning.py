@@ -102,7 +102,16 @@ class PlanningController:
                 new_scene=True,
                 inputs=replace(inputs, scene=name, start=start),
                 shown=Shown(prepared=prepared, sequence=sequence, frame_index=0),
-                playback=replace(state.playback, playing=False, path=(), tracks={}, paths_note=""),
+                playback=replace(
+                    state.playback,
+                    playing=False,
+                    path=(),
+                    tracks={},
+                    paths_note="",
+                    policy_runs={},
+                    policy_key=(),
+                    policy_note="",
+                ),
                 selection=replace(state.selection, view=None, preview=None, preview_view=None),
             )
             self.replan()

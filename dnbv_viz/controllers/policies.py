@@ -25,6 +25,7 @@ class PoliciesController:
         self.library = ctx.library
         self._worker = ctx.worker("policies", settle_s=0.1)
         self._occluders: tuple[int, list[np.ndarray]] | None = None  # (generation, per frame)
+        self._submitted: tuple | None = None
         self.store.subscribe(("inputs", "shown"), self._maybe_run)
 
     def set_policy(self, policy: str) -> None:
@@ -40,14 +41,18 @@ class PoliciesController:
         if state.shown.sequence is None or state.inputs.start is None:
             return
         key = self.key(state)
-        if key != state.playback.policy_key:
-            self.store.edit("playback", policy_key=key, policy_runs=MappingProxyType({}), policy_note="computing …")
+        if key != self._submitted:  # never edit the store from a subscriber: the worker does
+            self._submitted = key
             self._worker.submit(lambda: self._run(state, key))
 
     def _run(self, state: AppState, key: tuple) -> None:
         """Light frames (cached by the library) and occluding voxels (once per shown sequence),
         then every policy from the start; dropped if the inputs changed meanwhile."""
         name, sequence, generation = state.inputs.scene, state.shown.sequence, state.generation
+        with self.store as now:
+            if self.key(now) != key:
+                return
+            self.store.edit("playback", policy_key=key, policy_runs=MappingProxyType({}), policy_note="computing …")
         weights, start = state.inputs.weights(), state.inputs.start
         if name is None or sequence is None or weights is None or start is None:
             return
