@@ -14,6 +14,7 @@ labeller=...)` in `planner.tracking` goes through it for the projective labeller
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -128,6 +129,7 @@ class LivePlanner:
         self.fusion = fusion
         self.labeller = ProjectiveLabeller(self.cell.cone, fusion=fusion)
         self.count_unseen = scene.projection.count_unseen
+        self._labelling = threading.Lock()  # the labeller's buffers are reused: one frame at a time
 
     def depths_of(self, frame: SensorFrame) -> dict[str, np.ndarray]:
         """Each sensor's depth image in float metres (millimetre images converted, clouds rendered
@@ -169,13 +171,14 @@ class LivePlanner:
 
         depths = self.depths_of(frame)
         fused = {name: points for name, points in frame.clouds.items() if name not in frame.depths}
-        labels = self.labeller.label(depths, fused)
         extra = None
         if frame.extra is not None and len(frame.extra):
             extra = seen_voxel_indices(self.cell.grid, np.asarray(frame.extra, dtype=np.float64))
         cone = self.cell.cone
-        seen = cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN])
-        return self.labeller.counts(labels, self.count_unseen, extra), seen
+        with self._labelling:
+            labels = self.labeller.label(depths, fused)
+            seen = cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN])
+            return self.labeller.counts(labels, self.count_unseen, extra), seen
 
     def _raycast_counts(self, frame: SensorFrame) -> np.ndarray:
         """The reference: the frame as fused clouds (its clouds as given; depth images back-projected
