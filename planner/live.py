@@ -160,13 +160,19 @@ class LivePlanner:
         """m_t (N,) int64 for the frame (the labeller's buffers are reused)."""
         if self.labeller_name == "raycast":
             return self._raycast_counts(frame)
-        return self.counts_and_occluders(frame)[0]
+        return self._label_and_count(frame, seen=False)[0]
 
     def counts_and_occluders(self, frame: SensorFrame) -> tuple[np.ndarray, np.ndarray]:
         """(m_t (N,) int64, the SEEN voxel centres of the dome's cone (M, 3) world m) from one
         projective labelling: the counts the planner decides on, and the occupied space
         `planner.foresight` tracks and the swept-volume checks avoid (README, Method notes: only
         the cone is labelled, so occluders and obstacles outside it are not seen)."""
+        counts, seen = self._label_and_count(frame, seen=True)
+        assert seen is not None
+        return counts, seen
+
+    def _label_and_count(self, frame: SensorFrame, seen: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """The counts and, if ``seen``, the cone's SEEN voxel centres (not on the per-frame hot path)."""
         from planner.voxels import VoxelLabel
 
         depths = self.depths_of(frame)
@@ -177,8 +183,8 @@ class LivePlanner:
         cone = self.cell.cone
         with self._labelling:
             labels = self.labeller.label(depths, fused)
-            seen = cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN])
-            return self.labeller.counts(labels, self.count_unseen, extra), seen
+            centres = cone.grid.voxel_centres(cone.index[labels == VoxelLabel.SEEN]) if seen else None
+            return self.labeller.counts(labels, self.count_unseen, extra), centres
 
     def _raycast_counts(self, frame: SensorFrame) -> np.ndarray:
         """The reference: the frame as fused clouds (its clouds as given; depth images back-projected
