@@ -143,6 +143,7 @@ def run(repeats: int = 5, with_agreement: bool = True) -> list[tuple[str, float]
             median_ms(lambda: live.decide(millimetres, start), repeats * 4),
         )
     )
+    out += predictive_rows(live, frame, repeats)
     grid = live.cell.grid
     unseen = replace(scene, projection=replace(scene.projection, count_unseen=True))
     raycast = median_ms(lambda: occluder_counts(unseen, live.cell.dome, grid), repeats)
@@ -217,6 +218,48 @@ def run(repeats: int = 5, with_agreement: bool = True) -> list[tuple[str, float]
                 100 * same,
             )
         )
+    return out
+
+
+def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list[tuple[str, float]]:
+    """What the predictive policy adds to a frame (issue 11): reading the occupied space (the
+    cone's SEEN centres and the watch region's voxels, beyond the counts) and keeping its two
+    predictors up to date (`planner.foresight` tracks, `planner.fronts`), medians per frame over
+    the built dynamic sequence's frames fed in order (the decision itself: `dnbv track
+    --benchmark`'s plan ms)."""
+    from planner import datasets
+    from planner.foresight import OcclusionPredictor
+    from planner.fronts import FrontPredictor
+    from planner.live import planner_for
+    from planner.policies import PolicySettings, prediction_times
+
+    counts_ms = median_ms(lambda: live.counts(frame), repeats * 4)
+    occupancy_ms = median_ms(lambda: live.occupancy(frame), repeats * 4)
+    watch_ms = median_ms(lambda: live.cell.watch.voxels(live.depths_of(frame)), repeats * 4)
+    out = [
+        ("predictive: the frame's occupancy (counts + cone SEEN centres + watch voxels)", occupancy_ms),
+        (f"predictive: … of which beyond the counts ({occupancy_ms - counts_ms:.2f} ms; watch region alone)", watch_ms),
+    ]
+    if "dynamic" not in datasets.list_sequences():
+        return out
+    sequence = datasets.load_sequence("dynamic")
+    planner = planner_for(sequence.frame(0))
+    read = [planner.occupancy(sensor_frame_of(sequence.frame(k)))[1:] for k in range(sequence.n_frames)]
+    settings = PolicySettings()
+    horizons = prediction_times(settings.horizon_s, settings.prediction_step_s)
+    dome, projection = planner.cell.dome, planner.cell.scene.projection
+
+    def feed() -> None:
+        tracks = OcclusionPredictor(dome, projection, settings.m0)
+        fronts = FrontPredictor(dome, projection, settings.fronts)
+        for k, (cone, watch) in enumerate(read):
+            tracks.observe(k / sequence.rate_hz, cone)
+            tracks.predict(horizons)
+            fronts.observe(k / sequence.rate_hz, watch)
+            fronts.counts(horizons)
+
+    per_frame = median_ms(feed, repeats) / len(read)
+    out.append((f"predictive: both predictors' observe + predict, per frame ({len(read)} frames in order)", per_frame))
     return out
 
 

@@ -28,7 +28,7 @@ from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out, summa
 from planner.policies import PolicySettings, run_policy  # noqa: E402
 
 HYSTERESIS_GRID = {"dwell_s": (0.5, 1.0), "margin": (0.05, 0.2)}
-PREDICTIVE_GRID = {"gain_frames": (1, 3, 6), "dwell_s": (0.25, 0.5, 1.0)}
+PREDICTIVE_GRID = {"threat_voxels": (8, 12, 16, 20), "threat_s": (0.2, 0.3)}
 
 
 def load(folder: Path, seeds) -> list[tuple]:

@@ -538,16 +538,21 @@ def command_track(args) -> int:
             _check_output_file(path, option)  # before the work, not after
     if args.trajectory_bag and not Path(args.trajectory_bag).parent.is_dir():
         raise InputError(f"--trajectory-bag {args.trajectory_bag}: folder {Path(args.trajectory_bag).parent} not found")
-    bag_occluders: list | None = None  # a bag's frames' SEEN voxels, read with them (the policies' input)
+    bag_occluders = None  # a bag's frames' occupied space, read with them (the policies' input)
     if args.bag:  # a recording through the live planner, every frame
         from planner.replay import bag_sequence_frames
 
         if args.labeller != "projective":
             raise InputError("--bag: replay goes through the live planner (--labeller projective)")
         sequence = open_bag_argument(args)
-        bag_occluders = [] if args.policy else None
+        bag_cone: list | None = [] if args.policy else None
+        bag_watch: list | None = [] if args.policy else None
         with ProgressBar(f"planning {sequence.name}") as bar:
-            frames = bag_sequence_frames(sequence, bar, bag_occluders)
+            frames = bag_sequence_frames(sequence, bar, bag_cone, bag_watch)
+        if bag_cone is not None and bag_watch is not None:
+            from planner.policies import Occupancy
+
+            bag_occluders = Occupancy(tuple(bag_cone), tuple(bag_watch))
     else:
         with ProgressBar(f"{args.mode} frames") as bar:
             frames = report.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar, args.labeller)

@@ -31,6 +31,7 @@ from planner.scene import Cloud, Scene, read_spec_file
 from planner.synth import FusionSettings, fuse
 from planner.tracking import Decision, Frame, dome_of, next_view, occluder_counts
 from planner.voxels import VoxelGrid, seen_voxel_indices
+from planner.watch import WatchRegion
 
 LABELLERS = ("projective", "raycast")
 
@@ -100,6 +101,7 @@ class Cell:
         self.dome = dome_of(scene)
         self.grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, scene.voxel_size)
         self.cone = Cone.build(self.dome, self.grid, scene.projection, scene.sensors)
+        self.watch = WatchRegion.build(self.dome, scene.projection, scene.sensors)
         self.kinematics: ViewKinematics = solve_views(self.dome.positions_in_world, scene.target_in_world, scene.mount)
         self.geodesic = self.dome.geodesic_angles()
         self.key = cell_key(scene)
@@ -171,11 +173,21 @@ class LivePlanner:
         assert seen is not None
         return counts, seen
 
-    def _label_and_count(self, frame: SensorFrame, seen: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    def occupancy(self, frame: SensorFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(m_t, the cone's SEEN voxel centres, the watch region's occupied voxel centres (W, 3)
+        world m: `planner.watch`, the fronts' input) from one frame's depth images."""
+        depths = self.depths_of(frame)
+        counts, seen = self._label_and_count(frame, seen=True, depths=depths)
+        assert seen is not None
+        return counts, seen, self.cell.watch.voxels(depths)
+
+    def _label_and_count(
+        self, frame: SensorFrame, seen: bool, depths: dict[str, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """The counts and, if ``seen``, the cone's SEEN voxel centres (not on the per-frame hot path)."""
         from planner.voxels import VoxelLabel
 
-        depths = self.depths_of(frame)
+        depths = self.depths_of(frame) if depths is None else depths
         fused = {name: points for name, points in frame.clouds.items() if name not in frame.depths}
         extra = None
         if frame.extra is not None and len(frame.extra):

@@ -13,12 +13,16 @@ Policies (`POLICIES`):
 * ``paper`` — eq. 15 on every frame at rest (as `planner.sequence_tracking`, but with real motion).
 * ``hysteresis`` — eq. 15's choice is taken only when the held view is occluded, or when its
   P_total beats the held view's by more than ``margin``; and not before ``dwell_s`` at rest.
-* ``predictive`` (with hysteresis) — each facet's occlusion over the next ``horizon_s`` is
-  predicted from the occluders' motion (`planner.foresight.OcclusionPredictor`: clustered
-  occluding voxels, constant-velocity tracks); staying and eq. 15's best candidates are scored
-  by the frames the target would be visible over the transit and the dwell, in transit on the
-  move's own facets (`predictive_chooser`); a move is taken when it wins by more than
-  ``gain_frames`` frames (ties: staying, then eq. 15's order).
+* ``predictive`` (with hysteresis) — two predictors look ahead: the occluders inside the dome
+  are tracked as clusters at constant velocity (`planner.foresight.OcclusionPredictor`), and the
+  moving fronts of the occupied space around it are extrapolated onto the dome
+  (`planner.fronts`, from the watch region of `planner.watch`: it sees a hand before it enters).
+  The camera leaves a free view only when it is *threatened*: predicted occluded within
+  ``threat_s`` by the tracks, or by ≥ ``threat_voxels`` front voxels. Then (and when the held
+  view is occluded) staying and eq. 15's best candidates are scored by the frames the target
+  would be visible over the transit and the dwell, in transit on the move's own facets
+  (`predictive_chooser`); a move is taken when it wins by more than ``gain_frames`` frames (ties:
+  staying, then eq. 15's order).
 * ``oracle`` — dynamic programming over the whole sequence with the future known
   (`planner.foresight.oracle_path` in this module's model of a moving camera, `Transits.tables`;
   unsafe moves blocked per frame): the lower bound on occluded frames + λ · moves.
@@ -37,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.errors import InputError
+from planner.fronts import FrontSettings
 from planner.motion import UR10_LIMITS, JointLimits, Trajectory, move_delta, move_duration, time_path
 from planner.objective import Weights
 from planner.sequence_tracking import SequenceFrames, occluded_views
@@ -53,7 +58,9 @@ class PolicySettings:
     gain_frames: predicted visible frames a predictive move must win by; move_penalty: the
     oracle's λ (occluded frames a move is worth); limits: the UR10's joint limits;
     prediction_step_s: the spacing of the predicted times; candidates: eq. 15's best views a
-    predictive choice weighs against staying."""
+    predictive choice weighs against staying; fronts: the moving fronts' settings; threat_s: s, how
+    soon a predicted occlusion of the held view makes a predictive policy weigh leaving it;
+    threat_voxels: front voxels on the held view that make such a threat (2 cm voxels)."""
 
     weights: Weights = field(default_factory=Weights.paper)
     m0: int = 3
@@ -65,6 +72,9 @@ class PolicySettings:
     limits: JointLimits = UR10_LIMITS
     prediction_step_s: float = 0.1
     candidates: int = 12
+    fronts: FrontSettings = field(default_factory=FrontSettings)
+    threat_s: float = 0.2
+    threat_voxels: int = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +133,30 @@ def nearest_facet(dome, position_in_world: np.ndarray) -> int:
 
 
 Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
+
+
+@dataclass(frozen=True, eq=False)
+class Occupancy(Sequence[np.ndarray]):
+    """The occupied space of a sequence's frames, as the policies read it.
+
+    cone: per frame the SEEN voxel centres of the dome's cone (M_k, 3) world m — what the
+    occluder tracks follow (`planner.foresight`) and the swept-volume checks avoid; watch: per
+    frame the watch region's occupied voxel centres (W_k, 3) world m (`planner.watch`) — what the
+    fronts are read from (`planner.fronts`), or None. Indexing gives a frame's cone voxels, so a
+    plain list of them serves where no watch region was read."""
+
+    cone: tuple[np.ndarray, ...]
+    watch: tuple[np.ndarray, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.watch is not None and len(self.watch) != len(self.cone):
+            raise ValueError(f"Occupancy: {len(self.watch)} watch frames for {len(self.cone)} cone frames")
+
+    def __len__(self) -> int:
+        return len(self.cone)
+
+    def __getitem__(self, k):  # type: ignore[override]
+        return self.cone[k]
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,7 +272,7 @@ def simulate(
     positions = np.empty((n_frames, 3))
     plan_ms = np.full(n_frames, np.nan)  # ms spent choosing, at the frames a choice was made
     moves: list[tuple[int, int, int, float]] = []
-    at, rest_since = int(start), 0.0
+    at, rest_since = int(start), -np.inf  # at the start view since before frame 0: no dwell to wait out
     move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
     path, joints, collisions = 0.0, 0.0, 0
     for k in range(n_frames):
@@ -344,36 +378,59 @@ def hysteresis_chooser(frames: SequenceFrames, settings: PolicySettings) -> Choo
     return choose
 
 
-def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], settings: PolicySettings) -> Chooser:
-    """occluders: per frame the occluding voxel centres (M, 3), world (the SEEN cone voxels).
+def predictive_chooser(
+    frames: SequenceFrames,
+    occluders: Sequence[np.ndarray],
+    settings: PolicySettings,
+    watch: Sequence[np.ndarray] | None = None,
+) -> Chooser:
+    """occluders: per frame the occluding voxel centres (M, 3), world (the SEEN cone voxels);
+    watch: per frame the watch region's occupied voxel centres (W, 3), world (`planner.watch`),
+    or None (the tracks alone).
 
-    At rest, eq. 15's ``candidates`` best views and staying are scored by the frames the target
-    would be visible in the camera over a common window — the longest candidate's transit plus
-    the dwell — the camera on the move's own facets in transit (`Move.facets`) and on the view
-    after it. Visibility at offset s: now known at s = 0, then the prediction at the nearest of
-    the horizons (every ``prediction_step_s`` up to ``horizon_s``), the last held beyond it (a
-    longer extrapolation is not trusted: `planner.foresight`'s failure modes). The best moves when
+    At rest, free and not threatened (no prediction of the held view's occlusion within
+    ``threat_s``: by the tracks at m0, or by ≥ ``threat_voxels`` front voxels), the camera stays:
+    the predictions further ahead are too often wrong to leave on (a hand slows, turns; README,
+    Method notes). Otherwise eq. 15's ``candidates`` best views and staying are scored by the
+    frames the target would be visible in the camera over a common window — the longest
+    candidate's transit plus the dwell — the camera on the move's own facets in transit
+    (`Move.facets`) and on the view after it. Visibility at offset s: now known at s = 0, then the
+    prediction at the nearest of the horizons (every ``prediction_step_s`` up to ``horizon_s``;
+    the fronts' capped at their own ``horizon_s``), the last held beyond it. The best moves when
     it wins by more than ``gain_frames`` and the dwell is over (at once if the held view is
     occluded); lost with nothing better predicted, eq. 15's choice is taken, as the paper."""
     from planner.foresight import OcclusionPredictor
+    from planner.fronts import FrontPredictor
 
     first = frames.frames[0]
     rate = frames.rate_hz
     predictor = OcclusionPredictor(first.dome, first.scene.projection, settings.m0)
+    fronts = FrontPredictor(first.dome, first.scene.projection, settings.fronts) if watch is not None else None
     horizons = prediction_times(settings.horizon_s, settings.prediction_step_s)
     transits = transits_for(frames, settings.limits)
     transits.tables()  # every move timed up front: the cell's set-up, not a frame's work
     dwell = int(np.ceil(settings.dwell_s * rate - 1e-9))
+    soon = horizons <= settings.threat_s + 1e-9  # the horizons a threat to the held view counts at
     observed = {-1}
 
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
             predictor.observe(j / rate, occluders[j])
+            if fronts is not None and watch is not None:
+                fronts.observe(j / rate, watch[j])
             observed.add(j)
 
     def choose(k: int, held: int, rested: float) -> int:
         observe_up_to(k)
         decision = next_view(frames.frames[k], held, settings.weights, settings.m0)
+        predicted = predictor.predict(horizons).occluded  # (T, N)
+        threatened = bool(predicted[soon, held].any())
+        if fronts is not None:
+            front_counts = fronts.counts(horizons)
+            threatened |= bool((front_counts[soon, held] >= settings.threat_voxels).any())
+            predicted |= front_counts >= settings.fronts.min_voxels
+        if not decision.occluded[held] and not threatened:
+            return held  # free and not threatened soon: later predictions are not trusted to leave on
         candidates = [held] + [int(v) for v in decision.ranking()[: settings.candidates] if v != held]
         moves = {view: transits.move(held, view).facets for view in candidates[1:]}
         window = max((len(f) for f in moves.values()), default=0) + dwell + 1
@@ -382,7 +439,7 @@ def predictive_chooser(frames: SequenceFrames, occluders: Sequence[np.ndarray], 
         for row, view in enumerate(candidates[1:], start=1):
             facets = moves[view]
             on[row, : len(facets)], on[row, len(facets) :] = facets, view
-        free = np.vstack([~decision.occluded, ~predictor.predict(horizons).occluded])  # (1 + T, N)
+        free = np.vstack([~decision.occluded, ~predicted])  # (1 + T, N)
         sample = np.minimum(np.round(np.arange(window) / rate / settings.prediction_step_s), len(horizons))
         visible = free[sample.astype(np.int64)[None, :], on].sum(axis=1)  # (C,)
         best = int(np.argmax(visible))  # ties: staying, then eq. 15's order
@@ -474,19 +531,23 @@ def run_policy(
     elif policy == "predictive":
         if occluders is None:
             raise InputError("policy predictive: needs the occluding voxels of every frame")
-        chooser = predictive_chooser(frames, occluders, settings)
+        watch = occluders.watch if isinstance(occluders, Occupancy) else None
+        chooser = predictive_chooser(frames, occluders, settings, watch)
     else:
         chooser = oracle_chooser(frames, start, settings, occluders)
     return simulate(frames, start, chooser, settings, policy, occluders, avoid=policy != "paper")
 
 
-def occluding_voxels(sequence, frame_numbers: Sequence[int] | np.ndarray) -> list[np.ndarray]:
-    """Per frame the SEEN voxel centres of the dome's cone (world (M, 3)), from the live planner
-    on the frame's sensor data (the occluders the predictor tracks)."""
+def occluding_voxels(sequence, frame_numbers: Sequence[int] | np.ndarray) -> Occupancy:
+    """The frames' occupied space (`Occupancy`: the cone's SEEN voxels and the watch region's),
+    from the live planner on each frame's sensor data."""
     from planner.live import planner_for, sensor_frame_of
 
-    planner = planner_for(sequence.frame(int(frame_numbers[0]))) if len(frame_numbers) else None
-    return [planner.counts_and_occluders(sensor_frame_of(sequence.frame(int(k))))[1] for k in frame_numbers if planner]
+    if not len(frame_numbers):
+        return Occupancy((), ())
+    planner = planner_for(sequence.frame(int(frame_numbers[0])))
+    read = [planner.occupancy(sensor_frame_of(sequence.frame(int(k)))) for k in frame_numbers]
+    return Occupancy(tuple(seen for _, seen, _ in read), tuple(watch for _, _, watch in read))
 
 
 def format_metrics(rows: Sequence[dict]) -> str:

@@ -100,14 +100,21 @@ def open_bag(
     return BagSequence(source, source.cell_scene(template))
 
 
-def bag_sequence_frames(sequence: BagSequence, progress=None, occluders: list | None = None) -> SequenceFrames:
+def bag_sequence_frames(
+    sequence: BagSequence, progress=None, occluders: list | None = None, watch: list | None = None
+) -> SequenceFrames:
     """Every frame of the bag planned by the live planner, as `SequenceFrames` ("full" mode): one
-    streaming read, the frames' counts on the cell's geometry. occluders: a list to append each
-    frame's SEEN cone voxels (M, 3) to, from the same labelling (the tracking policies' input)."""
+    streaming read, the frames' counts on the cell's geometry. occluders, watch: lists to append
+    each frame's SEEN cone voxels (M, 3) and watch-region voxels (W, 3) to, from the same depth
+    images (the tracking policies' input, `planner.policies.Occupancy`)."""
     planner = planner_for(sequence.cell)
     frames = []
     for k, (frame, _) in enumerate(sequence.source.frames()):
-        counts, seen = planner.counts_and_occluders(frame)
+        if watch is not None:
+            counts, seen, around = planner.occupancy(frame)
+            watch.append(around)
+        else:
+            counts, seen = planner.counts_and_occluders(frame)
         frames.append(planner.cell.frame(counts))
         if occluders is not None:
             occluders.append(seen)

@@ -182,3 +182,33 @@ def test_moves_through_an_occupied_voxel_are_counted_for_paper_and_avoided_by_th
     careful = run_policy("hysteresis", frames_free, a, occluders=occluders)
     assert careful.collisions == 0
     assert not careful.moves or careful.moves[0][2] != b or careful.moves[0][1] != a
+
+
+def test_predictive_leaves_before_an_occluder_arrives_when_it_watches_around_the_dome(base_frame):
+    """A hand-sized block comes in along the held view's line of sight from 0.35 m outside the
+    dome at 1 m/s: inside the dome (the cone) nothing is seen until it occludes, but the watch
+    region sees it coming. Paper and the tracks alone leave when the view is lost; predictive
+    with the watch region leaves before (a block heading for the target shadows a growing patch
+    around the view, which the slow start of the move does not clear: no fewer frames lost here)."""
+    from planner.policies import Occupancy
+    from planner.projection import count_occluders, projection_origin
+
+    dome, projection = base_frame.dome, base_frame.scene.projection
+    a = max(reachable(base_frame), key=lambda v: dome.directions[v] @ dome.normal_in_world)  # near the pole
+    inward = -dome.directions[a]
+    origin = projection_origin(dome, projection)
+    axes = (np.arange(8) - 3.5) * 0.02
+    block = origin - inward * 1.05 + np.stack(np.meshgrid(axes, axes, axes, indexing="ij"), -1).reshape(-1, 3)
+    at = [block + inward * 1.0 * k / RATE for k in range(60)]
+    occluded_rows = [np.flatnonzero(count_occluders(dome, b, projection) >= 3).tolist() for b in at]
+    lost = next(k for k, row in enumerate(occluded_rows) if a in row)
+    assert lost > 8, "the block must be outside the dome for the predictors' first frames"
+    frames = frames_with(base_frame, occluded_rows)
+    cone = tuple(np.zeros((0, 3)) for _ in at)  # the cone's voxels: ignored here, the counts say it
+    watched = Occupancy(cone, tuple(np.floor(b / 0.02) * 0.02 + 0.01 for b in at))
+    paper = run_policy("paper", frames, a)
+    tracks_only = run_policy("predictive", frames, a, occluders=list(cone))
+    predictive = run_policy("predictive", frames, a, occluders=watched)
+    assert paper.moves[0][0] == lost and tracks_only.moves[0][0] >= lost
+    assert predictive.moves and predictive.moves[0][0] < lost
+    assert predictive.occluded.sum() <= paper.occluded.sum()

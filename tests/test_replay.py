@@ -52,15 +52,18 @@ def test_a_bag_is_a_sequence_of_the_recorded_cell(recording):
 
 
 def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recording, built_datasets):
-    from planner.policies import PolicySettings, occluding_voxels, run_policy
+    from planner.policies import Occupancy, PolicySettings, occluding_voxels, run_policy
 
     path, _ = recording
     occluders: list = []
-    frames = bag_sequence_frames(open_bag(path, "world"), occluders=occluders)
+    watch: list = []
+    frames = bag_sequence_frames(open_bag(path, "world"), occluders=occluders, watch=watch)
     expected = occluding_voxels(built_datasets.load_sequence("dynamic"), np.array(FRAMES))
-    assert len(occluders) == len(FRAMES)
+    assert len(occluders) == len(watch) == len(FRAMES)
     assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(occluders, expected, strict=True))
-    run = run_policy("predictive", frames, 10, PolicySettings(), occluders)
+    assert expected.watch is not None and all(len(w) > 0 for w in watch)
+    assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(watch, expected.watch, strict=True))
+    run = run_policy("predictive", frames, 10, PolicySettings(), Occupancy(tuple(occluders), tuple(watch)))
     assert len(run.held) == len(FRAMES) and run.collisions == 0
     cli = subprocess.run(
         [sys.executable, "-m", "planner.cli", "track", "--bag", str(path), "--world-frame", "world"]

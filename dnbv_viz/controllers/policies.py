@@ -14,7 +14,7 @@ from dnbv_viz.controllers.context import Context
 from dnbv_viz.sources import describe_error
 from dnbv_viz.state import AppState
 from planner.errors import InputError
-from planner.policies import POLICIES, PolicySettings, occluding_voxels, run_policy
+from planner.policies import POLICIES, Occupancy, PolicySettings, occluding_voxels, run_policy
 from planner.sequence_tracking import SequenceFrames
 
 
@@ -24,7 +24,7 @@ class PoliciesController:
         self.store = ctx.store
         self.library = ctx.library
         self._worker = ctx.worker("policies", settle_s=0.1)
-        self._occluders: tuple[int, list[np.ndarray]] | None = None  # (generation, per frame)
+        self._occluders: tuple[int, Occupancy] | None = None  # (generation, the frames' occupied space)
         self._submitted: tuple | None = None
         self.store.subscribe(("inputs", "shown"), self._maybe_run)
 

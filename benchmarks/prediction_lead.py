@@ -1,0 +1,88 @@
+"""How much warning the tracking needs (issue 11): a policy told the truth a given lead ahead.
+
+    python benchmarks/prediction_lead.py [--seeds 0,1,…] [--leads 0,3,6,10,15] [--benchmark-dir DIR]
+
+For each lead L (frames), the *told* policy moves, in the simulation of `planner.policies`, only
+when its held view will truly be occluded within the next L frames, and then to the view — of all
+the reachable ones — with the fewest truly occluded frames over the move's transit and a settle
+window after it (``--settle`` frames). Its occluded fraction against L is the most any predictor
+with that much warning could give a policy that moves only when threatened; L = 0 is the paper's
+reaction with a perfect choice of where to go. Tuning seeds only (the held-out are refused), with
+`paper` and `oracle` beside it. Prints a table (medians are not needed: nothing is timed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out  # noqa: E402
+from planner.policies import PolicySettings, run_policy, simulate, transits_for  # noqa: E402
+from planner.sequence_tracking import occluded_views  # noqa: E402
+
+
+def told_chooser(frames, settings: PolicySettings, lead: int, settle: int):
+    """The policy told the truth ``lead`` frames ahead (module docstring)."""
+    occluded = np.array([occluded_views(f, settings.m0) for f in frames.frames])
+    n_frames = len(occluded)
+    transits = transits_for(frames, settings.limits)
+    reachable = np.flatnonzero(frames.frames[0].kinematics.reachable)
+
+    def lost_frames(k: int, held: int, view: int) -> int:
+        facets = transits.move(held, view).facets if view != held else np.array([held])
+        on = np.concatenate([facets, np.full(settle, view)])
+        return int(occluded[np.minimum(k + np.arange(len(on)), n_frames - 1), on].sum())
+
+    def choose(k: int, held: int, rested: float) -> int:
+        if not occluded[k : k + 1 + lead, held].any():
+            return held
+        costs = {int(v): lost_frames(k, held, int(v)) for v in reachable}
+        return min(costs, key=lambda v: (costs[v], v != held))
+
+    return choose
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default=None, help="tuning seeds, e.g. 0,1,2 (default all of them)")
+    parser.add_argument("--leads", default="0,3,6,10,15", help="leads in frames (30 Hz)")
+    parser.add_argument("--settle", type=int, default=30, help="frames after the move counted (default 30)")
+    parser.add_argument("--benchmark-dir", default=str(ROOT / "datasets" / "benchmark"))
+    args = parser.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else [s for s in SEEDS if not held_out(s)]
+    refused = [s for s in seeds if held_out(s) or s not in SEEDS]
+    if refused:
+        print(f"prediction_lead: seeds {refused}: held out or unknown (tuning seeds only)", file=sys.stderr)
+        return 2
+    leads = [int(x) for x in args.leads.split(",")]
+    settings = PolicySettings()
+    loaded = [benchmark_sequence(Path(args.benchmark_dir), seed) for seed in seeds]
+    print(f"{len(seeds)} tuning seeds × 3 starts; settle window {args.settle} frames")
+    print(f"{'policy':<22} {'occluded':>9} {'moves':>6}")
+    for policy in ("paper", "oracle"):
+        runs = [run_policy(policy, f, s, settings, o).metrics() for f, o, starts in loaded for s in starts]
+        print(
+            f"{policy:<22} {100 * np.mean([r['occluded_fraction'] for r in runs]):>8.2f}% "
+            f"{np.mean([r['moves'] for r in runs]):>6.2f}"
+        )
+    for lead in leads:
+        runs = [
+            simulate(f, s, told_chooser(f, settings, lead, args.settle), settings, "told", o).metrics()
+            for f, o, starts in loaded
+            for s in starts
+        ]
+        print(
+            f"{f'told {lead} frames ahead':<22} {100 * np.mean([r['occluded_fraction'] for r in runs]):>8.2f}% "
+            f"{np.mean([r['moves'] for r in runs]):>6.2f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,152 @@
+"""The watch region: occupied space around the dome, read straight from the depth images, so the
+predictor sees an occluder before it enters the dome (issue 11).
+
+The cone (`planner.projective`) labels only the voxels inside the dome's hemisphere: a hand is
+invisible to it until it is already in the way (README, Method notes, "What limits predictive").
+The watch region is a ball of ``radius`` m about the hemisphere's origin, above the table by
+``floor_height`` m (a hand rising from the table is below the hemisphere's base), outside the
+target's clearance. Each sensor's pixels (every ``stride``-th in both axes) whose ray meets the
+ball within the sensor's range are found once (`WatchRegion.build`); per frame their depths are
+back-projected (``p = o + d·R·[(u − cx)/fx, (v − cy)/fy, 1]``, d along the optical axis) and the
+points kept in the region are snapped to a lattice of ``voxel_size`` m: the occupied voxel
+centres, without repeats (the voxels a measured point falls into, as `planner.voxels`' SEEN).
+No free-space reasoning: this is the surface the sensors see, for tracking motion
+(`planner.fronts`), not for counting.
+
+The robot's own links are not filtered out (no self-filter without the arm's meshes posed per
+frame): a moving arm inside the region reads as a moving occluder. In the simulated benchmark the
+measured arm is parked; a real cell must remove its points first (README, Method notes).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.dome import Dome
+from planner.errors import InputError
+from planner.projection import ProjectionSettings, projection_origin
+from planner.scene import Sensor
+
+WATCH_MARGIN = 0.35  # m beyond the dome's sphere: ≈ 0.25 s of a hand at 1.5 m/s
+WATCH_VOXEL = 0.02  # m: motion of a few cm per frame needs no finer lattice, and 8× fewer voxels
+WATCH_STRIDE = 2  # every 2nd pixel in both axes: a 2 cm voxel at 2 m spans ≈ 3.7 Kinect pixels
+FLOOR_HEIGHT = 0.015  # m above the table plane: its noisy surface (σ ≈ 1.5 mm) stays out
+
+
+@dataclass(frozen=True, eq=False)
+class SensorRays:
+    """One sensor's part: pixel: (P,) int64 flat pixels (v·W + u); rays: (P, 3) float64 world
+    directions R·[x, y, 1] (unit optical depth); origin: (3,) m; depth_min, depth_max: (P,)
+    float32 m, the depths at which the pixel's point is in the region (inside the ball, above the
+    floor, in the sensor's range): the per-frame test is two comparisons per pixel."""
+
+    pixel: np.ndarray
+    rays: np.ndarray
+    origin: np.ndarray
+    depth_min: np.ndarray
+    depth_max: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class WatchRegion:
+    """centre: (3,) m, the hemisphere's origin; radius: m; target: (3,) m and clearance: m, the
+    target's ball, left out; voxel_size: m; sensors: name → `SensorRays` (which hold the floor:
+    points lower than ``floor_height`` m above the table plane n·p = 0 are left out)."""
+
+    centre: np.ndarray
+    radius: float
+    target: np.ndarray
+    clearance: float
+    voxel_size: float
+    sensors: Mapping[str, SensorRays]
+
+    @classmethod
+    def build(
+        cls,
+        dome: Dome,
+        projection: ProjectionSettings,
+        sensors: Sequence[Sensor],
+        margin: float = WATCH_MARGIN,
+        voxel_size: float = WATCH_VOXEL,
+        stride: int = WATCH_STRIDE,
+        floor_height: float = FLOOR_HEIGHT,
+    ) -> WatchRegion:
+        if not (np.isfinite(margin) and margin >= 0):
+            raise InputError(f"watch region margin: expected ≥ 0 m, got {margin!r}")
+        if not (np.isfinite(voxel_size) and voxel_size > 0):
+            raise InputError(f"watch region voxel size: expected > 0 m, got {voxel_size!r}")
+        if int(stride) != stride or stride < 1:
+            raise InputError(f"watch region stride: expected an integer ≥ 1, got {stride!r}")
+        centre = projection_origin(dome, projection)
+        radius = dome.radius + margin
+        normal = np.asarray(dome.normal_in_world, dtype=np.float64)
+        rays = {s.name: _sensor_rays(s, centre, radius, normal, floor_height, int(stride)) for s in sensors}
+        return cls(
+            centre,
+            float(radius),
+            np.asarray(dome.target_in_world, dtype=np.float64),
+            float(projection.target_clearance),
+            float(voxel_size),
+            rays,
+        )
+
+    def points(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(M, 3) world m: the measured points in the region, from each sensor's (H, W) depth image
+        (float m along the optical axis, 0 = no return)."""
+        parts = []
+        for name, depth in depths.items():
+            sensor = self.sensors.get(name)
+            if sensor is None:
+                raise InputError(f"depth image for {name!r}: no such sensor (known: {', '.join(self.sensors)})")
+            d = np.asarray(depth).reshape(-1)[sensor.pixel]
+            ok = np.flatnonzero((d >= sensor.depth_min) & (d <= sensor.depth_max))
+            parts.append(sensor.origin + d[ok, None].astype(np.float64) * sensor.rays[ok])
+        points = np.concatenate(parts) if parts else np.zeros((0, 3))
+        to_target = points - self.target
+        return points[np.einsum("ij,ij->i", to_target, to_target) > self.clearance**2]
+
+    def voxels(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(V, 3) world m: the centres of the region's voxels holding a measured point, each once
+        (a lattice of ``voxel_size`` m with a corner at ``centre``)."""
+        cells = np.floor((self.points(depths) - self.centre) / self.voxel_size).astype(np.int64)
+        span = int(np.ceil(self.radius / self.voxel_size)) + 1  # cells lie in [−span, span)
+        key = np.unique(((cells[:, 0] + span) * (2 * span) + cells[:, 1] + span) * (2 * span) + cells[:, 2] + span)
+        cells = np.stack([key // (4 * span * span), key // (2 * span) % (2 * span), key % (2 * span)], axis=1) - span
+        return self.centre + (cells + 0.5) * self.voxel_size
+
+
+def _sensor_rays(
+    sensor: Sensor, centre: np.ndarray, radius: float, normal: np.ndarray, floor: float, stride: int
+) -> SensorRays:
+    """The pixels of ``sensor`` (every ``stride``-th) whose ray meets the ball (centre, radius)
+    above the floor (n·p ≥ floor) within the sensor's range, and the depth interval of each."""
+    v, u = np.mgrid[0 : sensor.height : stride, 0 : sensor.width : stride]
+    pixel = (v * sensor.width + u).reshape(-1).astype(np.int64)
+    rotation = np.asarray(sensor.transform_sensor_to_world, dtype=np.float64)[:3, :3]
+    local = np.stack(
+        [(u.reshape(-1) - sensor.cx) / sensor.fx, (v.reshape(-1) - sensor.cy) / sensor.fy, np.ones(pixel.size)], axis=1
+    )
+    rays = local @ rotation.T  # unit optical depth: p = origin + d · ray
+    origin = np.asarray(sensor.origin_in_world, dtype=np.float64)
+    # origin + d·ray is in the ball for d in [near, far] …
+    a = np.einsum("ij,ij->i", rays, rays)
+    b = rays @ (origin - centre)
+    c = float((origin - centre) @ (origin - centre)) - radius**2
+    root = np.sqrt(np.maximum(b * b - a * c, 0.0))
+    near, far = (-b - root) / a, (-b + root) / a
+    meets = b * b - a * c >= 0
+    # … above the floor where n·origin + d·(n·ray) ≥ floor (a half-line in d) …
+    rise, height = rays @ normal, float(origin @ normal)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossing = (floor - height) / rise
+    above_all = np.abs(rise) < 1e-12
+    low = np.where(rise > 0, np.maximum(near, crossing), near)
+    high = np.where(rise < 0, np.minimum(far, crossing), far)
+    low = np.where(above_all, np.where(height >= floor, near, np.inf), low)
+    # … and in the sensor's range.
+    low, high = np.maximum(low, sensor.min_range), np.minimum(high, sensor.max_range)
+    keep = meets & (low <= high)
+    return SensorRays(pixel[keep], rays[keep], origin, low[keep].astype(np.float32), high[keep].astype(np.float32))

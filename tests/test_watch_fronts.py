@@ -1,0 +1,163 @@
+"""The watch region (planner/watch.py) against plain back-projection, and the moving fronts
+(planner/fronts.py) on synthetic surfaces: a slab moving at constant velocity, a still one with
+the labelling's jitter, and an occluder seen coming before it enters the dome."""
+
+from __future__ import annotations
+
+from math import radians
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.dome import build_dome
+from planner.errors import InputError
+from planner.fronts import FrontPredictor, FrontSettings, lattice_keys, moving_fronts
+from planner.policies import Occupancy
+from planner.projection import ProjectionSettings, count_occluders, projection_origin
+from planner.projective import back_project
+from planner.watch import WatchRegion
+
+TARGET = np.array([0.1, -0.2, 0.03])
+DOME = build_dome(TARGET, (0.0, 0.0, 1.0), 0.7, radians(45), 2)
+PROJECTION = ProjectionSettings()
+RATE = 30.0
+EDGE = 0.02  # the watch region's lattice
+
+
+# --- watch region ------------------------------------------------------------------------------
+
+
+def test_the_watch_region_keeps_what_back_projection_puts_in_it(scene):
+    """Every sensor's depth image of the demo scene, rendered from its cloud: the region's points
+    are exactly the back-projected pixels (every stride-th) inside the ball, above the floor and
+    outside the target's clearance."""
+    from planner.live import LivePlanner, sensor_frame_of
+
+    live = LivePlanner(scene)
+    depths = live.depths_of(sensor_frame_of(scene))
+    region = WatchRegion.build(live.cell.dome, scene.projection, scene.sensors, stride=2)
+    expected = []
+    for sensor in scene.sensors:
+        every = np.zeros((sensor.height, sensor.width))
+        every[::2, ::2] = depths[sensor.name][::2, ::2]
+        points = back_project(sensor, every)
+        offset = points - region.centre
+        inside = np.einsum("ij,ij->i", offset, offset) <= region.radius**2
+        above = points[:, 2] >= 0.015
+        clear = np.linalg.norm(points - region.target, axis=1) > region.clearance
+        expected.append(points[inside & above & clear])
+    expected = np.concatenate(expected)
+    got = region.points(depths)
+    assert len(got) == len(expected) > 100
+    assert np.allclose(np.sort(got, axis=0), np.sort(expected, axis=0), atol=1e-5)
+    voxels = region.voxels(depths)
+    assert len(np.unique(lattice_keys(voxels - region.centre, EDGE))) == len(voxels)  # each once
+    # the voxels are those the points fall into (an edge-long cube about each centre)
+    cells = np.unique(np.floor((got - region.centre) / EDGE).astype(np.int64), axis=0)
+    assert np.array_equal(cells, np.unique(np.round((voxels - region.centre) / EDGE - 0.5).astype(np.int64), axis=0))
+
+
+def test_the_watch_region_refuses_bad_input(scene):
+    with pytest.raises(InputError, match="margin"):
+        WatchRegion.build(DOME, PROJECTION, scene.sensors, margin=-0.1)
+    with pytest.raises(InputError, match="stride"):
+        WatchRegion.build(DOME, PROJECTION, scene.sensors, stride=0)
+    region = WatchRegion.build(DOME, PROJECTION, scene.sensors)
+    with pytest.raises(InputError, match="no such sensor"):
+        region.points({"kinect_9": np.zeros((424, 512), dtype=np.float32)})
+
+
+# --- fronts ------------------------------------------------------------------------------------
+
+
+def slab(centre, size=(6, 10, 10)) -> np.ndarray:
+    """(M, 3) centres of a box of ``size`` 2 cm voxels around ``centre`` (m), on the lattice."""
+    axes = [(np.arange(n) - (n - 1) / 2) * EDGE for n in size]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return snap(np.asarray(centre, dtype=np.float64) + grid)
+
+
+def snap(points: np.ndarray) -> np.ndarray:
+    """Points (M, 3) moved to the centres of their 2 cm voxels, each once."""
+    cells = np.unique(np.floor(points / EDGE).astype(np.int64), axis=0)
+    return (cells + 0.5) * EDGE
+
+
+def test_a_slab_moving_along_its_normal_has_fronts_at_its_speed():
+    velocity = np.array([0.5, 0.0, 0.0])  # m/s along the slab's normal (its 12 cm thickness)
+    lag = FrontSettings().lag
+    dt = lag / RATE  # 0.2 s: a 10 cm shift, less than the thickness
+    before = slab((0.0, 0.0, 0.5))
+    now = snap(before + velocity * dt)
+    fronts = moving_fronts(now, before, dt, FrontSettings())
+    assert len(fronts.positions) > 0
+    speeds = np.linalg.norm(fronts.velocities, axis=1)
+    # the nearest-point flow: never faster than the surface, the leading layer at its speed
+    assert speeds.max() == pytest.approx(0.5, abs=EDGE / dt)
+    assert np.all(speeds <= 0.5 + EDGE / dt)
+    directions = fronts.velocities / speeds[:, None]
+    assert np.all(directions @ velocity / 0.5 > 0.9)
+    assert np.all(fronts.positions[:, 0] >= before[:, 0].max() - 1e-9)  # only ahead of where it was
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000))
+def test_a_still_surface_with_one_voxel_jitter_has_no_fronts(seed):
+    rng = np.random.default_rng(seed)
+    surface = slab((0.3, -0.2, 0.4), size=(1, 15, 15))
+    jitter = rng.integers(-1, 2, size=surface.shape) * EDGE * (rng.random((len(surface), 1)) < 0.3)
+    fronts = moving_fronts(snap(surface + jitter), surface, 0.2, FrontSettings())
+    assert len(fronts.positions) == 0
+    assert len(moving_fronts(surface, surface, 0.2, FrontSettings()).positions) == 0
+
+
+def test_an_occluder_is_seen_coming_before_it_enters_the_dome():
+    """A hand-sized block outside the dome moving in at 1 m/s: while it occludes nothing, the
+    fronts predict views it then occludes (the predicted views are among those it occludes at that
+    horizon or their neighbours)."""
+    origin = projection_origin(DOME, PROJECTION)
+    inward = -np.array([0.3, 0.0, 0.95]) / np.linalg.norm([0.3, 0.0, 0.95])
+    start = origin - inward * 1.05  # 0.35 m outside the dome's sphere
+    velocity = 1.0 * inward
+    block = slab(start, size=(8, 8, 8))
+    predictor = FrontPredictor(DOME, PROJECTION, FrontSettings(min_voxels=1))
+    lag = predictor.settings.lag
+    for k in range(lag + 1):
+        predictor.observe(k / RATE, snap(block + velocity * k / RATE))
+    now = lag / RATE
+    assert count_occluders(DOME, block + velocity * now, PROJECTION).sum() == 0, "outside the dome now"
+    tau = predictor.settings.horizon_s
+    predicted = predictor.predict(np.array([tau]))[0]
+    actual = count_occluders(DOME, block + velocity * (now + tau), PROJECTION) >= 1
+    assert actual.any() and predicted.any()
+    near = actual.copy()
+    for v in np.flatnonzero(actual):
+        near[list(DOME.neighbours[v])] = True
+    assert not np.any(predicted & ~near), f"far-off views predicted: {np.flatnonzero(predicted & ~near) + 1}"
+    assert (predicted & actual).any()
+
+
+def test_lattice_keys_name_voxels():
+    points = np.array([[0.001, 0.0, 0.0], [0.019, 0.0, 0.0], [0.021, 0.0, 0.0], [-0.001, 0.0, 0.0]])
+    keys = lattice_keys(points, EDGE)
+    assert keys[0] == keys[1] and len(set(keys.tolist())) == 3
+
+
+def test_front_settings_and_the_occupancy_refuse_bad_values():
+    with pytest.raises(ValueError, match="lag"):
+        FrontSettings(lag=0)
+    with pytest.raises(ValueError, match="min_voxels"):
+        FrontSettings(min_voxels=0)
+    with pytest.raises(ValueError, match="horizon_s"):
+        FrontSettings(horizon_s=float("nan"))
+    predictor = FrontPredictor(DOME, PROJECTION)
+    predictor.observe(1.0, np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="later"):
+        predictor.observe(1.0, np.zeros((0, 3)))
+    cone = (np.zeros((2, 3)), np.ones((1, 3)))
+    occupancy = Occupancy(cone, (np.zeros((0, 3)), np.zeros((0, 3))))
+    assert len(occupancy) == 2 and occupancy[1] is cone[1]
+    with pytest.raises(ValueError, match="watch frames"):
+        Occupancy(cone, (np.zeros((0, 3)),))
