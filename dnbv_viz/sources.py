@@ -30,7 +30,7 @@ import planner.training as training
 from dnbv_viz.render import Clouds, thin_clouds
 from planner.errors import InputError
 from planner.files import write_atomic  # noqa: F401  (re-exported for the controllers)
-from planner.live import LivePlanner, SensorFrame, planner_for, sensor_frame_of, sensor_frame_of_spec
+from planner.live import LivePlanner, SensorFrame, planner_for, sequence_sensor_frame
 from planner.robot import robot_for
 from planner.synth import look_at
 from planner.tracking import Frame, prepare_frame
@@ -279,15 +279,8 @@ class Library:
         return found
 
     def raw_frame(self, sequence, k: int) -> SensorFrame:
-        """Frame k as its sensors gave it: the depth images of a built frame (no clouds read),
-        else the frame's clouds (rendered into depth images by the planner)."""
-        if hasattr(sequence, "sensor_frame"):  # a recording (planner.replay.BagSequence)
-            return sequence.sensor_frame(int(k))
-        paths = getattr(sequence, "frame_paths", ())
-        stamp = int(k) / float(getattr(sequence, "rate_hz", 30.0))
-        if paths:
-            return sensor_frame_of_spec(paths[int(k)], stamp)
-        return sensor_frame_of(sequence.frame(int(k)), stamp)
+        """Frame k as its sensors gave it (`planner.live.sequence_sensor_frame`)."""
+        return sequence_sensor_frame(sequence, k)
 
     def plan_raw(self, name: str, sequence, k: int) -> tuple[Prepared, float]:
         """Frame k planned from its raw sensor data now, nothing cached (playback at sensor

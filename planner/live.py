@@ -295,6 +295,19 @@ def sensor_frame_of(scene: Scene, stamp: float = 0.0) -> SensorFrame:
     return SensorFrame(stamp, depths, clouds, np.concatenate(loose) if loose else None)
 
 
+def sequence_sensor_frame(sequence, k: int) -> SensorFrame:
+    """Frame k of a sequence as its sensors gave it: a recording's own
+    (`planner.replay.BagSequence.sensor_frame`), a built frame's depth images (its clouds not
+    read), else the frame's clouds (rendered into depth images by the planner); stamped k / rate."""
+    if hasattr(sequence, "sensor_frame"):
+        return sequence.sensor_frame(int(k))
+    paths = getattr(sequence, "frame_paths", ())
+    stamp = int(k) / float(getattr(sequence, "rate_hz", 30.0))
+    if paths:
+        return sensor_frame_of_spec(paths[int(k)], stamp)
+    return sensor_frame_of(sequence.frame(int(k)), stamp)
+
+
 _PLANNERS: dict[tuple, LivePlanner] = {}
 
 

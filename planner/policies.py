@@ -541,12 +541,12 @@ def run_policy(
 def occluding_voxels(sequence, frame_numbers: Sequence[int] | np.ndarray) -> Occupancy:
     """The frames' occupied space (`Occupancy`: the cone's SEEN voxels and the watch region's),
     from the live planner on each frame's sensor data."""
-    from planner.live import planner_for, sensor_frame_of
+    from planner.live import planner_for, sequence_sensor_frame
 
     if not len(frame_numbers):
         return Occupancy((), ())
-    planner = planner_for(sequence.frame(int(frame_numbers[0])))
-    read = [planner.occupancy(sensor_frame_of(sequence.frame(int(k)))) for k in frame_numbers]
+    planner = planner_for(getattr(sequence, "cell", None) or sequence.frame(int(frame_numbers[0])))
+    read = [planner.occupancy(sequence_sensor_frame(sequence, int(k))) for k in frame_numbers]
     return Occupancy(tuple(seen for _, seen, _ in read), tuple(watch for _, _, watch in read))
 
 

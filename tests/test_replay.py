@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from test_bags import write_sequence_bag
 
+from planner.live import planner_for
 from planner.objective import Weights
 from planner.replay import BagSequence, bag_sequence_frames, open_bag
 from planner.sequence_tracking import track
@@ -61,8 +62,12 @@ def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recor
     expected = occluding_voxels(built_datasets.load_sequence("dynamic"), np.array(FRAMES))
     assert len(occluders) == len(watch) == len(FRAMES)
     assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(occluders, expected, strict=True))
-    assert expected.watch is not None and all(len(w) > 0 for w in watch)
-    assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(watch, expected.watch, strict=True))
+    # the watch region of the bag's own frames (its clouds rendered into depth images), read with them
+    bag = open_bag(path, "world")
+    planner = planner_for(bag.cell)
+    own = [planner.occupancy(bag.sensor_frame(k))[2] for k in range(bag.n_frames)]
+    assert all(len(w) > 0 for w in watch)
+    assert all(np.array_equal(a, b) for a, b in zip(watch, own, strict=True))
     run = run_policy("predictive", frames, 10, PolicySettings(), Occupancy(tuple(occluders), tuple(watch)))
     assert len(run.held) == len(FRAMES) and run.collisions == 0
     cli = subprocess.run(
@@ -138,6 +143,13 @@ def test_the_app_plays_a_bag_through_the_live_planner(recording, tmp_path):
             assert np.array_equal(session.state.shown.frame.occluders, reference[k].occluders)
         session.panels.dynamic.frame.value = 4  # seeking by frame
         assert session.state.shown.frame_index == 4 and session.state.shown.view == expected[4]
+        # the policies' timelines are computed for the bag too, in the background, from its frames
+        deadline = time.monotonic() + 300
+        while not session.state.playback.policy_runs and time.monotonic() < deadline:
+            time.sleep(0.2)
+        runs = session.state.playback.policy_runs
+        assert set(runs) == {"paper", "hysteresis", "predictive", "oracle"}, session.state.playback.policy_note
+        assert all(len(run.held) == len(FRAMES) for run in runs.values())
     finally:
         studio.stop()
 

@@ -49,16 +49,10 @@ class PoliciesController:
         """Light frames (cached by the library) and occluding voxels (once per shown sequence),
         then every policy from the start; dropped if the inputs changed meanwhile."""
         name, sequence, generation = state.inputs.scene, state.shown.sequence, state.generation
-        from planner.replay import BagSequence
-
-        bag = isinstance(sequence, BagSequence)  # its reader is shared with playback: not read twice at once
-        note = "a bag: use dnbv track --bag BAG --world-frame F --policy all" if bag else "computing …"
         with self.store as now:
             if self.key(now) != key:
                 return
-            self.store.edit("playback", policy_key=key, policy_runs=MappingProxyType({}), policy_note=note)
-        if bag:
-            return
+            self.store.edit("playback", policy_key=key, policy_runs=MappingProxyType({}), policy_note="computing …")
         weights, start = state.inputs.weights(), state.inputs.start
         if name is None or sequence is None or weights is None or start is None:
             return
