@@ -222,29 +222,34 @@ def run(repeats: int = 5, with_agreement: bool = True) -> list[tuple[str, float]
 
 
 def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list[tuple[str, float]]:
-    """What the predictive policy adds to a frame (issue 11): reading the occupied space (the
-    cone's SEEN centres and the watch region's voxels, beyond the counts) and keeping its two
-    predictors up to date (`planner.foresight` tracks, `planner.fronts`), medians per frame over
-    the built dynamic sequence's frames fed in order (the decision itself: `dnbv track
-    --benchmark`'s plan ms)."""
+    """What the predictive policy adds to a frame (issue 11): the watch region's voxels read from
+    the depth images (`planner.watch`), and its predictor kept up to date and asked (the moving
+    fronts, `planner.fronts`; the cluster tracks of `planner.foresight` too when
+    `PolicySettings.tracks`), per frame over the built dynamic sequence's frames fed in order. The
+    cone's SEEN centres, which every policy's sweep checks need, are shown apart; the decision
+    itself is `dnbv track --benchmark`'s plan ms."""
     from planner import datasets
     from planner.foresight import OcclusionPredictor
     from planner.fronts import FrontPredictor
-    from planner.live import planner_for
+    from planner.live import planner_for, sequence_sensor_frame
     from planner.policies import PolicySettings, prediction_times
 
+    depths = live.depths_of(frame)
     counts_ms = median_ms(lambda: live.counts(frame), repeats * 4)
     occupancy_ms = median_ms(lambda: live.occupancy(frame), repeats * 4)
-    watch_ms = median_ms(lambda: live.cell.watch.voxels(live.depths_of(frame)), repeats * 4)
+    watch_ms = median_ms(lambda: live.cell.watch.voxels(depths), repeats * 4)
     out = [
-        ("predictive: the frame's occupancy (counts + cone SEEN centres + watch voxels)", occupancy_ms),
-        (f"predictive: … of which beyond the counts ({occupancy_ms - counts_ms:.2f} ms; watch region alone)", watch_ms),
+        ("predictive: the watch region's voxels from the four depth images", watch_ms),
+        (
+            "all policies' sweep checks: the cone's SEEN centres, beyond the counts",
+            max(occupancy_ms - counts_ms - watch_ms, 0.0),
+        ),
     ]
     if "dynamic" not in datasets.list_sequences():
         return out
     sequence = datasets.load_sequence("dynamic")
     planner = planner_for(sequence.frame(0))
-    read = [planner.occupancy(sensor_frame_of(sequence.frame(k)))[1:] for k in range(sequence.n_frames)]
+    read = [planner.occupancy(sequence_sensor_frame(sequence, k))[1:] for k in range(sequence.n_frames)]
     settings = PolicySettings()
     horizons = prediction_times(settings.horizon_s, settings.prediction_step_s)
     dome, projection = planner.cell.dome, planner.cell.scene.projection
@@ -253,13 +258,15 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
         tracks = OcclusionPredictor(dome, projection, settings.m0)
         fronts = FrontPredictor(dome, projection, settings.fronts)
         for k, (cone, watch) in enumerate(read):
-            tracks.observe(k / sequence.rate_hz, cone)
-            tracks.predict(horizons)
+            if settings.tracks:
+                tracks.observe(k / sequence.rate_hz, cone)
+                tracks.predict(horizons)
             fronts.observe(k / sequence.rate_hz, watch)
             fronts.counts(horizons)
 
     per_frame = median_ms(feed, repeats) / len(read)
-    out.append((f"predictive: both predictors' observe + predict, per frame ({len(read)} frames in order)", per_frame))
+    what = "fronts + tracks" if settings.tracks else "fronts"
+    out.append((f"predictive: its predictor ({what}) observe + predict, per frame ({len(read)} frames)", per_frame))
     return out
 
 

@@ -81,6 +81,15 @@ def lattice_keys(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
 
 
+_FACE_STEPS = tuple(np.int64(d) for d in (1 << 42, -(1 << 42), 1 << 21, -(1 << 21), 1, -1))  # ±x, ±y, ±z
+
+
+def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """(K,) bool: which ``keys`` are in ``sorted_keys`` (sorted, non-empty)."""
+    slot = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
+    return sorted_keys[slot] == keys
+
+
 def moving_fronts(
     now: np.ndarray,
     before: np.ndarray,
@@ -99,11 +108,17 @@ def moving_fronts(
         return empty
     keys_now = lattice_keys(now, settings.voxel_size) if keys_now is None else keys_now
     keys_before = np.sort(lattice_keys(before, settings.voxel_size)) if keys_before is None else keys_before
-    slot = np.minimum(np.searchsorted(keys_before, keys_now), len(keys_before) - 1)
-    new = now[keys_before[slot] != keys_now]
+    fresh = ~_contains(keys_before, keys_now)
+    # A voxel with an occupied face neighbour before (one edge away, < min_shift) is a still
+    # surface's jitter, not a front: dropped here exactly, without the tree (most new voxels are).
+    if settings.min_shift_voxels > 1.0:
+        for step in _FACE_STEPS:
+            fresh[fresh] &= ~_contains(keys_before, keys_now[fresh] + step)
+    new = now[fresh]
     if len(new) == 0:
         return empty
-    distance, nearest = KDTree(before).query(new, distance_upper_bound=settings.max_speed * dt)
+    tree = KDTree(before, leafsize=32, balanced_tree=False, compact_nodes=False)  # built once, queried once
+    distance, nearest = tree.query(new, distance_upper_bound=settings.max_speed * dt)
     distance, nearest = np.asarray(distance), np.asarray(nearest)
     front = np.isfinite(distance) & (distance >= settings.min_shift_voxels * settings.voxel_size)
     positions = new[front]
@@ -152,8 +167,9 @@ class FrontPredictor:
 
     def counts(self, horizons: np.ndarray) -> np.ndarray:
         """(T, N) int64 front voxels per view at each horizon (T,) s (capped at ``horizon_s``)."""
-        capped = np.minimum(np.asarray(horizons, dtype=np.float64), self.settings.horizon_s)
-        return predict_front_counts(self.dome, self.fronts, capped, self.projection)
+        capped = np.minimum(np.asarray(horizons, dtype=np.float64).reshape(-1), self.settings.horizon_s)
+        times, which = np.unique(capped, return_inverse=True)  # the capped ones moved once
+        return predict_front_counts(self.dome, self.fronts, times, self.projection)[which.reshape(-1)]
 
     def predict(self, horizons: np.ndarray) -> np.ndarray:
         return self.counts(horizons) >= self.settings.min_voxels

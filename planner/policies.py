@@ -75,6 +75,7 @@ class PolicySettings:
     fronts: FrontSettings = field(default_factory=FrontSettings)
     threat_s: float = 0.2
     threat_voxels: int = 8
+    tracks: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -415,7 +416,8 @@ def predictive_chooser(
 
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
-            predictor.observe(j / rate, occluders[j])
+            if settings.tracks or fronts is None:
+                predictor.observe(j / rate, occluders[j])
             if fronts is not None and watch is not None:
                 fronts.observe(j / rate, watch[j])
             observed.add(j)
@@ -423,7 +425,7 @@ def predictive_chooser(
     def choose(k: int, held: int, rested: float) -> int:
         observe_up_to(k)
         decision = next_view(frames.frames[k], held, settings.weights, settings.m0)
-        predicted = predictor.predict(horizons).occluded  # (T, N)
+        predicted = predictor.predict(horizons).occluded  # (T, N); all free if not tracking
         threatened = bool(predicted[soon, held].any())
         if fronts is not None:
             front_counts = fronts.counts(horizons)

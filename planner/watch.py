@@ -32,13 +32,13 @@ from planner.scene import Sensor
 
 WATCH_MARGIN = 0.35  # m beyond the dome's sphere: ≈ 0.25 s of a hand at 1.5 m/s
 WATCH_VOXEL = 0.02  # m: motion of a few cm per frame needs no finer lattice, and 8× fewer voxels
-WATCH_STRIDE = 2  # every 2nd pixel in both axes: a 2 cm voxel at 2 m spans ≈ 3.7 Kinect pixels
+WATCH_STRIDE = 3  # every 3rd pixel in both axes: a 2 cm voxel at 2 m still spans ≈ 3.7 Kinect pixels
 FLOOR_HEIGHT = 0.015  # m above the table plane: its noisy surface (σ ≈ 1.5 mm) stays out
 
 
 @dataclass(frozen=True, eq=False)
 class SensorRays:
-    """One sensor's part: pixel: (P,) int64 flat pixels (v·W + u); rays: (P, 3) float64 world
+    """One sensor's part: pixel: (P,) int64 flat pixels (v·W + u); rays: (P, 3) float32 world
     directions R·[x, y, 1] (unit optical depth); origin: (3,) m; depth_min, depth_max: (P,)
     float32 m, the depths at which the pixel's point is in the region (inside the ball, above the
     floor, in the sensor's range): the per-frame test is two comparisons per pixel."""
@@ -101,9 +101,9 @@ class WatchRegion:
             sensor = self.sensors.get(name)
             if sensor is None:
                 raise InputError(f"depth image for {name!r}: no such sensor (known: {', '.join(self.sensors)})")
-            d = np.asarray(depth).reshape(-1)[sensor.pixel]
+            d = np.asarray(depth, dtype=np.float32).reshape(-1)[sensor.pixel]
             ok = np.flatnonzero((d >= sensor.depth_min) & (d <= sensor.depth_max))
-            parts.append(sensor.origin + d[ok, None].astype(np.float64) * sensor.rays[ok])
+            parts.append(sensor.origin + (d[ok, None] * sensor.rays[ok]).astype(np.float64))
         points = np.concatenate(parts) if parts else np.zeros((0, 3))
         to_target = points - self.target
         return points[np.einsum("ij,ij->i", to_target, to_target) > self.clearance**2]
@@ -149,4 +149,7 @@ def _sensor_rays(
     # … and in the sensor's range.
     low, high = np.maximum(low, sensor.min_range), np.minimum(high, sensor.max_range)
     keep = meets & (low <= high)
-    return SensorRays(pixel[keep], rays[keep], origin, low[keep].astype(np.float32), high[keep].astype(np.float32))
+    # float32 rays: a depth of 4.5 m carries ≈ 0.5 µm of rounding, far below a 2 cm voxel
+    return SensorRays(
+        pixel[keep], rays[keep].astype(np.float32), origin, low[keep].astype(np.float32), high[keep].astype(np.float32)
+    )
