@@ -1,6 +1,7 @@
 """How much warning the tracking needs (issue 11): a policy told the truth a given lead ahead.
 
-    python benchmarks/prediction_lead.py [--seeds 0,1,…] [--leads 0,3,6,10,15] [--benchmark-dir DIR]
+    python benchmarks/prediction_lead.py [--seeds 0,1,…] [--leads 0,3,6,10,15] [--accel FACTOR]
+                                         [--benchmark-dir DIR]
 
 For each lead L (frames), the *told* policy moves, in the simulation of `planner.policies`, only
 when its held view will truly be occluded within the next L frames, and then to the view — of all
@@ -8,7 +9,9 @@ the reachable ones — with the fewest truly occluded frames over the move's tra
 window after it (``--settle`` frames). Its occluded fraction against L is the most any predictor
 with that much warning could give a policy that moves only when threatened; L = 0 is the paper's
 reaction with a perfect choice of where to go. Tuning seeds only (the held-out are refused), with
-`paper` and `oracle` beside it. Prints a table (medians are not needed: nothing is timed).
+`paper`, `predictive` and `oracle` beside it. ``--accel`` scales the UR10's assumed joint
+accelerations (`planner.motion.JointLimits.scaled`): how the figures move with a faster arm.
+Prints a table (medians are not needed: nothing is timed).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out  # noqa: E402
+from planner.motion import UR10_LIMITS  # noqa: E402
 from planner.policies import PolicySettings, run_policy, simulate, transits_for  # noqa: E402
 from planner.sequence_tracking import occluded_views  # noqa: E402
 
@@ -53,6 +57,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", default=None, help="tuning seeds, e.g. 0,1,2 (default all of them)")
     parser.add_argument("--leads", default="0,3,6,10,15", help="leads in frames (30 Hz)")
     parser.add_argument("--settle", type=int, default=30, help="frames after the move counted (default 30)")
+    parser.add_argument("--accel", type=float, default=1.0, help="× the assumed joint accelerations (default 1)")
     parser.add_argument("--benchmark-dir", default=str(ROOT / "datasets" / "benchmark"))
     args = parser.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else [s for s in SEEDS if not held_out(s)]
@@ -61,11 +66,14 @@ def main(argv=None) -> int:
         print(f"prediction_lead: seeds {refused}: held out or unknown (tuning seeds only)", file=sys.stderr)
         return 2
     leads = [int(x) for x in args.leads.split(",")]
-    settings = PolicySettings()
+    if not (args.accel > 0):
+        print(f"prediction_lead: --accel {args.accel}: expected a factor > 0", file=sys.stderr)
+        return 2
+    settings = PolicySettings(limits=UR10_LIMITS.scaled(accel=args.accel))
     loaded = [benchmark_sequence(Path(args.benchmark_dir), seed) for seed in seeds]
-    print(f"{len(seeds)} tuning seeds × 3 starts; settle window {args.settle} frames")
+    print(f"{len(seeds)} tuning seeds × 3 starts; settle window {args.settle} frames; accelerations × {args.accel:g}")
     print(f"{'policy':<22} {'occluded':>9} {'moves':>6}")
-    for policy in ("paper", "oracle"):
+    for policy in ("paper", "predictive", "oracle"):
         runs = [run_policy(policy, f, s, settings, o).metrics() for f, o, starts in loaded for s in starts]
         print(
             f"{policy:<22} {100 * np.mean([r['occluded_fraction'] for r in runs]):>8.2f}% "
