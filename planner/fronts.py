@@ -30,6 +30,7 @@ fast hand (1.5 m/s) is seen ≈ 0.25 s before it enters.
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import dataclass
 
@@ -81,7 +82,19 @@ def lattice_keys(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
 
 
-_FACE_STEPS = tuple(np.int64(d) for d in (1 << 42, -(1 << 42), 1 << 21, -(1 << 21), 1, -1))  # ±x, ±y, ±z
+@functools.lru_cache(maxsize=8)
+def _near_steps(reach_voxels: float) -> tuple[tuple[int, np.int64], ...]:
+    """(squared length, key offset) of every lattice offset shorter than ``reach_voxels`` edges
+    (the zero offset left out), shortest first."""
+    r = int(np.ceil(reach_voxels))
+    steps = []
+    for dx in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            for dz in range(-r, r + 1):
+                length_sq = dx * dx + dy * dy + dz * dz
+                if 0 < length_sq < reach_voxels**2:
+                    steps.append((length_sq, np.int64((dx << 42) + (dy << 21) + dz)))
+    return tuple(sorted(steps, key=lambda step: step[0]))
 
 
 def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
@@ -109,11 +122,13 @@ def moving_fronts(
     keys_now = lattice_keys(now, settings.voxel_size) if keys_now is None else keys_now
     keys_before = np.sort(lattice_keys(before, settings.voxel_size)) if keys_before is None else keys_before
     fresh = ~_contains(keys_before, keys_now)
-    # A voxel with an occupied face neighbour before (one edge away, < min_shift) is a still
-    # surface's jitter, not a front: dropped here exactly, without the tree (most new voxels are).
-    if settings.min_shift_voxels > 1.0:
-        for step in _FACE_STEPS:
-            fresh[fresh] &= ~_contains(keys_before, keys_now[fresh] + step)
+    # A voxel with a face neighbour occupied before (one edge, < min_shift) is a still surface's
+    # jitter, not a front: dropped here exactly by six lattice lookups, without the tree (half the
+    # new voxels are these; looking farther costs more lookups than the tree saves).
+    for _, step in _near_steps(min(settings.min_shift_voxels, 1.01)):
+        if not fresh.any():
+            break
+        fresh[fresh] &= ~_contains(keys_before, keys_now[fresh] + step)
     new = now[fresh]
     if len(new) == 0:
         return empty

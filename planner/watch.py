@@ -39,13 +39,14 @@ FLOOR_HEIGHT = 0.015  # m above the table plane: its noisy surface (σ ≈ 1.5 m
 @dataclass(frozen=True, eq=False)
 class SensorRays:
     """One sensor's part: pixel: (P,) int64 flat pixels (v·W + u); rays: (P, 3) float32 world
-    directions R·[x, y, 1] (unit optical depth); origin: (3,) m; depth_min, depth_max: (P,)
+    directions R·[x, y, 1] (unit optical depth); origin_from_centre: (3,) float32 m, the sensor's
+    origin relative to the region's centre (points are made there, in float32); depth_min, depth_max: (P,)
     float32 m, the depths at which the pixel's point is in the region (inside the ball, above the
     floor, in the sensor's range): the per-frame test is two comparisons per pixel."""
 
     pixel: np.ndarray
     rays: np.ndarray
-    origin: np.ndarray
+    origin_from_centre: np.ndarray
     depth_min: np.ndarray
     depth_max: np.ndarray
 
@@ -96,6 +97,26 @@ class WatchRegion:
     def points(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
         """(M, 3) world m: the measured points in the region, from each sensor's (H, W) depth image
         (float m along the optical axis, 0 = no return)."""
+        points = self.centre + self._points_from_centre(depths)
+        to_target = points - self.target
+        return points[np.einsum("ij,ij->i", to_target, to_target) > self.clearance**2]
+
+    def voxels(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(V, 3) world m: the centres of the region's voxels holding a measured point, each once
+        (a lattice of ``voxel_size`` m with a corner at ``centre``), those with their centre in the
+        target's clearance left out."""
+        cells = np.floor(self._points_from_centre(depths) * np.float32(1.0 / self.voxel_size)).astype(np.int32)
+        span = int(np.ceil(self.radius / self.voxel_size)) + 1  # cells lie in [−span, span): int32 keys
+        side = 2 * span
+        key = np.sort(((cells[:, 0] + span) * side + cells[:, 1] + span) * side + cells[:, 2] + span)
+        key = key[np.concatenate(([True], key[1:] != key[:-1]))] if len(key) else key  # sorted: 10× np.unique's hash
+        cells = np.stack([key // (side * side), key // side % side, key % side], axis=1) - span
+        centres = self.centre + (cells + 0.5) * self.voxel_size
+        to_target = centres - self.target
+        return centres[np.einsum("ij,ij->i", to_target, to_target) > self.clearance**2]
+
+    def _points_from_centre(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(M, 3) float32 m: the region's points relative to ``centre`` (the clearance not applied)."""
         parts = []
         for name, depth in depths.items():
             sensor = self.sensors.get(name)
@@ -103,19 +124,8 @@ class WatchRegion:
                 raise InputError(f"depth image for {name!r}: no such sensor (known: {', '.join(self.sensors)})")
             d = np.asarray(depth, dtype=np.float32).reshape(-1)[sensor.pixel]
             ok = np.flatnonzero((d >= sensor.depth_min) & (d <= sensor.depth_max))
-            parts.append(sensor.origin + (d[ok, None] * sensor.rays[ok]).astype(np.float64))
-        points = np.concatenate(parts) if parts else np.zeros((0, 3))
-        to_target = points - self.target
-        return points[np.einsum("ij,ij->i", to_target, to_target) > self.clearance**2]
-
-    def voxels(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
-        """(V, 3) world m: the centres of the region's voxels holding a measured point, each once
-        (a lattice of ``voxel_size`` m with a corner at ``centre``)."""
-        cells = np.floor((self.points(depths) - self.centre) / self.voxel_size).astype(np.int64)
-        span = int(np.ceil(self.radius / self.voxel_size)) + 1  # cells lie in [−span, span)
-        key = np.unique(((cells[:, 0] + span) * (2 * span) + cells[:, 1] + span) * (2 * span) + cells[:, 2] + span)
-        cells = np.stack([key // (4 * span * span), key // (2 * span) % (2 * span), key % (2 * span)], axis=1) - span
-        return self.centre + (cells + 0.5) * self.voxel_size
+            parts.append(sensor.origin_from_centre + d[ok, None] * sensor.rays[ok])
+        return np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
 
 
 def _sensor_rays(
@@ -149,7 +159,11 @@ def _sensor_rays(
     # … and in the sensor's range.
     low, high = np.maximum(low, sensor.min_range), np.minimum(high, sensor.max_range)
     keep = meets & (low <= high)
-    # float32 rays: a depth of 4.5 m carries ≈ 0.5 µm of rounding, far below a 2 cm voxel
+    # float32 about the centre: a point 4.5 m out carries ≈ 0.5 µm of rounding, far below a 2 cm voxel
     return SensorRays(
-        pixel[keep], rays[keep].astype(np.float32), origin, low[keep].astype(np.float32), high[keep].astype(np.float32)
+        pixel[keep],
+        rays[keep].astype(np.float32),
+        (origin - centre).astype(np.float32),
+        low[keep].astype(np.float32),
+        high[keep].astype(np.float32),
     )
