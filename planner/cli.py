@@ -940,7 +940,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--benchmark",
         action="store_true",
         help="every --policy over the seeded benchmark of dynamic scenes "
-        "(planner/dynamic_benchmark.py; built on first use into datasets/benchmark/, about 6 min), tuning and "
+        "(planner/dynamic_benchmark.py; built on first use into datasets/benchmark/, about 15 min), tuning and "
         "held-out seeds reported apart",
     )
     track.add_argument("--seeds", help="benchmark seeds, e.g. 0,1,2 (default all 25)")
