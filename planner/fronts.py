@@ -15,11 +15,16 @@ object is tracked. What moves is read off the occupied voxels themselves (the wa
   where a voxel flickers by one) and at most ``max_speed`` · lag (farther: no matching surface,
   a surface that came into view rather than moved). The leading edge of a hand is exactly the
   part that will occlude; the sides of a still body make no fronts.
-* **Prediction.** Each front voxel moves at its velocity for τ ∈ horizons, is projected onto the
-  dome (`planner.projection.project_to_views`: inside the hemisphere, outside the target's
-  clearance) and counted per view; a view is predicted occluded at τ when the current frame has
-  it occluded (the live counts, eq. 7 at m0) or at least ``min_voxels`` front voxels land on it.
-  (A 2 cm voxel holds ≈ 8 of the cone's 1 cm voxels, so 1–2 of them are about m0 = 3.)
+* **Prediction.** Each front voxel moves at its velocity for τ ∈ horizons (at most
+  ``horizon_s``: later horizons get that one's prediction), is projected onto the dome
+  (`planner.projection.project_to_views`: inside the hemisphere, outside the target's clearance)
+  and counted per view; a view is predicted occluded at τ when at least ``min_voxels`` front
+  voxels land on it (the policy adds the current frame's occlusion, eq. 7 at m0). A 2 cm voxel
+  holds ≈ 8 of the cone's 1 cm voxels, so one of them is already about m0 = 3; the default 8 was
+  chosen on the benchmark's tuning seeds, where fewer made false alarms (README, Method notes).
+* **Velocity.** The nearest old voxel is never farther than the one the surface came from, so a
+  front's speed is a lower bound: exact for the leading layer of a surface thicker than its
+  shift over the lag, low for the layers behind it and for thin or small objects.
 
 Failure modes: the nearest-point flow sees only motion along the front's normal (a forearm moving
 along its own axis looks slow: the aperture problem); a hand slowing to grasp overshoots, by
