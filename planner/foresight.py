@@ -94,7 +94,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
 from planner.dome import Dome
-from planner.projection import ProjectionSettings, project_to_views
+from planner.projection import ProjectionSettings, count_occluders_per_time, project_to_views
 from planner.voxels import first_of_each_cell
 
 # ---------------------------------------------------------------------------------------------
@@ -337,12 +337,9 @@ def predict_counts(
         offsets = np.outer(stamp - track.last_stamp + horizons, track.velocity)  # (T, 3) m
         moved.append((track.shape[None, :, :] + offsets[:, None, :]).reshape(-1, 3))
         times.append(np.repeat(np.arange(n_times), len(track.shape)))
-    if moved:
-        views = project_to_views(dome, np.concatenate(moved), settings)
-        time_index = np.concatenate(times)
-        hit = views >= 0
-        counts += np.bincount(time_index[hit] * n_views + views[hit], minlength=n_times * n_views)
     counts = counts.reshape(n_times, n_views)
+    if moved:
+        counts += count_occluders_per_time(dome, np.concatenate(moved), np.concatenate(times), n_times, settings)
     if still:
         views = project_to_views(dome, np.concatenate(still), settings)
         counts += np.bincount(views[views >= 0], minlength=n_views)[None, :]

@@ -35,7 +35,6 @@ fast hand (1.5 m/s) is seen ≈ 0.25 s before it enters.
 
 from __future__ import annotations
 
-import functools
 from collections import deque
 from dataclasses import dataclass
 
@@ -43,7 +42,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from planner.dome import Dome
-from planner.projection import ProjectionSettings, project_to_views
+from planner.projection import ProjectionSettings, count_occluders_per_time
 
 
 @dataclass(frozen=True)
@@ -87,19 +86,8 @@ def lattice_keys(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
 
 
-@functools.lru_cache(maxsize=8)
-def _near_steps(reach_voxels: float) -> tuple[tuple[int, np.int64], ...]:
-    """(squared length, key offset) of every lattice offset shorter than ``reach_voxels`` edges
-    (the zero offset left out), shortest first."""
-    r = int(np.ceil(reach_voxels))
-    steps = []
-    for dx in range(-r, r + 1):
-        for dy in range(-r, r + 1):
-            for dz in range(-r, r + 1):
-                length_sq = dx * dx + dy * dy + dz * dz
-                if 0 < length_sq < reach_voxels**2:
-                    steps.append((length_sq, np.int64((dx << 42) + (dy << 21) + dz)))
-    return tuple(sorted(steps, key=lambda step: step[0]))
+# Key offsets of the six face neighbours (±x, ±y, ±z: one voxel edge away).
+_FACE_STEPS = tuple(np.int64(step) for step in (1 << 42, -(1 << 42), 1 << 21, -(1 << 21), 1, -1))
 
 
 def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
@@ -130,10 +118,9 @@ def moving_fronts(
     # A voxel with a face neighbour occupied before (one edge, < min_shift) is a still surface's
     # jitter, not a front: dropped here exactly by six lattice lookups, without the tree (half the
     # new voxels are these; looking farther costs more lookups than the tree saves).
-    for _, step in _near_steps(min(settings.min_shift_voxels, 1.01)):
-        if not fresh.any():
-            break
-        fresh[fresh] &= ~_contains(keys_before, keys_now[fresh] + step)
+    if settings.min_shift_voxels > 1.0:
+        for step in _FACE_STEPS:
+            fresh[fresh] &= ~_contains(keys_before, keys_now[fresh] + step)
     new = now[fresh]
     if len(new) == 0:
         return empty
@@ -154,11 +141,8 @@ def predict_front_counts(
     if len(fronts.positions) == 0:
         return np.zeros((n_times, n_views), dtype=np.int64)
     moved = fronts.positions[None, :, :] + horizons[:, None, None] * fronts.velocities[None, :, :]
-    views = project_to_views(dome, moved.reshape(-1, 3), projection)
     time_index = np.repeat(np.arange(n_times), len(fronts.positions))
-    hit = views >= 0
-    counts = np.bincount(time_index[hit] * n_views + views[hit], minlength=n_times * n_views)
-    return counts.reshape(n_times, n_views).astype(np.int64)
+    return count_occluders_per_time(dome, moved.reshape(-1, 3), time_index, n_times, projection)
 
 
 class FrontPredictor:

@@ -14,6 +14,7 @@ labeller=...)` in `planner.tracking` goes through it for the projective labeller
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Mapping
@@ -101,10 +102,14 @@ class Cell:
         self.dome = dome_of(scene)
         self.grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, scene.voxel_size)
         self.cone = Cone.build(self.dome, self.grid, scene.projection, scene.sensors)
-        self.watch = WatchRegion.build(self.dome, scene.projection, scene.sensors)
         self.kinematics: ViewKinematics = solve_views(self.dome.positions_in_world, scene.target_in_world, scene.mount)
         self.geodesic = self.dome.geodesic_angles()
         self.key = cell_key(scene)
+
+    @functools.cached_property
+    def watch(self) -> WatchRegion:
+        """The watch region (`planner.watch`), built on first use: only the predictive policy reads it."""
+        return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors)
 
     def frame(self, counts: np.ndarray, scene: Scene | None = None) -> Frame:
         """A planner Frame of this cell with the counts ``counts`` (and ``scene`` for drawing)."""

@@ -71,6 +71,17 @@ def count_occluders(dome: Dome, centres_in_world: np.ndarray, settings: Projecti
     return np.bincount(views[views >= 0], minlength=dome.n_views).astype(np.int64)
 
 
+def count_occluders_per_time(
+    dome: Dome, centres_in_world: np.ndarray, time_index: np.ndarray, n_times: int, settings: ProjectionSettings
+) -> np.ndarray:
+    """(T, N) int64: m per view at each of ``n_times`` times, of voxel centres (M, 3) each at the
+    time ``time_index`` (M,) int64 in 0..T−1 (sec. 4.2's count, once per predicted time)."""
+    views = project_to_views(dome, centres_in_world, settings)
+    hit = views >= 0
+    counts = np.bincount(np.asarray(time_index)[hit] * dome.n_views + views[hit], minlength=n_times * dome.n_views)
+    return counts.reshape(n_times, dome.n_views).astype(np.int64)
+
+
 def project_to_views_brute_force(dome: Dome, centres_in_world: np.ndarray, settings: ProjectionSettings) -> np.ndarray:
     """Reference for tests: the definition, by exhaustion. Each centre inside the hemisphere
     goes to the view whose spherical triangle (the facet's corners on the sphere) contains its
