@@ -31,7 +31,7 @@ if not __package__:  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planner.cli import load_benchmark  # noqa: E402
-from planner.live import LivePlanner, SensorFrame, sensor_frame_of  # noqa: E402
+from planner.live import LivePlanner, SensorFrame, arm_joints_of, sensor_frame_of  # noqa: E402
 from planner.projective import back_project, render_depth  # noqa: E402
 from planner.tracking import dome_of, occluder_counts, prepare_frame  # noqa: E402
 from planner.voxels import VoxelGrid, warm_up  # noqa: E402
@@ -129,7 +129,7 @@ def run(repeats: int = 5, with_agreement: bool = True) -> list[tuple[str, float]
     tag, scene = _scene()
     depths = _depths(scene)
     live = LivePlanner(scene)
-    frame = SensorFrame(0.0, depths)
+    frame = SensorFrame(0.0, depths, arm_joints=arm_joints_of(scene.notes, scene.source))
     millimetres = SensorFrame(0.0, {k: np.round(v * 1000).astype(np.uint16) for k, v in depths.items()})
     start = int(np.flatnonzero(live.cell.kinematics.reachable)[0])
     out: list[tuple[str, float]] = []
@@ -233,23 +233,29 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
     from planner.fronts import FrontPredictor
     from planner.live import planner_for, sequence_sensor_frame
     from planner.policies import PolicySettings, prediction_times
+    from planner.robot import robot_for
+    from planner.sweep import near_arm
 
     depths = live.depths_of(frame)
     counts_ms = median_ms(lambda: live.counts(frame), repeats * 4)
-    occupancy_ms = median_ms(lambda: live.occupancy(frame), repeats * 4)
+    seen_ms = median_ms(lambda: live._label_and_count(frame, seen=True, depths=depths), repeats * 4)
     watch_ms = median_ms(lambda: live.cell.watch.voxels(depths), repeats * 4)
-    out = [
-        ("predictive: the watch region's voxels from the four depth images", watch_ms),
-        (
-            "all policies' sweep checks: the cone's SEEN centres, beyond the counts",
-            max(occupancy_ms - counts_ms - watch_ms, 0.0),
-        ),
+    watch = live.cell.watch.voxels(depths)
+    out = [("predictive: the watch region's voxels from the four depth images", watch_ms)]
+    if frame.arm_joints is not None:
+        robot = robot_for(live.cell.scene.mount)
+        filter_ms = median_ms(lambda: near_arm(watch, robot, frame.arm_joints), repeats * 4)
+        out.append((f"the arm's self-filter of the watch region's {len(watch)} voxels (capsules)", filter_ms))
+    beyond_ms = median_ms(lambda: live.cell.beyond_cone(watch), repeats * 4)
+    out += [
+        ("all policies' sweep checks: the cone's SEEN centres, beyond the counts", max(seen_ms - counts_ms, 0.0)),
+        ("all policies' sweep checks: the watch region's occupied space beyond the cone (1 cm)", beyond_ms),
     ]
     if "dynamic" not in datasets.list_sequences():
         return out
     sequence = datasets.load_sequence("dynamic")
     planner = planner_for(sequence.frame(0))
-    read = [planner.occupancy(sequence_sensor_frame(sequence, k))[1:] for k in range(sequence.n_frames)]
+    read = [planner.occupancy(sequence_sensor_frame(sequence, k)) for k in range(sequence.n_frames)]
     settings = PolicySettings()
     horizons = prediction_times(settings.horizon_s, settings.prediction_step_s)
     dome, projection = planner.cell.dome, planner.cell.scene.projection
@@ -257,11 +263,11 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
     def feed() -> None:
         tracks = OcclusionPredictor(dome, projection, settings.m0)
         fronts = FrontPredictor(dome, projection, settings.fronts)
-        for k, (cone, watch) in enumerate(read):
+        for k, occupied in enumerate(read):
             if settings.tracks:
-                tracks.observe(k / sequence.rate_hz, cone)
+                tracks.observe(k / sequence.rate_hz, occupied.cone)
                 tracks.predict(horizons)
-            fronts.observe(k / sequence.rate_hz, watch)
+            fronts.observe(k / sequence.rate_hz, occupied.watch)
             fronts.counts(horizons)
 
     per_frame = median_ms(feed, repeats) / len(read)

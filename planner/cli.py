@@ -545,14 +545,13 @@ def command_track(args) -> int:
         if args.labeller != "projective":
             raise InputError("--bag: replay goes through the live planner (--labeller projective)")
         sequence = open_bag_argument(args)
-        bag_cone: list | None = [] if args.policy else None
-        bag_watch: list | None = [] if args.policy else None
+        bag_read: list | None = [] if args.policy else None
         with ProgressBar(f"planning {sequence.name}") as bar:
-            frames = bag_sequence_frames(sequence, bar, bag_cone, bag_watch)
-        if bag_cone is not None and bag_watch is not None:
+            frames = bag_sequence_frames(sequence, bar, bag_read)
+        if bag_read is not None:
             from planner.policies import Occupancy
 
-            bag_occluders = Occupancy(tuple(bag_cone), tuple(bag_watch))
+            bag_occluders = Occupancy.of_frames(bag_read)
     else:
         with ProgressBar(f"{args.mode} frames") as bar:
             frames = report.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar, args.labeller)

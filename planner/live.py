@@ -15,6 +15,7 @@ labeller=...)` in `planner.tracking` goes through it for the projective labeller
 from __future__ import annotations
 
 import functools
+import math
 import threading
 import time
 from collections.abc import Mapping
@@ -48,6 +49,26 @@ class SensorFrame:
     depths: Mapping[str, np.ndarray] = field(default_factory=dict)
     clouds: Mapping[str, np.ndarray] = field(default_factory=dict)  # their own points are their SEEN voxels
     extra: np.ndarray | None = None
+    arm_joints: np.ndarray | None = None  # (6,) rad, the UR10 while the sensors captured: its self-filter
+
+
+@dataclass(frozen=True, eq=False)
+class FrameOccupancy:
+    """One frame's occupied space, as the tracking policies read it (issue 11).
+
+    counts: m_t (N,) int64. cone: (M, 3) world m, the dome cone's SEEN voxel centres (what the
+    occluder tracks follow). watch: (W, 3) world m, the watch region's occupied voxel centres
+    (`planner.watch`, 2 cm; the fronts' input). beyond: (B, 3) world m, those of the watch voxels
+    not wholly in the cone (`Cell.beyond_cone`): with ``cone`` the obstacles of the sweep checks,
+    each set at its own voxel size. The arm's own points (at ``SensorFrame.arm_joints``, within
+    the datasets' 3 cm of its capsules) are left out of ``watch`` and ``beyond``; the cone is left
+    as it is (the sweeps self-filter it at the arm's configuration,
+    `planner.sweep.occupied_obstacles`)."""
+
+    counts: np.ndarray
+    cone: np.ndarray
+    watch: np.ndarray
+    beyond: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +132,35 @@ class Cell:
         """The watch region (`planner.watch`), built on first use: only the predictive policy reads it."""
         return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors)
 
+    def beyond_cone(self, watch_voxels: np.ndarray) -> np.ndarray:
+        """(B, 3) world m: the watch region's voxels (W, 3) (`planner.watch`'s lattice) not wholly
+        in the cone — some of their children of the cone's voxel size have their centre in no
+        cone voxel. The cone's own labels cover the rest, finer."""
+        from planner.voxels import subdivide_voxels
+
+        voxels = np.asarray(watch_voxels, dtype=np.float64).reshape(-1, 3)
+        watch_size = self.watch.voxel_size
+        # A child's centre is within half the watch voxel's diagonal of its centre, and lies in a cone
+        # voxel only within half a cone voxel's diagonal of that voxel's centre: voxels further out
+        # than that from every cone centre are kept untested (most of the region).
+        reach = self._cone_reach + 0.5 * math.sqrt(3.0) * (watch_size + self.grid.voxel_size)
+        offset = voxels - self.watch.centre
+        near = np.flatnonzero(np.einsum("ij,ij->i", offset, offset) <= reach * reach)
+        parts = max(int(round(watch_size / self.grid.voxel_size)), 1)
+        children = subdivide_voxels(voxels[near], watch_size, parts)
+        indices, inside = self.grid.voxel_indices(children)
+        in_cone = np.zeros(len(children), dtype=bool)
+        in_cone[inside] = self.cone.slot[np.ravel_multi_index(tuple(indices[inside].T), self.grid.shape)] >= 0
+        keep = np.ones(len(voxels), dtype=bool)
+        keep[near[in_cone.reshape(-1, parts**3).all(axis=1)]] = False
+        return voxels[keep]
+
+    @functools.cached_property
+    def _cone_reach(self) -> float:
+        """m: the furthest cone voxel centre from the watch region's centre."""
+        centres = self.grid.voxel_centres(self.cone.index)
+        return float(np.linalg.norm(centres - self.watch.centre, axis=1).max()) if len(centres) else 0.0
+
     def frame(self, counts: np.ndarray, scene: Scene | None = None) -> Frame:
         """A planner Frame of this cell with the counts ``counts`` (and ``scene`` for drawing)."""
         return Frame(
@@ -169,22 +219,19 @@ class LivePlanner:
             return self._raycast_counts(frame)
         return self._label_and_count(frame, seen=False)[0]
 
-    def counts_and_occluders(self, frame: SensorFrame) -> tuple[np.ndarray, np.ndarray]:
-        """(m_t (N,) int64, the SEEN voxel centres of the dome's cone (M, 3) world m) from one
-        projective labelling: the counts the planner decides on, and the occupied space
-        `planner.foresight` tracks and the swept-volume checks avoid (README, Method notes: only
-        the cone is labelled, so occluders and obstacles outside it are not seen)."""
-        counts, seen = self._label_and_count(frame, seen=True)
-        assert seen is not None
-        return counts, seen
-
-    def occupancy(self, frame: SensorFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(m_t, the cone's SEEN voxel centres, the watch region's occupied voxel centres (W, 3)
-        world m: `planner.watch`, the fronts' input) from one frame's depth images."""
+    def occupancy(self, frame: SensorFrame) -> FrameOccupancy:
+        """The frame's occupied space (`FrameOccupancy`) from its depth images: one labelling of
+        the cone, one pass over the watch region's pixels."""
         depths = self.depths_of(frame)
         counts, seen = self._label_and_count(frame, seen=True, depths=depths)
         assert seen is not None
-        return counts, seen, self.cell.watch.voxels(depths)
+        watch = self.cell.watch.voxels(depths)
+        if frame.arm_joints is not None and len(watch):
+            from planner.robot import robot_for
+            from planner.sweep import near_arm
+
+            watch = watch[~near_arm(watch, robot_for(self.cell.scene.mount), frame.arm_joints)]
+        return FrameOccupancy(counts, seen, watch, self.cell.beyond_cone(watch))
 
     def _label_and_count(
         self, frame: SensorFrame, seen: bool, depths: dict[str, np.ndarray] | None = None
@@ -287,7 +334,23 @@ def sensor_frame_of_spec(spec_file: Path, stamp: float = 0.0) -> SensorFrame:
     if not isinstance(files, dict) or not files:
         raise InputError(f"{spec_file}: notes.depth_images: expected the sensors' depth images (a built frame)")
     scale = float(notes.get("depth_scale", 1000.0))
-    return SensorFrame(stamp, read_depth_pngs({k: spec_file.parent / v for k, v in files.items()}, scale))
+    depths = read_depth_pngs({k: spec_file.parent / v for k, v in files.items()}, scale)
+    return SensorFrame(stamp, depths, arm_joints=arm_joints_of(notes, str(spec_file)))
+
+
+def arm_joints_of(notes, where: str) -> np.ndarray | None:
+    """(6,) rad: a built scene's ``notes.arm_joints`` (the UR10's configuration while its sensors
+    captured, `planner.synth`), or None where it has none. InputError naming ``where`` if malformed."""
+    value = notes.get("arm_joints") if isinstance(notes, dict) else None
+    if value is None:
+        return None
+    try:
+        joints = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        joints = np.zeros(0)
+    if joints.shape != (6,) or not np.all(np.isfinite(joints)):
+        raise InputError(f"{where}: field 'notes.arm_joints': expected 6 finite joint angles (rad), got {value!r}")
+    return joints
 
 
 def sensor_frame_of(scene: Scene, stamp: float = 0.0) -> SensorFrame:
@@ -297,7 +360,8 @@ def sensor_frame_of(scene: Scene, stamp: float = 0.0) -> SensorFrame:
     depths = read_depth_pngs(scene_depth_files(scene), scale)
     clouds = {c.sensor: c.points_in_world for c in scene.clouds if c.sensor and c.sensor not in depths}
     loose = [c.points_in_world for c in scene.clouds if not c.sensor]
-    return SensorFrame(stamp, depths, clouds, np.concatenate(loose) if loose else None)
+    arm = arm_joints_of(scene.notes, scene.source)
+    return SensorFrame(stamp, depths, clouds, np.concatenate(loose) if loose else None, arm)
 
 
 def sequence_sensor_frame(sequence, k: int) -> SensorFrame:

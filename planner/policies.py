@@ -46,6 +46,7 @@ from planner.motion import UR10_LIMITS, JointLimits, Trajectory, move_delta, mov
 from planner.objective import Weights
 from planner.sequence_tracking import SequenceFrames, occluded_views
 from planner.tracking import next_view
+from planner.watch import WATCH_VOXEL
 
 POLICIES = ("paper", "hysteresis", "predictive", "oracle")
 ORACLE_REPLANS = 50
@@ -143,21 +144,40 @@ class Occupancy(Sequence[np.ndarray]):
     cone: per frame the SEEN voxel centres of the dome's cone (M_k, 3) world m — what the
     occluder tracks follow (`planner.foresight`) and the swept-volume checks avoid; watch: per
     frame the watch region's occupied voxel centres (W_k, 3) world m (`planner.watch`) — what the
-    fronts are read from (`planner.fronts`), or None. Indexing gives a frame's cone voxels, so a
-    plain list of them serves where no watch region was read."""
+    fronts are read from (`planner.fronts`), or None; beyond: per frame the watch voxels not
+    wholly in the cone (B_k, 3) world m, ``beyond_voxel_size`` m (`planner.live.FrameOccupancy`) —
+    the sweeps' obstacles besides the cone's, or None (the cone alone). Indexing gives a frame's
+    cone voxels, so a plain list of them serves where no watch region was read."""
 
     cone: tuple[np.ndarray, ...]
     watch: tuple[np.ndarray, ...] | None = None
+    beyond: tuple[np.ndarray, ...] | None = None
+    beyond_voxel_size: float = WATCH_VOXEL  # m, the watch region's lattice
 
     def __post_init__(self) -> None:
-        if self.watch is not None and len(self.watch) != len(self.cone):
-            raise ValueError(f"Occupancy: {len(self.watch)} watch frames for {len(self.cone)} cone frames")
+        for name in ("watch", "beyond"):
+            frames = getattr(self, name)
+            if frames is not None and len(frames) != len(self.cone):
+                raise ValueError(f"Occupancy: {len(frames)} {name} frames for {len(self.cone)} cone frames")
+
+    @classmethod
+    def of_frames(cls, read: Sequence) -> Occupancy:
+        """From `planner.live.FrameOccupancy` of each frame, in order."""
+        return cls(tuple(r.cone for r in read), tuple(r.watch for r in read), tuple(r.beyond for r in read))
 
     def __len__(self) -> int:
         return len(self.cone)
 
     def __getitem__(self, k):  # type: ignore[override]
         return self.cone[k]
+
+    def obstacle_voxels(self, k: int, cone_voxel_size: float) -> list[tuple[np.ndarray, float]]:
+        """Frame k's occupied voxels a move must not sweep through, as (centres (M, 3) world m,
+        voxel size m) sets: the cone's, and where read the watch region's beyond it."""
+        sets = [(self.cone[k], float(cone_voxel_size))]
+        if self.beyond is not None and len(self.beyond[k]):
+            sets.append((self.beyond[k], self.beyond_voxel_size))
+        return sets
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,7 +305,7 @@ def simulate(
             target = int(choose(k, at, t - rest_since))
             plan_ms[k] = (time.perf_counter() - started) * 1e3
             if target != at and occluders is not None:
-                target, collided = _safe_target(transits.robot, kin, at, target, occluders[k], first, avoid)
+                target, collided = _safe_target(transits.robot, kin, at, target, occluders, k, first, avoid)
                 collisions += collided
             if target != at:
                 chosen = transits.move(at, target)
@@ -316,36 +336,44 @@ def simulate(
     )
 
 
-def _obstacles(robot, kinematics, at: int, seen_in_world: np.ndarray, frame):
+def _obstacles(robot, kinematics, at: int, occupied: Sequence[np.ndarray], k: int, frame) -> tuple:
+    """Frame k's `planner.sweep.Obstacles` sets, the arm at view ``at`` self-filtered: the cone's
+    SEEN voxels (a plain list of them: those alone) and the space beyond the cone (`Occupancy`)."""
     from planner.sweep import occupied_obstacles
 
-    return occupied_obstacles(
-        seen_in_world,
-        frame.dome.target_in_world,
-        frame.grid.voxel_size,
-        frame.scene.projection.target_clearance,
-        robot,
-        kinematics.joints[at],
+    voxel = frame.grid.voxel_size
+    sets = occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
+    return tuple(
+        occupied_obstacles(
+            centres,
+            frame.dome.target_in_world,
+            size,
+            frame.scene.projection.target_clearance,
+            robot,
+            kinematics.joints[at],
+        )
+        for centres, size in sets
     )
 
 
-def move_collides(robot, kinematics, at: int, target: int, seen_in_world: np.ndarray, frame) -> bool:
-    """Whether the move at → target's swept volume (the links' capsules) meets the occupied voxels."""
+def move_collides(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame) -> bool:
+    """Whether the move at → target's swept volume (the links' capsules) meets frame k's occupied
+    voxels (`_obstacles`)."""
     from planner.sweep import sweep_collides
 
-    obstacles = _obstacles(robot, kinematics, at, seen_in_world, frame)
+    obstacles = _obstacles(robot, kinematics, at, occupied, k, frame)
     return sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides
 
 
-def _safe_target(robot, kinematics, at: int, target: int, seen_in_world: np.ndarray, frame, avoid: bool):
-    """(the view to move to, 1 if the chosen move's sweep meets the frame's voxels else 0)."""
+def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):
+    """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0)."""
     from planner.sweep import detour
 
-    if not move_collides(robot, kinematics, at, target, seen_in_world, frame):
+    if not move_collides(robot, kinematics, at, target, occupied, k, frame):
         return target, 0
     if not avoid:
         return target, 1
-    obstacles = _obstacles(robot, kinematics, at, seen_in_world, frame)
+    obstacles = _obstacles(robot, kinematics, at, occupied, k, frame)
     way = detour(robot, at, target, kinematics, obstacles, max_vias=8)
     return (at if way is None else way.views[1]), 0
 
@@ -499,7 +527,7 @@ def oracle_chooser(
         for move in planned:
             if move not in checked:
                 k, i, j = move
-                checked[move] = move_collides(transits.robot, kin, i, j, occluders[k], frames.frames[k])
+                checked[move] = move_collides(transits.robot, kin, i, j, occluders, k, frames.frames[k])
             if checked[move]:
                 unsafe.append(move)
         if not unsafe:
@@ -548,8 +576,7 @@ def occluding_voxels(sequence, frame_numbers: Sequence[int] | np.ndarray) -> Occ
     if not len(frame_numbers):
         return Occupancy((), ())
     planner = planner_for(getattr(sequence, "cell", None) or sequence.frame(int(frame_numbers[0])))
-    read = [planner.occupancy(sequence_sensor_frame(sequence, int(k))) for k in frame_numbers]
-    return Occupancy(tuple(seen for _, seen, _ in read), tuple(watch for _, _, watch in read))
+    return Occupancy.of_frames([planner.occupancy(sequence_sensor_frame(sequence, int(k))) for k in frame_numbers])
 
 
 def format_metrics(rows: Sequence[dict]) -> str:

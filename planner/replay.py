@@ -100,24 +100,21 @@ def open_bag(
     return BagSequence(source, source.cell_scene(template))
 
 
-def bag_sequence_frames(
-    sequence: BagSequence, progress=None, occluders: list | None = None, watch: list | None = None
-) -> SequenceFrames:
+def bag_sequence_frames(sequence: BagSequence, progress=None, occupied: list | None = None) -> SequenceFrames:
     """Every frame of the bag planned by the live planner, as `SequenceFrames` ("full" mode): one
-    streaming read, the frames' counts on the cell's geometry. occluders, watch: lists to append
-    each frame's SEEN cone voxels (M, 3) and watch-region voxels (W, 3) to, from the same depth
-    images (the tracking policies' input, `planner.policies.Occupancy`)."""
+    streaming read, the frames' counts on the cell's geometry. occupied: a list to append each
+    frame's `planner.live.FrameOccupancy` to, from the same depth images (the tracking policies'
+    input: `planner.policies.Occupancy.of_frames`)."""
     planner = planner_for(sequence.cell)
     frames = []
     for k, (frame, _) in enumerate(sequence.source.frames()):
-        if watch is not None:
-            counts, seen, around = planner.occupancy(frame)
-            watch.append(around)
+        if occupied is not None:
+            read = planner.occupancy(frame)
+            counts = read.counts
+            occupied.append(read)
         else:
-            counts, seen = planner.counts_and_occluders(frame)
+            counts = planner.counts(frame)
         frames.append(planner.cell.frame(counts))
-        if occluders is not None:
-            occluders.append(seen)
         if progress:
             progress(f"frame {k + 1}/{sequence.n_frames}", (k + 1) / sequence.n_frames)
     return SequenceFrames(

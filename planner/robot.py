@@ -116,6 +116,11 @@ URDF_NAME = "ur10_robot.urdf"
 TOOL_FRAME = "tool0"
 BASE_FRAME = "base_link"
 CAMERA_FRAME = "camera"
+#: The camera's body: a box in the camera frame (m; z along the view, so it sits behind the optical
+#: centre, on the flange side). The simulated sensors see it (`planner.synth`); the swept volume
+#: and the self-filter hold it (`planner.sweep`).
+CAMERA_BODY_MIN_IN_CAMERA = (-0.045, -0.03, -0.06)
+CAMERA_BODY_MAX_IN_CAMERA = (0.045, 0.03, 0.0)
 
 POSITION_TOLERANCE = 1e-6  # m, DLS convergence on the camera position
 AXIS_TOLERANCE = 1e-6  # rad, DLS convergence on the optical axis direction

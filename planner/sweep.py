@@ -144,10 +144,17 @@ from scipy.spatial import KDTree
 
 from planner.motion import UR10_LIMITS, JointLimits, Trajectory, move_delta, time_path
 from planner.projection import DEFAULT_TARGET_CLEARANCE
-from planner.robot import UR10, ViewKinematics, ur10_urdf_path
+from planner.robot import (
+    CAMERA_BODY_MAX_IN_CAMERA,
+    CAMERA_BODY_MIN_IN_CAMERA,
+    UR10,
+    ViewKinematics,
+    ur10_urdf_path,
+)
 
 #: Capsules per link for the long links (others: one). Upper arm and forearm: joint housing, tube, housing.
 DEFAULT_PIECES: tuple[tuple[str, int], ...] = (("upper_arm_link", 3), ("forearm_link", 3))
+CAMERA_BODY_LINK = "camera_body"  # the name of the camera body's capsule (no URDF link: the mount's)
 DEFAULT_MARGIN = 0.02  # m, required clearance between a link capsule and an obstacle ball
 DEFAULT_STEP = 0.01  # m, the largest displacement of any link point between two samples
 DEFAULT_SELF_PADDING = 0.03  # m, around the arm's capsules at its current configuration (self-filter)
@@ -426,6 +433,32 @@ def _joint_axis(joint) -> int:
     return _AXES.index(name)
 
 
+def camera_body_corners_in_joint(robot: UR10) -> tuple[int, np.ndarray]:
+    """(the pinocchio joint carrying the camera, (8, 3) m the corners of its body box in that
+    joint's frame: ``planner.robot.CAMERA_BODY_*_IN_CAMERA`` through the mount's camera placement)."""
+    frame = robot.model.frames[robot.camera_frame_id]
+    low, high = np.array(CAMERA_BODY_MIN_IN_CAMERA), np.array(CAMERA_BODY_MAX_IN_CAMERA)
+    corners_in_camera = np.array(
+        [[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])]
+    )
+    placement = frame.placement.homogeneous  # joint ← camera
+    return int(frame.parentJoint), corners_in_camera @ placement[:3, :3].T + placement[:3, 3]
+
+
+def _with_camera_body(capsules: LinkCapsules, robot: UR10) -> LinkCapsules:
+    """The link capsules and one more around the camera body (its box's corners: a capsule is
+    convex, so it holds the box), on the joint that carries the camera."""
+    joint, corners = camera_body_corners_in_joint(robot)
+    start, end, radius = fit_capsule(corners)
+    return LinkCapsules(
+        (*capsules.links, CAMERA_BODY_LINK),
+        np.r_[capsules.joints, joint],
+        np.vstack([capsules.start_in_joint, start]),
+        np.vstack([capsules.end_in_joint, end]),
+        np.r_[capsules.radius, radius],
+    )
+
+
 def swept_arm(robot: UR10, pieces: tuple[tuple[str, int], ...] = DEFAULT_PIECES) -> SweptArm:
     """The `SweptArm` of ``robot`` (cached per mount and pieces)."""
     key = robot.mount.key() + repr(tuple(pieces)).encode()
@@ -442,7 +475,7 @@ def swept_arm(robot: UR10, pieces: tuple[tuple[str, int], ...] = DEFAULT_PIECES)
     for j in range(1, n_joints):
         axis_index[j] = _joint_axis(model.joints[j])
         q_index[j] = model.joints[j].idx_q
-    capsules = link_capsules(pieces)
+    capsules = _with_camera_body(link_capsules(pieces), robot)
     extent = np.maximum(
         np.linalg.norm(capsules.start_in_joint, axis=1), np.linalg.norm(capsules.end_in_joint, axis=1)
     ) + np.asarray(capsules.radius)
@@ -609,6 +642,38 @@ def distance_to_capsules(points_in_world, starts, ends) -> np.ndarray:
     return np.linalg.norm(points - foot, axis=-1)
 
 
+@functools.lru_cache(maxsize=32)
+def _padded_capsules(arm: SweptArm, q_bytes: bytes, padding: float) -> tuple[np.ndarray, ...]:
+    """The capsules at q (its float64 bytes): starts, ends (C, 3) m, their padded bounding boxes
+    low, high (C, 3) m, and radius + padding (C,) m. Cached: a recording's arm often stands still."""
+    starts, ends = capsule_segments(arm, np.frombuffer(q_bytes, dtype=np.float64).reshape(1, 6))
+    reach = np.asarray(arm.capsules.radius) + float(padding)
+    low = np.minimum(starts[0], ends[0]) - reach[:, None]
+    high = np.maximum(starts[0], ends[0]) + reach[:, None]
+    return starts[0], ends[0], low, high, reach
+
+
+def near_arm(centres_in_world, robot: UR10, q, padding: float = DEFAULT_SELF_PADDING) -> np.ndarray:
+    """(M,) bool: the points (M, 3) m, world, within ``padding`` m of the arm's capsules (the
+    camera body's included) at configuration q (6,) rad — the arm itself, as the sensors see it."""
+    centres = np.asarray(centres_in_world, dtype=np.float64).reshape(-1, 3)
+    if len(centres) == 0:
+        return np.zeros(0, dtype=bool)
+    arm = swept_arm(robot)
+    starts, ends, low, high, reach = _padded_capsules(
+        arm, np.asarray(q, dtype=np.float64).reshape(6).tobytes(), padding
+    )
+    in_box = np.ones((len(centres), len(reach)), dtype=bool)  # (M, C), an axis at a time: 10× a (M, C, 3) test
+    for axis in range(3):
+        coordinate = centres[:, axis, None]
+        in_box &= (coordinate >= low[:, axis]) & (coordinate <= high[:, axis])
+    point, capsule = np.nonzero(in_box)
+    distance = _segment_distances(centres[point], starts[capsule], ends[capsule])
+    near = np.zeros(len(centres), dtype=bool)
+    near[point[distance <= reach[capsule]]] = True
+    return near
+
+
 def occupied_obstacles(
     seen_in_world,
     target_in_world,
@@ -630,11 +695,7 @@ def occupied_obstacles(
     offset = centres - target
     keep = np.einsum("ij,ij->i", offset, offset) > float(target_clearance) ** 2
     if robot is not None and q_current is not None and keep.any():
-        arm = swept_arm(robot)
-        starts, ends = capsule_segments(arm, np.asarray(q_current, dtype=np.float64).reshape(1, 6))
-        distance = distance_to_capsules(centres[keep], starts[0], ends[0])
-        on_arm = np.any(distance <= arm.capsules.radius + float(self_padding), axis=1)
-        keep[np.flatnonzero(keep)[on_arm]] = False
+        keep[np.flatnonzero(keep)[near_arm(centres[keep], robot, q_current, self_padding)]] = False
     return obstacles_from_centres(centres[keep], voxel_size)
 
 
@@ -852,6 +913,44 @@ def _time_of_progress(progress: float, total: float, accel_time: float) -> float
     return progress / peak + 0.5 * accel_time
 
 
+ObstacleSets = Obstacles | tuple[Obstacles, ...]  # one set, or several of different voxel sizes
+
+
+def obstacle_sets(obstacles: ObstacleSets) -> tuple[Obstacles, ...]:
+    """The obstacle sets a check runs against (one `Obstacles`, or a tuple of them)."""
+    return (obstacles,) if isinstance(obstacles, Obstacles) else tuple(obstacles)
+
+
+def _check_move_sets(
+    arm: SweptArm,
+    q_start: np.ndarray,
+    delta: np.ndarray,
+    sets: tuple[Obstacles, ...],
+    margin: float,
+    step_m: float,
+    stop_at_collision: bool,
+) -> _MoveCheck:
+    """`_check_move` against each non-empty set (each its own ball radius): the earliest contact
+    of any, the smallest clearance of all, the most samples any set's check took (all of them if
+    every set is empty, as `_check_move` counts a free move)."""
+    checks = [
+        _check_move(arm, q_start, delta, obstacles, margin, step_m, stop_at_collision)
+        for obstacles in sets
+        if obstacles.tree is not None  # an empty set: nothing to check
+    ]
+    if not checks:
+        return _MoveCheck(False, math.nan, -1, math.inf, len(sample_plan(arm, delta, step_m).fractions))
+    colliding = [c for c in checks if c.collides]
+    first = min(colliding, key=lambda c: c.fraction) if colliding else checks[0]
+    return _MoveCheck(
+        first.collides,
+        first.fraction,
+        first.capsule,
+        min(c.min_clearance for c in checks),
+        max(c.n_samples for c in checks),
+    )
+
+
 def _check_margins(margin: float, step_m: float) -> tuple[float, float]:
     margin, step = float(margin), float(step_m)
     if not math.isfinite(margin) or margin < 0.0:
@@ -864,12 +963,13 @@ def _check_margins(margin: float, step_m: float) -> tuple[float, float]:
 def trajectory_collides(
     robot: UR10,
     trajectory: Trajectory,
-    obstacles: Obstacles,
+    obstacles: ObstacleSets,
     margin: float = DEFAULT_MARGIN,
     step_m: float = DEFAULT_STEP,
     stop_at_collision: bool = True,
 ) -> SweepResult:
-    """Sweep every move of a `Trajectory` (``motion.time_path``) against the obstacles.
+    """Sweep every move of a `Trajectory` (``motion.time_path``) against the obstacles (one
+    `Obstacles`, or a tuple of sets of different voxel sizes: a contact with any counts).
 
     Each move k runs straight in joint space from positions[k] to positions[k + 1] (the
     representations the arm reaches, so no re-wrapping), sampled so that no link point moves more
@@ -880,6 +980,7 @@ def trajectory_collides(
     are the trajectory's (s from its start).
     """
     margin, step = _check_margins(margin, step_m)
+    sets = obstacle_sets(obstacles)
     arm = swept_arm(robot)
     positions = trajectory.positions
     n_samples = 0
@@ -887,7 +988,7 @@ def trajectory_collides(
     first: tuple[int, float, int] | None = None  # (move, fraction, capsule)
     for k in range(trajectory.n_waypoints - 1):
         delta = positions[k + 1] - positions[k]
-        check = _check_move(arm, positions[k], delta, obstacles, margin, step, stop_at_collision)
+        check = _check_move_sets(arm, positions[k], delta, sets, margin, step, stop_at_collision)
         n_samples += check.n_samples
         min_clearance = min(min_clearance, check.min_clearance)
         if check.collides and first is None:
@@ -908,7 +1009,7 @@ def sweep_collides(
     robot: UR10,
     q_from,
     q_to,
-    obstacles: Obstacles,
+    obstacles: ObstacleSets,
     margin: float = DEFAULT_MARGIN,
     step_m: float = DEFAULT_STEP,
     limits: JointLimits = UR10_LIMITS,
@@ -964,7 +1065,7 @@ def detour(
     start_view: int,
     goal_view: int,
     kinematics: ViewKinematics,
-    obstacles: Obstacles,
+    obstacles: ObstacleSets,
     margin: float = DEFAULT_MARGIN,
     step_m: float = DEFAULT_STEP,
     limits: JointLimits = UR10_LIMITS,

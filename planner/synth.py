@@ -72,7 +72,8 @@ origin under the robot base; * = required)
                    outlier_min_neighbours 3}   (0 turns a step off)
     robot         {visible true, park_height 0.8}  the UR10 (default mount: 1.4 m above the
                   table centre) parked with its camera park_height above the target, looking
-                  down, outside the dome; it is in the captures and removed by the self-filter
+                  down, outside the dome; it is in the captures and removed by the self-filter (its
+                  joints are noted in the scene: notes.arm_joints, rad)
     intent        {occluded [], free [], min_occluded, max_occluded, symmetric false,
                    components}  what the occlusion (m0 = 3) must look like; checked by the
                   tests (`planner.datasets.check_intent`), reported by `dnbv datasets list`
@@ -115,7 +116,7 @@ from numba import njit
 
 from planner.errors import InputError
 from planner.projection import ProjectionSettings
-from planner.robot import RobotMount, default_mount
+from planner.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA, RobotMount, default_mount
 from planner.scene import Cloud, DomeSettings, Scene, Sensor, _Fields, read_spec_file, read_workcell
 
 SYNTH_SCHEMA = "dnbv-synth/1"
@@ -794,6 +795,31 @@ _PARK_LOCK = threading.Lock()
 _PARKED: dict = {}  # (mount key, target, park height) -> [(world vertices, faces)], small
 
 
+def _parked_robot(mount: RobotMount):
+    """The private UR10 of the parked-arm geometry (call under ``_PARK_LOCK``)."""
+    from planner.robot import UR10
+
+    robot = _PARKED.get(("robot", mount.key())) or UR10(mount)
+    _PARKED[("robot", mount.key())] = robot
+    return robot
+
+
+def _parked_joints(robot, target: np.ndarray, park_height: float) -> np.ndarray:
+    """(6,) rad: the UR10 with its camera ``park_height`` m above the target, looking down (IK)."""
+    position = target + np.array([0.0, 0.0, park_height])
+    q, converged, _, _ = robot.solve_view(position, target, robot.home_towards(position))
+    if not converged:
+        raise InputError(f"robot.park_height {park_height}: the UR10 cannot park its camera there")
+    return np.asarray(q, dtype=np.float64)
+
+
+def parked_joints(mount: RobotMount, target, park_height: float) -> np.ndarray:
+    """(6,) rad: the configuration of the parked UR10 the simulated sensors see (`robot_meshes`),
+    recorded in a capture's ``notes.arm_joints`` for the self-filter of the live planner."""
+    with _PARK_LOCK:
+        return _parked_joints(_parked_robot(mount), np.asarray(target, float), float(park_height))
+
+
 def _parked_robot_geometry(mount: RobotMount, target: np.ndarray, park_height: float) -> list:
     """World-frame (vertices, faces) of the parked UR10's collision meshes and camera body, cached.
     Uses a private UR10 (not planner.robot's shared instance, whose pinocchio Data is not
@@ -801,18 +827,12 @@ def _parked_robot_geometry(mount: RobotMount, target: np.ndarray, park_height: f
     import open3d as o3d
     import pinocchio as pin
 
-    from planner.robot import UR10
-
     key = (mount.key(), np.asarray(target, float).tobytes(), float(park_height))
     with _PARK_LOCK:
         if key in _PARKED:
             return _PARKED[key]
-        robot = _PARKED.get(("robot", mount.key())) or UR10(mount)
-        _PARKED[("robot", mount.key())] = robot
-        position = target + np.array([0.0, 0.0, park_height])
-        q, converged, _, _ = robot.solve_view(position, target, robot.home_towards(position))
-        if not converged:
-            raise InputError(f"robot.park_height {park_height}: the UR10 cannot park its camera there")
+        robot = _parked_robot(mount)
+        q = _parked_joints(robot, target, park_height)
         pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, robot.collision_data, q)
         parts = []
         for index, geometry in enumerate(robot.collision_model.geometryObjects):
@@ -822,8 +842,9 @@ def _parked_robot_geometry(mount: RobotMount, target: np.ndarray, park_height: f
             vertices, faces = _stl_vertices_faces(path)
             pose = mount.transform_base_to_world @ robot.collision_data.oMg[index].homogeneous
             parts.append(((vertices * np.asarray(geometry.meshScale)) @ pose[:3, :3].T + pose[:3, 3], faces))
-        body = o3d.geometry.TriangleMesh.create_box(0.09, 0.06, 0.06)
-        body.translate((-0.045, -0.03, -0.06))
+        low, high = np.array(CAMERA_BODY_MIN_IN_CAMERA), np.array(CAMERA_BODY_MAX_IN_CAMERA)
+        body = o3d.geometry.TriangleMesh.create_box(*(high - low))
+        body.translate(low)
         body.transform(robot.camera_pose(q))
         parts.append((np.asarray(body.vertices).copy(), np.asarray(body.triangles).copy()))
         _PARKED[key] = parts
@@ -1398,6 +1419,8 @@ def simulate(spec: SynthSpec) -> SynthCapture:
         "intent": spec.intent,
         "obstacles": [name for name, _ in spec.obstacles],
     }
+    if spec.robot.visible:  # where the arm the sensors saw was: the live planner's self-filter
+        notes["arm_joints"] = [float(x) for x in parked_joints(spec.mount, spec.target, spec.robot.park_height)]
     scene = Scene(
         name=spec.name,
         target_in_world=np.array(spec.target),

@@ -550,3 +550,16 @@ def first_of_each_cell(cells: np.ndarray) -> np.ndarray:
     key = ((cells[:, 0] - low[0]) << 42) | ((cells[:, 1] - low[1]) << 21) | (cells[:, 2] - low[2])
     _, first = np.unique(key, return_index=True)
     return np.sort(first)
+
+
+def subdivide_voxels(centres, voxel_size: float, parts: int) -> np.ndarray:
+    """(M·parts³, 3) float64 m: the centres of the parts³ equal children of each cubic voxel of
+    side ``voxel_size`` m centred at ``centres`` (M, 3) m (their union is the voxel). parts ≥ 1."""
+    parts = int(parts)
+    if parts < 1:
+        raise ValueError(f"parts: expected an integer ≥ 1, got {parts}")
+    step = float(voxel_size) / parts
+    offsets = (np.arange(parts) - 0.5 * (parts - 1)) * step
+    grid = np.stack(np.meshgrid(offsets, offsets, offsets, indexing="ij"), axis=-1).reshape(-1, 3)
+    points = np.asarray(centres, dtype=np.float64).reshape(-1, 1, 3)
+    return (points + grid[None]).reshape(-1, 3)

@@ -212,3 +212,38 @@ def test_predictive_leaves_before_an_occluder_arrives_when_it_watches_around_the
     assert paper.moves[0][0] == lost and tracks_only.moves[0][0] >= lost
     assert predictive.moves and predictive.moves[0][0] < lost
     assert predictive.occluded.sum() <= paper.occluded.sum()
+
+
+def test_moves_through_occupied_space_beyond_the_cone_are_counted_and_avoided(base_frame):
+    """A block of 2 cm watch voxels on the link that moves furthest outside the dome's sphere,
+    half-way through a move, where the cone sees nothing: with the space beyond the cone read
+    (`Occupancy.beyond`), paper counts the collision and hysteresis avoids it; with the cone alone
+    nobody sees it."""
+    from planner.motion import move_delta
+    from planner.policies import Occupancy
+    from planner.robot import robot_for
+    from planner.sweep import capsule_segments, swept_arm
+
+    views = reachable(base_frame)
+    a = views[0]
+    b = max(views, key=lambda v: base_frame.kinematics.joint_distances[a, v])  # a long move: the links swing
+    frames = frames_with(base_frame, [[]] * 5 + [[v for v in views if v != b]] * 40)  # b alone is free
+    assert run_policy("paper", frames, a).moves[0][1:3] == (a, b)
+    robot = robot_for(base_frame.scene.mount)
+    q_a, q_b = base_frame.kinematics.joints[a], base_frame.kinematics.joints[b]
+    starts, ends = capsule_segments(swept_arm(robot), np.stack([q_a, q_a + 0.5 * move_delta(q_a, q_b)]))
+    centres = 0.5 * (starts + ends)  # (2, C, 3): at rest on a, half-way
+    outside = np.linalg.norm(centres[1] - base_frame.dome.target_in_world, axis=1) > base_frame.dome.radius + 0.1
+    moved = np.where(outside, np.linalg.norm(centres[1] - centres[0], axis=1), 0.0)
+    assert moved.max() > 0.2  # clear of the self-filter around the arm at rest
+    offsets = np.stack(np.meshgrid(*[np.arange(-2, 3) * 0.02] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    block = centres[1, int(np.argmax(moved))] + offsets
+    empty = np.zeros((0, 3))
+    n = len(frames.frames)
+    seen = Occupancy((empty,) * n, (block,) * n, (block,) * n)
+    blind = Occupancy((empty,) * n, (block,) * n, None)
+    assert run_policy("paper", frames, a, occluders=blind).collisions == 0
+    assert run_policy("paper", frames, a, occluders=seen).collisions >= 1
+    careful = run_policy("hysteresis", frames, a, occluders=seen)
+    assert careful.collisions == 0
+    assert not careful.moves or careful.moves[0][2] != b or careful.moves[0][1] != a

@@ -56,19 +56,20 @@ def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recor
     from planner.policies import Occupancy, PolicySettings, occluding_voxels, run_policy
 
     path, _ = recording
-    occluders: list = []
-    watch: list = []
-    frames = bag_sequence_frames(open_bag(path, "world"), occluders=occluders, watch=watch)
+    read: list = []
+    frames = bag_sequence_frames(open_bag(path, "world"), occupied=read)
+    occupied = Occupancy.of_frames(read)
     expected = occluding_voxels(built_datasets.load_sequence("dynamic"), np.array(FRAMES))
-    assert len(occluders) == len(watch) == len(FRAMES)
-    assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(occluders, expected, strict=True))
+    assert len(occupied) == len(FRAMES) and occupied.watch is not None and occupied.beyond is not None
+    assert all(np.allclose(np.sort(a, axis=0), np.sort(b, axis=0)) for a, b in zip(occupied, expected, strict=True))
     # the watch region of the bag's own frames (its clouds rendered into depth images), read with them
     bag = open_bag(path, "world")
     planner = planner_for(bag.cell)
-    own = [planner.occupancy(bag.sensor_frame(k))[2] for k in range(bag.n_frames)]
-    assert all(len(w) > 0 for w in watch)
-    assert all(np.array_equal(a, b) for a, b in zip(watch, own, strict=True))
-    run = run_policy("predictive", frames, 10, PolicySettings(), Occupancy(tuple(occluders), tuple(watch)))
+    own = [planner.occupancy(bag.sensor_frame(k)) for k in range(bag.n_frames)]
+    assert all(len(w) > 0 for w in occupied.watch)
+    assert all(np.array_equal(a, b.watch) for a, b in zip(occupied.watch, own, strict=True))
+    assert all(np.array_equal(a, b.beyond) for a, b in zip(occupied.beyond, own, strict=True))
+    run = run_policy("predictive", frames, 10, PolicySettings(), occupied)
     assert len(run.held) == len(FRAMES) and run.collisions == 0
     cli = subprocess.run(
         [sys.executable, "-m", "planner.cli", "track", "--bag", str(path), "--world-frame", "world"]

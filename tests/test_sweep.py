@@ -387,6 +387,56 @@ def test_the_arm_itself_is_no_obstacle(base_frame, robot, arm):
     assert S.sweep_collides(robot, q, kinematics.joints[WALL_GOAL], S.obstacles_from_centres(seen)).fraction == 0.0
 
 
+def test_the_camera_body_is_in_its_capsule_at_any_configuration(robot, arm):
+    """The camera body's capsule (on the wrist, through the mount's camera placement) holds the
+    box `planner.synth` renders, wherever the arm is (its corners by pinocchio FK: a capsule is
+    convex)."""
+    from planner.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA
+
+    c = arm.capsules.links.index(S.CAMERA_BODY_LINK)
+    low, high = np.array(CAMERA_BODY_MIN_IN_CAMERA), np.array(CAMERA_BODY_MAX_IN_CAMERA)
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(-math.pi, math.pi, (20, 6)):
+        pose = robot.camera_pose(q)
+        corners_in_world = corners @ pose[:3, :3].T + pose[:3, 3]
+        starts, ends = S.capsule_segments(arm, q[None])
+        distance = S.distance_to_capsules(corners_in_world, starts[0, c : c + 1], ends[0, c : c + 1])[:, 0]
+        assert np.all(distance <= arm.capsules.radius[c] + 1e-9)
+    assert arm.capsules.radius[c] < 0.07  # tight: the box's half-diagonal across its section is 5.4 cm
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.0, 0.1))
+def test_near_arm_is_the_distance_to_every_capsule(robot, arm, seed, padding):
+    """The self-filter's per-capsule box prefilter drops nothing the plain distances keep."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-math.pi, math.pi, 6)
+    starts, ends = S.capsule_segments(arm, q[None])
+    on_or_near = starts[0, rng.integers(0, arm.capsules.n_capsules, 300)] + rng.normal(0.0, 0.1, (300, 3))
+    points = np.concatenate([on_or_near, rng.uniform(-1.5, 1.5, (300, 3))])
+    expected = np.any(
+        S.distance_to_capsules(points, starts[0], ends[0]) <= np.asarray(arm.capsules.radius) + padding, axis=1
+    )
+    np.testing.assert_array_equal(S.near_arm(points, robot, q, padding), expected)
+    assert S.near_arm(np.zeros((0, 3)), robot, q).shape == (0,)
+
+
+def test_several_obstacle_sets_are_one_check_at_their_own_sizes(base_frame, robot, arm):
+    """A wall in the second of two sets collides as it does alone; balls keep their own radius."""
+    wall, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.15)
+    joints = base_frame.kinematics.joints
+    path = M.time_path(joints[[WALL_START, WALL_GOAL]])
+    empty = S.obstacles_from_centres(np.zeros((0, 3)))
+    alone = S.trajectory_collides(robot, path, S.obstacles_from_centres(wall, 0.02))
+    both = S.trajectory_collides(robot, path, (empty, S.obstacles_from_centres(wall, 0.02)))
+    assert alone.collides and both == alone
+    assert S.trajectory_collides(robot, path, ()).collides is False
+    # Far from the path, a set of coarse voxels is free where it is free alone.
+    far = S.obstacles_from_centres(base_frame.dome.target_in_world + np.array([[2.0, 2.0, 2.0]]), 0.02)
+    assert not S.trajectory_collides(robot, path, (far, empty)).collides
+
+
 # -- properties -----------------------------------------------------------------------------
 @settings(max_examples=25, deadline=None)
 @given(

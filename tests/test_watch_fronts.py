@@ -161,3 +161,86 @@ def test_front_settings_and_the_occupancy_refuse_bad_values():
     assert len(occupancy) == 2 and occupancy[1] is cone[1]
     with pytest.raises(ValueError, match="watch frames"):
         Occupancy(cone, (np.zeros((0, 3)),))
+    with pytest.raises(ValueError, match="beyond frames"):
+        Occupancy(cone, None, (np.zeros((0, 3)),))
+
+
+# --- the arm's self-filter and the space beyond the cone ---------------------------------------
+
+
+def test_the_parked_arm_the_sensors_see_is_filtered_out_of_the_watch_region(built_datasets):
+    """A built frame notes the parked arm's joints (`planner.synth.parked_joints`); the frame's
+    watch region loses the voxels on that arm's capsules (its camera body, 0.8 m over the target,
+    is in the region) and keeps everything else."""
+    from planner.live import planner_for, sequence_sensor_frame
+    from planner.robot import robot_for
+    from planner.sweep import near_arm
+    from planner.synth import parked_joints
+
+    sequence = built_datasets.load_sequence("dynamic")
+    cell = sequence.frame(0)
+    frame = sequence_sensor_frame(sequence, 30)
+    assert frame.arm_joints is not None
+    np.testing.assert_allclose(frame.arm_joints, parked_joints(cell.mount, cell.target_in_world, 0.8), atol=1e-9)
+    planner = planner_for(cell)
+    raw = planner.cell.watch.voxels(planner.depths_of(frame))
+    read = planner.occupancy(frame)
+    robot = robot_for(cell.mount)
+    on_arm = near_arm(raw, robot, frame.arm_joints)
+    camera = robot.camera_pose(frame.arm_joints)[:3, 3]
+    assert np.count_nonzero(np.linalg.norm(raw - camera, axis=1) < 0.08) >= 10  # the camera body, seen
+    assert on_arm.sum() >= 50
+    np.testing.assert_array_equal(read.watch, raw[~on_arm])
+    assert not near_arm(read.watch, robot, frame.arm_joints).any()
+    # without the joints (a recording that has none), nothing is filtered
+    from dataclasses import replace
+
+    unfiltered = planner.occupancy(replace(frame, arm_joints=None))
+    np.testing.assert_array_equal(unfiltered.watch, raw)
+
+
+def test_the_space_beyond_the_cone_is_every_watch_voxel_not_wholly_in_it(built_datasets):
+    """`Cell.beyond_cone` against brute force: a watch voxel is dropped iff each of its 8 children
+    of the cone's voxel size has its centre in a cone voxel."""
+    from planner.live import planner_for
+    from planner.voxels import subdivide_voxels
+
+    cell = planner_for(built_datasets.load_sequence("dynamic").frame(0)).cell
+    rng = np.random.default_rng(5)
+    centre = cell.watch.centre
+    lattice = np.floor((centre + rng.uniform(-1.0, 1.0, (4000, 3)) - centre) / EDGE)
+    voxels = np.unique(centre + (lattice + 0.5) * EDGE, axis=0)
+    cone = {tuple(i) for i in cell.cone.index.tolist()}
+    children = subdivide_voxels(voxels, EDGE, 2).reshape(-1, 8, 3)
+    indices, inside = cell.grid.voxel_indices(children.reshape(-1, 3))
+    in_cone = np.array([ok and tuple(i) in cone for i, ok in zip(indices.tolist(), inside, strict=True)])
+    expected = voxels[~in_cone.reshape(-1, 8).all(axis=1)]
+    beyond = cell.beyond_cone(voxels)
+    np.testing.assert_array_equal(beyond, expected)
+    assert 0 < len(beyond) < len(voxels)  # some are inside the dome, some straddle or lie outside it
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 4), st.floats(0.005, 0.1), st.integers(0, 1000))
+def test_subdivided_voxels_tile_their_parent(parts, size, seed):
+    from planner.voxels import subdivide_voxels
+
+    centres = np.random.default_rng(seed).uniform(-1, 1, (5, 3))
+    children = subdivide_voxels(centres, size, parts).reshape(5, parts**3, 3)
+    np.testing.assert_allclose(children.mean(axis=1), centres, atol=1e-12)
+    steps = (children - centres[:, None]) / (size / parts) + 0.5 * (parts - 1)  # integers 0 … parts − 1
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    assert steps.min() > -1e-9 and steps.max() < parts - 1 + 1e-9
+    assert len(np.unique(np.round(children.reshape(-1, 3), 9), axis=0)) == 5 * parts**3
+    with pytest.raises(ValueError, match="parts"):
+        subdivide_voxels(centres, size, 0)
+
+
+def test_a_malformed_arm_joints_note_is_named(tmp_path):
+    from planner.live import arm_joints_of
+
+    assert arm_joints_of({}, "x") is None
+    np.testing.assert_array_equal(arm_joints_of({"arm_joints": [0, 1, 2, 3, 4, 5]}, "x"), np.arange(6.0))
+    for bad in ([0, 1, 2], ["a"] * 6, [0, 1, 2, 3, 4, float("nan")]):
+        with pytest.raises(InputError, match=r"scene\.json: field 'notes\.arm_joints'"):
+            arm_joints_of({"arm_joints": bad}, "scene.json")
