@@ -36,6 +36,14 @@ Calibration file (JSON): one object, frame id → 4×4 rigid transform world ←
 row-major, metres), e.g. ``{"kinect_1_rgb_optical_frame": [[1,0,0,0.9],[0,1,0,0.7],[0,0,1,1.3],
 [0,0,0,1]], "base_link": [...]}``. Leading "/" of frame ids are ignored (tf1's "/world").
 
+The arm. A ``sensor_msgs/JointState`` topic (``joints_topic``, default ``/joint_states`` where
+the bag has it) gives each frame the UR10's configuration while the sensors captured
+(`planner.live.SensorFrame.arm_joints`, URDF order; a joint name matches with a prefix too, e.g.
+``ur10_elbow_joint``; other joints are ignored), linear between the messages around the frame's
+time, none beyond them by more than the tolerance. The live planner takes the arm's own points out
+of the watch region with it (`planner.sweep.near_arm`): without it a moving arm reads as an
+occluder coming, and a parked one as an obstacle of every sweep.
+
 Synchronisation. Message time = its header stamp (the bag's receive time where the stamp is 0).
 Frames are laid every 1/rate_hz s over the span where every sensor has messages: from the latest
 first message to the earliest last one (plus the tolerance, for sensors a few ms apart); frame k
@@ -62,7 +70,7 @@ geometry: built without its clouds' cost).
 
 `import_bag` writes a bag as a dnbv sequence folder readable by
 `planner.datasets.load_sequence_dir`, through a temporary folder renamed at the end:
-``frame_NNNN/scene.json`` (``dnbv-scene/1``, notes: frame, stamp, dropped, stale) with per-sensor
+``frame_NNNN/scene.json`` (``dnbv-scene/1``, notes: frame, stamp, dropped, stale, arm_joints) with per-sensor
 ``cloud_<sensor>.ply`` and ``depth_<sensor>.png`` + ``notes.depth_images`` by
 `planner.datasets.write_capture` (the datasets' writer) — a cloud sensor's PLY is its points in
 the workcell; a depth sensor's PNG is its image in mm and its PLY its back-projection fused as
@@ -104,6 +112,8 @@ POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 IMAGE = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+DEFAULT_JOINTS_TOPIC = "/joint_states"
 DEPTH_ENCODINGS = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}  # mm, mm, m
 QUIET_READ_S = 0.5  # the first read reports progress only once it has taken this long (a bad bag: one line)
 MOVING_TRANSLATION_M = 0.005  # a sensor chain moving more than this over the recording is reported
@@ -637,8 +647,10 @@ class BagSource:
         calibration: str | Path | Mapping[str, Any] | None = None,
         base_frame: str | None = DEFAULT_BASE_FRAME,
         progress: Progress | None = None,
+        joints_topic: str | None = DEFAULT_JOINTS_TOPIC,
     ):
         self.path = Path(path)
+        self.joints_topic = joints_topic
         if not isinstance(world_frame, str) or not _frame_name(world_frame):
             raise InputError(f"world frame: expected a tf frame name, got {world_frame!r}")
         self.world_frame = _frame_name(world_frame)
@@ -679,6 +691,7 @@ class BagSource:
         try:
             self.is_ros2 = bool(reader.is2)
             chosen = self._choose_topics(reader, topics)
+            self._joints_connections = self._joint_state_connections(reader, joints_topic)
             self.streams, self.tf = self._index(reader, chosen, progress)
             tolerance_ns = int(round(self.tolerance_s * 1e9))
             self._t0, self._times, self._choice = _plan(self.streams, self.rate_hz, tolerance_ns, self.path)
@@ -793,6 +806,33 @@ class BagSource:
             "name it as IMAGE:INFO"
         )
 
+    def _joint_state_connections(self, reader, topic: str | None) -> list:
+        """The connections of the arm's JointState topic (its configuration while the sensors
+        captured: the watch region's self-filter), [] if the bag has none. A topic named other than
+        the default must be in the bag."""
+        if topic is None:
+            return []
+        table = self._topic_table(reader)
+        if topic not in table:
+            if topic != DEFAULT_JOINTS_TOPIC:
+                raise InputError(f"{self.path}: joint states topic {topic} is not in the bag")
+            return []
+        msgtype, connections = table[topic]
+        if msgtype != JOINT_STATE:
+            raise InputError(f"{self.path}: topic {topic}: type {msgtype}, expected {JOINT_STATE}")
+        return connections
+
+    def arm_joints_at(self, time_ns: int) -> np.ndarray | None:
+        """(6,) rad: the arm's configuration at ``time_ns`` (linear between the JointState messages
+        around it, URDF order), None without messages within the tolerance of it."""
+        stamps = self.joint_stamps_ns
+        if not len(stamps):
+            return None
+        tolerance = int(round(self.tolerance_s * 1e9))
+        if time_ns < stamps[0] - tolerance or time_ns > stamps[-1] + tolerance:
+            return None
+        return np.array([np.interp(time_ns, stamps, self.joint_positions[:, j]) for j in range(6)])
+
     def _discover(self, reader, table, known: str) -> list[dict]:
         clouds, depths = [], []
         for topic, (msgtype, _) in sorted(table.items()):
@@ -856,7 +896,10 @@ class BagSource:
         table = self._topic_table(reader)
         by_topic = {entry["topic"]: i for i, entry in enumerate(chosen)}
         tf = tf_connections(reader, self.path)
-        connections = [c for entry in chosen for c in table[entry["topic"]][1]] + tf
+        joints = self._joints_connections
+        connections = [c for entry in chosen for c in table[entry["topic"]][1]] + tf + joints
+        joint_stamps: list[int] = []
+        joint_positions: list[np.ndarray] = []
         total = max(sum(max(int(c.msgcount), 0) for c in connections), 1)
         logs: list[list[int]] = [[] for _ in chosen]
         stamps: list[list[int]] = [[] for _ in chosen]
@@ -867,6 +910,12 @@ class BagSource:
         with _reading(self.path):
             for n, (connection, log_ns, raw) in enumerate(reader.messages(connections=connections)):
                 i = by_topic.get(connection.topic)
+                if i is None and connection.msgtype == JOINT_STATE:
+                    message = reader.deserialize(raw, connection.msgtype)
+                    stamp = _stamp_ns(message.header)
+                    joint_stamps.append(stamp if stamp > 0 else log_ns)
+                    joint_positions.append(ur10_joints_of(message, connection.topic))
+                    continue
                 if i is None:
                     add_tf_message(tree, reader.deserialize(raw, connection.msgtype), connection.topic, self.path)
                     continue
@@ -881,6 +930,9 @@ class BagSource:
                         progress(f"indexing {self.path.name}", min(n / total, 1.0))
         if progress is not None and reported:
             progress(f"indexed {self.path.name}", 1.0)
+        order = np.argsort(np.asarray(joint_stamps, dtype=np.int64), kind="stable")
+        self.joint_stamps_ns = np.asarray(joint_stamps, dtype=np.int64)[order]
+        self.joint_positions = np.asarray(joint_positions, dtype=np.float64).reshape(-1, 6)[order]
         streams = []
         for i, entry in enumerate(chosen):
             if not stamps[i]:
@@ -1003,7 +1055,8 @@ class BagSource:
         for s, stream in enumerate(self.streams):
             if s in data:
                 (depths if stream.kind == "depth" else clouds)[stream.name] = data[s]
-        return SensorFrame(float(self.stamps[k]), depths, clouds)
+        arm = self.arm_joints_at(int(self._times[k]))
+        return SensorFrame(float(self.stamps[k]), depths, clouds, arm_joints=arm)
 
     def _check_index(self, k) -> int:
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < self.n_frames:
@@ -1211,6 +1264,26 @@ def decode_depth_encoding_check(message, topic: str) -> None:
 STORAGES = ("ros1", "sqlite3", "mcap")
 
 
+def ur10_joints_of(message, topic: str) -> np.ndarray:
+    """(6,) rad: a JointState's positions of the UR10's joints in URDF order (`planner.motion.
+    JOINT_NAMES`; a name matches with a prefix too, "ur10_elbow_joint"); other joints ignored."""
+    from planner.motion import JOINT_NAMES
+
+    names = [str(n) for n in message.name]
+    positions = np.asarray(message.position, dtype=np.float64).reshape(-1)
+    if len(positions) != len(names):
+        raise InputError(f"topic {topic}: a JointState with {len(names)} names and {len(positions)} positions")
+    q = np.empty(6)
+    for j, joint in enumerate(JOINT_NAMES):
+        found = [i for i, n in enumerate(names) if n == joint or n.endswith("_" + joint) or n.endswith("/" + joint)]
+        if len(found) != 1:
+            raise InputError(f"topic {topic}: a JointState without joint {joint} (names: {', '.join(names) or 'none'})")
+        q[j] = positions[found[0]]
+    if not np.all(np.isfinite(q)):
+        raise InputError(f"topic {topic}: a JointState with non-finite positions {q.tolist()}")
+    return q
+
+
 def quaternion_of(rotation: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w) unit quaternion of a 3×3 rotation (Shepperd's method)."""
     m = np.asarray(rotation, dtype=np.float64)
@@ -1293,6 +1366,17 @@ class BagWriter:
             return Header(stamp=stamp, frame_id=frame_id)
         self.seq += 1
         return Header(seq=self.seq, stamp=stamp, frame_id=frame_id)
+
+    def joint_state(self, names: Iterable[str], positions, stamp_ns: int):
+        """A JointState of ``names`` at ``positions`` (rad), no velocities or efforts."""
+        position = np.asarray(positions, dtype=np.float64).reshape(-1)
+        return self.types[JOINT_STATE](
+            header=self.header("", stamp_ns),
+            name=list(names),
+            position=position,
+            velocity=np.zeros(0),
+            effort=np.zeros(0),
+        )
 
     def tf_message(self, transforms: Iterable[tuple[str, str, np.ndarray]], stamp_ns: int):
         """A TFMessage of (parent, child, 4×4 parent ← child) transforms."""
@@ -1517,6 +1601,8 @@ def frame_scene(cell: Scene, frame: SensorFrame, report: FrameReport) -> tuple[S
         "dropped": list(report.dropped),
         "stale": list(report.stale),
     }
+    if frame.arm_joints is not None:  # the arm while the sensors captured (the live planner's self-filter)
+        notes["arm_joints"] = [float(x) for x in frame.arm_joints]
     return replace(cell, name=f"{cell.name}-{report.index:04d}", clouds=tuple(clouds), notes=notes), images
 
 

@@ -43,8 +43,8 @@ from planner.synth import FusionSettings, fuse
 from planner.voxels import VoxelGrid, VoxelLabel
 
 #: The fusion the datasets' clouds went through (planner.synth.fuse), applied to the points near the
-#: dome. The robot's self-filter needs its meshes, which a frame does not carry: the parked arm stays
-#: outside the dome.
+#: dome. No self-filter of the cone: the parked arm stays outside the dome (the watch region around it
+#: is filtered by the live planner, at the frame's ``arm_joints``).
 LIVE_FUSION = FusionSettings(self_filter_padding=0.0)
 
 # Points this many voxels beyond the dome's sphere are kept for the fusion's neighbour test of the

@@ -33,7 +33,10 @@ Link model: capsules fitted once to the URDF's collision meshes
   meshes' convex hulls' (one capsule per link: 1.9×). `tests/test_sweep.py` checks that every
   vertex and points spread over every triangle lie inside, and that wherever coal finds a mesh
   within the margin of a voxel cube the capsules collide too.
-* **Not modelled:** the camera body (no geometry given, as in ``planner.robot``), cables.
+* **The camera body** (``planner.robot.CAMERA_BODY_*_IN_CAMERA``, the 9 × 6 × 6 cm box the
+  simulated sensors see) is one more capsule (``CAMERA_BODY_LINK``), fitted to the box's corners
+  in the wrist joint's frame through the mount's camera placement (`swept_arm`, per mount).
+* **Not modelled:** cables.
 
 Obstacles (`occupied_obstacles`)
 ---------------------------------
@@ -48,7 +51,7 @@ The frame's SEEN voxel centres (world, e.g. the cone labels of ``planner.project
   camera body sit on the dome's surface, where the sensors see them as SEEN voxels just inside
   it. Such a voxel lies on the arm at its current configuration: counted as an obstacle it would
   make every move collide at its start. Centres within ``self_padding`` (default 3 cm, the
-  datasets' self-filter padding) of the capsules at ``q_current`` are dropped.
+  datasets' self-filter padding) of the capsules at ``q_current`` are dropped (`near_arm`).
 * **The camera's approach cone is not cleared.** The links hang behind the camera (its −z side,
   away from the target), so at a view no link enters the cone in front of the camera; voxels
   there are occluders, which the planner's objective weighs (the view reads occluded), and where
@@ -56,6 +59,13 @@ The frame's SEEN voxel centres (world, e.g. the cone labels of ``planner.project
   camera). Dropping them would hide collisions and avoid no false alarm; only the arm's own
   voxels (above) are false alarms.
 * A ``scipy.spatial.KDTree`` over the kept centres (≈1.3 ms for 5k).
+* **Several sets.** A check takes one `Obstacles` or a tuple of them (`ObstacleSets`), each with its
+  own ball radius: the tracking policies pass the cone's 1 cm SEEN voxels and the watch region's
+  2 cm voxels beyond the cone (`planner.live.FrameOccupancy`). A move collides if it meets any;
+  the first contact is the earliest over the sets.
+* **The self-filter** is `near_arm`: per capsule a padded bounding box, then exact point-segment
+  distances for the points in it (the live planner also filters the watch region with it, at the
+  configuration the frame was captured at).
 
 Sweeping a move (`sweep_collides`, `trajectory_collides`)
 ---------------------------------------------------------

@@ -13,9 +13,11 @@ centres, without repeats (the voxels a measured point falls into, as `planner.vo
 No free-space reasoning: this is the surface the sensors see, for tracking motion
 (`planner.fronts`), not for counting.
 
-The robot's own links are not filtered out (no self-filter without the arm's meshes posed per
-frame): a moving arm inside the region reads as a moving occluder. In the simulated benchmark the
-measured arm is parked; a real cell must remove its points first (README, Method notes).
+The robot's own links are taken out by the live planner, not here (`planner.live.LivePlanner.
+occupancy`: the voxels within 3 cm of the arm's capsules at the configuration the frame was
+captured at, `SensorFrame.arm_joints` — a built frame's ``notes.arm_joints``, a bag's
+``/joint_states``). Without it a moving arm inside the region reads as a moving occluder, and the
+simulated sensors' parked arm (its camera 0.8 m over the target) as an obstacle of every sweep.
 """
 
 from __future__ import annotations

@@ -86,6 +86,11 @@ def write_sequence_bag(path: Path, storage: str, scenes: dict, payload: str) -> 
         bag.write("/tf_static", bag.tf_message(static, EPOCH), EPOCH)
         for k in FRAMES:
             scene = scenes[k]
+            arm = scene.notes.get("arm_joints")
+            if arm is not None:  # the parked arm the simulated sensors see, as a driver publishes it
+                from planner.motion import JOINT_NAMES
+
+                bag.write("/joint_states", bag.joint_state(JOINT_NAMES, arm, stamp_ns(k, 0)))
             if chain:
                 links = [
                     ("world", f"{s.name}_link", s.transform_sensor_to_world @ np.linalg.inv(LINK))
@@ -344,6 +349,47 @@ def test_dropped_and_stale_sensors_are_reported_per_frame(tmp_path):
     with BagSource(path, "world", rate_hz=5) as source:  # every other message, tolerance 100 ms
         assert source.n_frames == 5 and not any(r.dropped or r.stale for r in source.reports)
         assert [len(f.clouds) for f, _ in source] == [2] * 5
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_the_arm_joints_come_from_joint_states_at_each_frame(tmp_path, storage):
+    """/joint_states at 50 Hz (a prefixed UR10 and a gripper joint, in another order) give each
+    frame the arm's configuration in URDF order, linear between messages; a frame beyond the
+    messages has none, a bag without the topic none at all; bad messages are named."""
+    from planner.motion import JOINT_NAMES
+
+    suffix = ".bag" if storage == "ros1" else ""
+    with BagSource(write_small_bag(tmp_path / f"plain{suffix}", storage), "world", rate_hz=10) as plain:
+        assert all(plain.frame(k)[0].arm_joints is None for k in range(plain.n_frames))
+
+    def q_at(t: float) -> np.ndarray:
+        return np.array([0.1, -1.0, 1.5, -2.0, -1.57, 0.3]) + 0.5 * t  # rad, a slow sweep
+
+    target = tmp_path / f"with-joints{suffix}"
+    names = ["gripper_finger_joint"] + [f"ur10_{n}" for n in reversed(JOINT_NAMES)]
+    with BagWriter(target, storage) as bag:
+        bag.write("/tf_static", bag.tf_message([("world", "a", pose(0.3, 0, 1.5))], EPOCH), EPOCH)
+        for m in range(10):
+            stamp = EPOCH + m * 100_000_000
+            bag.write("/a/points", bag.cloud_message("a", stamp, small_cloud(m * 0.01)))
+        for m in range(0, 36):  # 0 … 0.7 s: the frames from 0.8 s on have none within 50 ms
+            t = m / 50
+            positions = [0.02] + list(reversed(q_at(t).tolist()))
+            bag.write("/joint_states", bag.joint_state(names, positions, EPOCH + round(t * 1e9)))
+    with BagSource(target, "world", rate_hz=10, base_frame=None) as source:
+        frames = [source.frame(k)[0] for k in range(source.n_frames)]
+        for k in range(8):
+            np.testing.assert_allclose(frames[k].arm_joints, q_at(k / 10), atol=1e-9)
+        assert frames[8].arm_joints is None and frames[9].arm_joints is None
+    with pytest.raises(InputError, match="joint states topic /arm/joints is not in the bag"):
+        BagSource(target, "world", rate_hz=10, joints_topic="/arm/joints")
+    broken = tmp_path / f"broken-joints{suffix}"
+    with BagWriter(broken, storage) as bag:
+        bag.write("/a/points", bag.cloud_message("a", EPOCH, small_cloud()))
+        bag.write("/tf_static", bag.tf_message([("world", "a", pose(0.3, 0, 1.5))], EPOCH), EPOCH)
+        bag.write("/joint_states", bag.joint_state(list(JOINT_NAMES[:5]), [0.0] * 5, EPOCH))
+    with pytest.raises(InputError, match="/joint_states: a JointState without joint wrist_3_joint"):
+        BagSource(broken, "world", rate_hz=10)
 
 
 def test_clouds_in_the_world_frame_follow_the_tf_chain(tmp_path):
