@@ -27,6 +27,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.objective import Weights
+from planner.projection import projection_origin
 from planner.projective import LIVE_FUSION, Cone, ProjectiveLabeller, back_project, depth_from_millimetres, render_depth
 from planner.robot import ViewKinematics, solve_views
 from planner.scene import Cloud, Scene, read_spec_file
@@ -58,9 +59,10 @@ class FrameOccupancy:
 
     counts: m_t (N,) int64. cone: (M, 3) world m, the dome cone's SEEN voxel centres (what the
     occluder tracks follow). watch: (W, 3) world m, the watch region's occupied voxel centres
-    (`planner.watch`, 2 cm; the fronts' input). beyond: (B, 3) world m, those of the watch voxels
-    not wholly in the cone (`Cell.beyond_cone`): with ``cone`` the obstacles of the sweep checks,
-    each set at its own voxel size. The arm's own points (at ``SensorFrame.arm_joints``, within
+    (`planner.watch`, 2 cm; the fronts' input). beyond: (B, 3) world m, the occupied 2 cm voxels
+    of the sweep region (`Cell.sweep_region`: a ball that holds the arm) not wholly in the cone
+    (`Cell.beyond_cone`): with ``cone`` the obstacles of the sweep checks, each set at its own
+    voxel size. The arm's own points (at ``SensorFrame.arm_joints``, within
     the datasets' 3 cm of its capsules) are left out of ``watch`` and ``beyond``; the cone is left
     as it is (the sweeps self-filter it at the arm's configuration,
     `planner.sweep.occupied_obstacles`)."""
@@ -115,6 +117,23 @@ def cell_key(scene: Scene) -> tuple:
     )
 
 
+SWEEP_SLACK = 0.25  # m beyond the arm's furthest capsule point at a view: links swing wider in between
+
+
+def sweep_reach(robot, kinematics: ViewKinematics, centre: np.ndarray, slack: float = SWEEP_SLACK) -> float:
+    """m: the radius about ``centre`` (3,) that holds every capsule of the arm (`planner.sweep`) at
+    every reachable view, plus ``slack``."""
+    from planner.sweep import capsule_segments, swept_arm
+
+    arm = swept_arm(robot)
+    joints = np.asarray(kinematics.joints)[np.asarray(kinematics.reachable, dtype=bool)]
+    if not len(joints):
+        return float(slack)
+    starts, ends = capsule_segments(arm, joints)
+    extent = np.maximum(np.linalg.norm(starts - centre, axis=-1), np.linalg.norm(ends - centre, axis=-1))
+    return float((extent + np.asarray(arm.capsules.radius)).max() + slack)
+
+
 class Cell:
     """The cell's part of planning, built once from a scene's geometry (its clouds are ignored)."""
 
@@ -131,6 +150,19 @@ class Cell:
     def watch(self) -> WatchRegion:
         """The watch region (`planner.watch`), built on first use: only the predictive policy reads it."""
         return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors)
+
+    @functools.cached_property
+    def sweep_region(self) -> WatchRegion:
+        """The occupied space the arm's moves are checked against beyond the cone: a region like
+        the watch region (`planner.watch`: 2 cm voxels, every 3rd pixel, above the table) whose
+        ball holds the arm at every view with `SWEEP_SLACK` to spare (`sweep_reach`), built on
+        first use."""
+        from planner.robot import robot_for
+
+        reach = sweep_reach(
+            robot_for(self.scene.mount), self.kinematics, projection_origin(self.dome, self.scene.projection)
+        )
+        return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors, margin=reach - self.dome.radius)
 
     def beyond_cone(self, watch_voxels: np.ndarray) -> np.ndarray:
         """(B, 3) world m: the watch region's voxels (W, 3) (`planner.watch`'s lattice) not wholly
@@ -221,17 +253,22 @@ class LivePlanner:
 
     def occupancy(self, frame: SensorFrame) -> FrameOccupancy:
         """The frame's occupied space (`FrameOccupancy`) from its depth images: one labelling of
-        the cone, one pass over the watch region's pixels."""
+        the cone, one pass over the watch region's pixels and one over the sweep region's."""
         depths = self.depths_of(frame)
         counts, seen = self._label_and_count(frame, seen=True, depths=depths)
         assert seen is not None
-        watch = self.cell.watch.voxels(depths)
-        if frame.arm_joints is not None and len(watch):
-            from planner.robot import robot_for
-            from planner.sweep import near_arm
+        watch = self._without_arm(self.cell.watch.voxels(depths), frame)
+        swept = self._without_arm(self.cell.sweep_region.voxels(depths), frame)
+        return FrameOccupancy(counts, seen, watch, self.cell.beyond_cone(swept))
 
-            watch = watch[~near_arm(watch, robot_for(self.cell.scene.mount), frame.arm_joints)]
-        return FrameOccupancy(counts, seen, watch, self.cell.beyond_cone(watch))
+    def _without_arm(self, voxels: np.ndarray, frame: SensorFrame) -> np.ndarray:
+        """The voxels (V, 3) minus those on the arm at the frame's ``arm_joints`` (3 cm padding)."""
+        if frame.arm_joints is None or not len(voxels):
+            return voxels
+        from planner.robot import robot_for
+        from planner.sweep import near_arm
+
+        return voxels[~near_arm(voxels, robot_for(self.cell.scene.mount), frame.arm_joints)]
 
     def _label_and_count(
         self, frame: SensorFrame, seen: bool, depths: dict[str, np.ndarray] | None = None

@@ -244,3 +244,22 @@ def test_a_malformed_arm_joints_note_is_named(tmp_path):
     for bad in ([0, 1, 2], ["a"] * 6, [0, 1, 2, 3, 4, float("nan")]):
         with pytest.raises(InputError, match=r"scene\.json: field 'notes\.arm_joints'"):
             arm_joints_of({"arm_joints": bad}, "scene.json")
+
+
+def test_the_sweep_region_holds_the_arm_at_every_view(base_frame, scene):
+    """The ball the sweeps' obstacles beyond the cone come from holds every capsule of the arm at
+    every reachable view with the slack to spare, and is larger than the watch region."""
+    from planner.live import SWEEP_SLACK, Cell
+    from planner.robot import robot_for
+    from planner.sweep import capsule_segments, swept_arm
+
+    cell = Cell(scene)
+    region = cell.sweep_region
+    arm = swept_arm(robot_for(scene.mount))
+    joints = cell.kinematics.joints[cell.kinematics.reachable]
+    starts, ends = capsule_segments(arm, joints)
+    for ends_of in (starts, ends):
+        furthest = np.linalg.norm(ends_of - region.centre, axis=-1) + np.asarray(arm.capsules.radius)
+        assert furthest.max() <= region.radius - SWEEP_SLACK + 1e-9
+    assert region.radius > cell.watch.radius
+    np.testing.assert_allclose(region.centre, cell.watch.centre)
