@@ -34,7 +34,7 @@ from planner.scene import Cloud, Scene, read_spec_file
 from planner.synth import FusionSettings, fuse
 from planner.tracking import Decision, Frame, dome_of, next_view, occluder_counts
 from planner.voxels import VoxelGrid, seen_voxel_indices
-from planner.watch import WatchRegion
+from planner.watch import WatchRegion, isolated_voxels
 
 LABELLERS = ("projective", "raycast")
 
@@ -61,9 +61,10 @@ class FrameOccupancy:
     occluder tracks follow). watch: (W, 3) world m, the watch region's occupied voxel centres
     (`planner.watch`, 2 cm; the fronts' input). beyond: (B, 3) world m, the occupied 2 cm voxels
     of the sweep region (`Cell.sweep_region`: a ball that holds the arm) not wholly in the cone
-    (`Cell.beyond_cone`): with ``cone`` the obstacles of the sweep checks, each set at its own
-    voxel size. The arm's own points (at ``SensorFrame.arm_joints``, within
-    the datasets' 3 cm of its capsules) are left out of ``watch`` and ``beyond``; the cone is left
+    (`Cell.beyond_cone`) and not isolated (`planner.watch.isolated_voxels`: a flying pixel would
+    block moves): with ``cone`` the obstacles of the sweep checks, each set at its own voxel size.
+    The arm's own points (at ``SensorFrame.arm_joints``, within the datasets' 3 cm of its capsules
+    plus half a voxel's diagonal) are left out of ``watch`` and ``beyond``; the cone is left
     as it is (the sweeps self-filter it at the arm's configuration,
     `planner.sweep.occupied_obstacles`)."""
 
@@ -257,18 +258,23 @@ class LivePlanner:
         depths = self.depths_of(frame)
         counts, seen = self._label_and_count(frame, seen=True, depths=depths)
         assert seen is not None
-        watch = self._without_arm(self.cell.watch.voxels(depths), frame)
-        swept = self._without_arm(self.cell.sweep_region.voxels(depths), frame)
+        watch = self._without_arm(self.cell.watch.voxels(depths), self.cell.watch.voxel_size, frame)
+        region = self.cell.sweep_region
+        swept = self._without_arm(region.voxels(depths), region.voxel_size, frame)
+        swept = swept[~isolated_voxels(swept, region.voxel_size)]
         return FrameOccupancy(counts, seen, watch, self.cell.beyond_cone(swept))
 
-    def _without_arm(self, voxels: np.ndarray, frame: SensorFrame) -> np.ndarray:
-        """The voxels (V, 3) minus those on the arm at the frame's ``arm_joints`` (3 cm padding)."""
+    def _without_arm(self, voxels: np.ndarray, voxel_size: float, frame: SensorFrame) -> np.ndarray:
+        """The voxels (V, 3) minus those on the arm at the frame's ``arm_joints``: centres within the
+        datasets' 3 cm of its capsules plus half a voxel's diagonal (a voxel's centre is that far
+        from the point that made it)."""
         if frame.arm_joints is None or not len(voxels):
             return voxels
         from planner.robot import robot_for
-        from planner.sweep import near_arm
+        from planner.sweep import DEFAULT_SELF_PADDING, near_arm
 
-        return voxels[~near_arm(voxels, robot_for(self.cell.scene.mount), frame.arm_joints)]
+        padding = DEFAULT_SELF_PADDING + 0.5 * math.sqrt(3.0) * voxel_size
+        return voxels[~near_arm(voxels, robot_for(self.cell.scene.mount), frame.arm_joints, padding)]
 
     def _label_and_count(
         self, frame: SensorFrame, seen: bool, depths: dict[str, np.ndarray] | None = None

@@ -34,6 +34,7 @@ moves, camera path length (m, the camera's positions along the joint trajectory)
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.fronts import FrontSettings
+from planner.hazard import HazardModel
 from planner.motion import UR10_LIMITS, JointLimits, Trajectory, move_delta, move_duration, time_path
 from planner.objective import Weights
 from planner.sequence_tracking import SequenceFrames, occluded_views
@@ -50,6 +52,15 @@ from planner.watch import WATCH_VOXEL
 
 POLICIES = ("paper", "hysteresis", "predictive", "oracle")
 ORACLE_REPLANS = 50
+
+
+@functools.lru_cache(maxsize=1)
+def shipped_hazard_model() -> HazardModel | None:
+    """The hazard model shipped in datasets/models/hazard.json (`benchmarks/fit_hazard.py`), or None
+    where there is none (predictive then goes by the fronts alone)."""
+    from planner.hazard import SHIPPED_MODEL, load_hazard_model
+
+    return load_hazard_model(SHIPPED_MODEL) if SHIPPED_MODEL.is_file() else None
 
 
 @dataclass(frozen=True)
@@ -61,7 +72,10 @@ class PolicySettings:
     prediction_step_s: the spacing of the predicted times; candidates: eq. 15's best views a
     predictive choice weighs against staying; fronts: the moving fronts' settings; threat_s: s, how
     soon a predicted occlusion of the held view makes a predictive policy weigh leaving it;
-    threat_voxels: front voxels on the held view that make such a threat (2 cm voxels)."""
+    threat_voxels: front voxels on the held view that make such a threat (2 cm voxels); tracks:
+    the cluster tracks too; hazard: the learned hazard (`planner.hazard`; default the shipped
+    model, None: none); hazard_threshold: the probability that makes a view threatened;
+    hazard_from_s: s, from when a threatened view counts as occluded in the scoring."""
 
     weights: Weights = field(default_factory=Weights.paper)
     m0: int = 3
@@ -77,6 +91,9 @@ class PolicySettings:
     threat_s: float = 0.2
     threat_voxels: int = 8
     tracks: bool = False
+    hazard: HazardModel | None = field(default_factory=shipped_hazard_model)
+    hazard_threshold: float = 0.3
+    hazard_from_s: float = 0.2
 
 
 @dataclass(frozen=True, eq=False)
@@ -430,6 +447,7 @@ def predictive_chooser(
     occluded); lost with nothing better predicted, eq. 15's choice is taken, as the paper."""
     from planner.foresight import OcclusionPredictor
     from planner.fronts import FrontPredictor
+    from planner.hazard import hazard_features, neighbour_matrix
 
     first = frames.frames[0]
     rate = frames.rate_hz
@@ -440,7 +458,25 @@ def predictive_chooser(
     transits.tables()  # every move timed up front: the cell's set-up, not a frame's work
     dwell = int(np.ceil(settings.dwell_s * rate - 1e-9))
     soon = horizons <= settings.threat_s + 1e-9  # the horizons a threat to the held view counts at
+    hazard = settings.hazard if fronts is not None else None
+    late = horizons >= settings.hazard_from_s - 1e-9  # the horizons a hazardous view counts occluded at
+    neighbours = neighbour_matrix(first.dome)
     observed = {-1}
+
+    def hazardous(k: int, views: list[int], occluded: np.ndarray) -> np.ndarray:
+        """(len(views),) bool: the views' hazard at frame k reaches the threshold."""
+        assert hazard is not None and fronts is not None and watch is not None
+        features = hazard_features(
+            first.dome,
+            first.scene.projection,
+            fronts.fronts,
+            frames.frames[k].occluders,
+            occluded,
+            watch[k],
+            np.asarray(views),
+            neighbours,
+        )
+        return hazard.probabilities(features) >= settings.hazard_threshold
 
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
@@ -459,9 +495,14 @@ def predictive_chooser(
             front_counts = fronts.counts(horizons)
             threatened |= bool((front_counts[soon, held] >= settings.threat_voxels).any())
             predicted |= front_counts >= settings.fronts.min_voxels
+        if hazard is not None and not decision.occluded[held] and not threatened:
+            threatened = bool(hazardous(k, [held], decision.occluded)[0])
         if not decision.occluded[held] and not threatened:
             return held  # free and not threatened soon: later predictions are not trusted to leave on
         candidates = [held] + [int(v) for v in decision.ranking()[: settings.candidates] if v != held]
+        if hazard is not None:  # a hazardous candidate (or the held view) is lost from hazard_from_s on
+            at_risk = np.array(candidates)[hazardous(k, candidates, decision.occluded)]
+            predicted[np.ix_(late, at_risk)] = True
         moves = {view: transits.move(held, view).facets for view in candidates[1:]}
         window = max((len(f) for f in moves.values()), default=0) + dwell + 1
         on = np.empty((len(candidates), window), dtype=np.int64)  # the view judged at each offset

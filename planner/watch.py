@@ -130,6 +130,35 @@ class WatchRegion:
         return np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
 
 
+# Key offsets of the 26 neighbours of a voxel (`planner.fronts.lattice_keys`: x << 42 | y << 21 | z).
+_NEIGHBOUR_STEPS = np.array(
+    [
+        (dx << 42) + (dy << 21) + dz
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dz in (-1, 0, 1)
+        if (dx, dy, dz) != (0, 0, 0)
+    ],
+    dtype=np.int64,
+)
+
+
+def isolated_voxels(centres, voxel_size: float) -> np.ndarray:
+    """(M,) bool: the voxels (centres (M, 3) m of a lattice of edge ``voxel_size``, each once) with
+    none of their 26 neighbours occupied — a flying pixel or a stray return more likely than a
+    surface, which the sensors see as connected voxels (the datasets' fusion drops such points by
+    its neighbour count, `planner.synth.fuse`)."""
+    from planner.fronts import lattice_keys
+
+    keys = lattice_keys(centres, voxel_size)
+    if len(keys) == 0:
+        return np.zeros(0, dtype=bool)
+    ordered = np.sort(keys)
+    candidates = keys[:, None] + _NEIGHBOUR_STEPS[None, :]  # (M, 26)
+    slot = np.minimum(np.searchsorted(ordered, candidates), len(ordered) - 1)
+    return ~(ordered[slot] == candidates).any(axis=1)
+
+
 def _sensor_rays(
     sensor: Sensor, centre: np.ndarray, radius: float, normal: np.ndarray, floor: float, stride: int
 ) -> SensorRays:

@@ -186,12 +186,12 @@ def test_the_parked_arm_the_sensors_see_is_filtered_out_of_the_watch_region(buil
     raw = planner.cell.watch.voxels(planner.depths_of(frame))
     read = planner.occupancy(frame)
     robot = robot_for(cell.mount)
-    on_arm = near_arm(raw, robot, frame.arm_joints)
+    on_arm = near_arm(raw, robot, frame.arm_joints, 0.03 + 0.5 * np.sqrt(3.0) * EDGE)  # + half a voxel's diagonal
     camera = robot.camera_pose(frame.arm_joints)[:3, 3]
     assert np.count_nonzero(np.linalg.norm(raw - camera, axis=1) < 0.08) >= 10  # the camera body, seen
     assert on_arm.sum() >= 50
     np.testing.assert_array_equal(read.watch, raw[~on_arm])
-    assert not near_arm(read.watch, robot, frame.arm_joints).any()
+    assert not near_arm(read.watch, robot, frame.arm_joints, 0.03).any()
     # without the joints (a recording that has none), nothing is filtered
     from dataclasses import replace
 
@@ -263,3 +263,26 @@ def test_the_sweep_region_holds_the_arm_at_every_view(base_frame, scene):
         assert furthest.max() <= region.radius - SWEEP_SLACK + 1e-9
     assert region.radius > cell.watch.radius
     np.testing.assert_allclose(region.centre, cell.watch.centre)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 60))
+def test_isolated_voxels_have_no_occupied_neighbour(seed, count):
+    from planner.watch import isolated_voxels
+
+    rng = np.random.default_rng(seed)
+    cells = np.unique(rng.integers(-4, 5, (count, 3)), axis=0)
+    centres = np.array([0.3, -0.1, 0.5]) + (cells + 0.5) * EDGE
+    occupied = {tuple(c) for c in cells.tolist()}
+    expected = [
+        not any(
+            (x + dx, y + dy, z + dz) in occupied
+            for dx in (-1, 0, 1)
+            for dy in (-1, 0, 1)
+            for dz in (-1, 0, 1)
+            if (dx, dy, dz) != (0, 0, 0)
+        )
+        for x, y, z in cells.tolist()
+    ]
+    np.testing.assert_array_equal(isolated_voxels(centres, EDGE), expected)
+    assert isolated_voxels(np.zeros((0, 3)), EDGE).shape == (0,)
