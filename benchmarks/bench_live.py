@@ -273,6 +273,30 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
     per_frame = median_ms(feed, repeats) / len(read)
     what = "fronts + tracks" if settings.tracks else "fronts"
     out.append((f"predictive: its predictor ({what}) observe + predict, per frame ({len(read)} frames)", per_frame))
+    if settings.hazard is not None:
+        from planner.hazard import hazard_features, neighbour_matrix
+        from planner.sequence_tracking import occluded_views
+
+        fronts = FrontPredictor(dome, projection, settings.fronts)
+        for k, occupied in enumerate(read[:31]):
+            fronts.observe(k / sequence.rate_hz, occupied.watch)
+        frame30 = planner.cell.frame(read[30].counts)
+        occluded, neighbours = occluded_views(frame30, settings.m0), neighbour_matrix(dome)
+
+        def features(views: np.ndarray) -> None:
+            f = hazard_features(
+                dome, projection, fronts.fronts, read[30].counts, occluded, read[30].watch, views, neighbours
+            )
+            settings.hazard.probabilities(f)
+
+        for count in (1, settings.candidates + 1):
+            views = np.flatnonzero(planner.cell.kinematics.reachable)[:count]
+            out.append(
+                (
+                    f"predictive: the hazard of {count} view(s) (features + model), frame 30",
+                    median_ms(lambda views=views: features(views), repeats * 4),
+                )
+            )
     return out
 
 

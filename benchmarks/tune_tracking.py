@@ -6,7 +6,8 @@ Loads each tuning sequence once (frames, occluding voxels), then runs `hysteresi
 `predictive` over a small grid of their settings, from every start, and prints per setting the
 mean occluded fraction, moves, path, transit frames and collisions beside `paper`'s and
 `oracle`'s. The pick: the fewest occluded frames among the settings with no more moves than
-`paper` (ties: fewer moves), or among all of them if none has (said so). The held-out seeds
+`paper` (ties: fewer moves); if none has (said so), the least of the oracle's own cost, occluded
+frames + ``move_penalty`` (3) × moves per run. The held-out seeds
 (`planner.dynamic_benchmark.HELD_OUT`) are refused: their figures come from
 `dnbv track --benchmark` with the defaults, never from here. The defaults of
 `planner.policies.PolicySettings` are among this script's best (README, Method notes).
@@ -28,7 +29,8 @@ from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out, summa
 from planner.policies import PolicySettings, run_policy  # noqa: E402
 
 HYSTERESIS_GRID = {"dwell_s": (0.5, 1.0), "margin": (0.05, 0.2)}
-PREDICTIVE_GRID = {"threat_voxels": (8, 12, 16, 20), "threat_s": (0.2, 0.3)}
+# hazard_threshold 1.01: the hazard never fires (the fronts alone: `PolicySettings.hazard` None acts so)
+PREDICTIVE_GRID = {"hazard_threshold": (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.01), "threat_voxels": (8, 16)}
 
 
 def load(folder: Path, seeds) -> list[tuple]:
@@ -51,6 +53,11 @@ def score(loaded, policy: str, settings: PolicySettings) -> dict:
         "collisions": summary["collisions"],
         "plan_ms": summary["plan_ms_per_frame"],
     }
+
+
+def oracle_cost(s: dict, frames_per_run: float, settings: PolicySettings) -> float:
+    """Occluded frames + λ · moves per run (λ = ``move_penalty``: what the oracle minimises)."""
+    return s["occluded"] * frames_per_run + settings.move_penalty * s["moves"]
 
 
 def grid(values: dict) -> list[dict]:
@@ -77,6 +84,7 @@ def main(argv=None) -> int:
     print(f"{len(seeds)} tuning seeds loaded in {time.perf_counter() - started:.0f} s")
     print(f"  {'policy / setting':<44} {'occl.':>7}  {'moves':>5}  {'path':>6}  {'trans.':>6}  col  {'ms':>6}")
     base = PolicySettings()
+    frames_per_run = sum(len(frames.frames) for frames, _, _ in loaded) / max(len(loaded), 1)
     reference = {p: score(loaded, p, base) for p in ("paper", "oracle")}
     for p, s in reference.items():
         print(line(p, s))
@@ -88,9 +96,11 @@ def main(argv=None) -> int:
             results.append((setting, s))
             print(line(f"{policy} {setting}", s), flush=True)
         allowed = [r for r in results if r[1]["moves"] <= reference["paper"]["moves"] + 1e-9]
-        if not allowed:
-            print(f"  ({policy}: no setting has no more moves than paper; the pick is among all)")
-        picks[policy] = min(allowed or results, key=lambda r: (r[1]["occluded"], r[1]["moves"]))
+        if allowed:
+            picks[policy] = min(allowed, key=lambda r: (r[1]["occluded"], r[1]["moves"]))
+        else:  # the oracle's own cost: occluded frames + move_penalty per move
+            print(f"  ({policy}: no setting has no more moves than paper; the pick has the least oracle cost)")
+            picks[policy] = min(results, key=lambda r: (oracle_cost(r[1], frames_per_run, base), r[1]["moves"]))
     print("picks (fewest occluded frames with no more moves than paper, on the tuning seeds):")
     for policy, (setting, s) in picks.items():
         print(line(f"{policy} {setting}", s))
