@@ -233,23 +233,23 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
     from planner.fronts import FrontPredictor
     from planner.live import planner_for, sequence_sensor_frame
     from planner.policies import PolicySettings, prediction_times
-    from planner.robot import robot_for
-    from planner.sweep import near_arm
 
     depths = live.depths_of(frame)
     counts_ms = median_ms(lambda: live.counts(frame), repeats * 4)
     seen_ms = median_ms(lambda: live._label_and_count(frame, seen=True, depths=depths), repeats * 4)
     watch_ms = median_ms(lambda: live.cell.watch.voxels(depths), repeats * 4)
-    watch = live.cell.watch.voxels(depths)
-    out = [("predictive: the watch region's voxels from the four depth images", watch_ms)]
-    if frame.arm_joints is not None:
-        robot = robot_for(live.cell.scene.mount)
-        filter_ms = median_ms(lambda: near_arm(watch, robot, frame.arm_joints), repeats * 4)
-        out.append((f"the arm's self-filter of the watch region's {len(watch)} voxels (capsules)", filter_ms))
-    beyond_ms = median_ms(lambda: live.cell.beyond_cone(watch), repeats * 4)
-    out += [
+    watched_ms = median_ms(lambda: live.watched(depths, frame), repeats * 4)
+    beyond_ms = median_ms(lambda: live.obstacles_beyond_cone(depths, frame), repeats * 4)
+    filtered = "" if frame.arm_joints is None else ", the arm's own left out"
+    out = [
+        ("predictive: the watch region's voxels from the four depth images", watch_ms),
+        (f"predictive: the same{filtered}", watched_ms),
         ("all policies' sweep checks: the cone's SEEN centres, beyond the counts", max(seen_ms - counts_ms, 0.0)),
-        ("all policies' sweep checks: the watch region's occupied space beyond the cone (1 cm)", beyond_ms),
+        (
+            f"all policies' sweep checks: the sweep region's occupied voxels beyond the cone{filtered}, "
+            "isolated ones dropped",
+            beyond_ms,
+        ),
     ]
     if "dynamic" not in datasets.list_sequences():
         return out

@@ -258,11 +258,19 @@ class LivePlanner:
         depths = self.depths_of(frame)
         counts, seen = self._label_and_count(frame, seen=True, depths=depths)
         assert seen is not None
-        watch = self._without_arm(self.cell.watch.voxels(depths), self.cell.watch.voxel_size, frame)
+        return FrameOccupancy(counts, seen, self.watched(depths, frame), self.obstacles_beyond_cone(depths, frame))
+
+    def watched(self, depths: Mapping[str, np.ndarray], frame: SensorFrame) -> np.ndarray:
+        """(W, 3) world m: the watch region's occupied voxels (`FrameOccupancy.watch`) from the
+        frame's depth images in metres (`depths_of`)."""
+        return self._without_arm(self.cell.watch.voxels(depths), self.cell.watch.voxel_size, frame)
+
+    def obstacles_beyond_cone(self, depths: Mapping[str, np.ndarray], frame: SensorFrame) -> np.ndarray:
+        """(B, 3) world m: the sweep region's occupied voxels beyond the cone, the arm and isolated
+        voxels left out (`FrameOccupancy.beyond`), from the frame's depth images in metres."""
         region = self.cell.sweep_region
         swept = self._without_arm(region.voxels(depths), region.voxel_size, frame)
-        swept = swept[~isolated_voxels(swept, region.voxel_size)]
-        return FrameOccupancy(counts, seen, watch, self.cell.beyond_cone(swept))
+        return self.cell.beyond_cone(swept[~isolated_voxels(swept, region.voxel_size)])
 
     def _without_arm(self, voxels: np.ndarray, voxel_size: float, frame: SensorFrame) -> np.ndarray:
         """The voxels (V, 3) minus those on the arm at the frame's ``arm_joints``: centres within the

@@ -92,7 +92,7 @@ class PolicySettings:
     threat_voxels: int = 8
     tracks: bool = False
     hazard: HazardModel | None = field(default_factory=shipped_hazard_model)
-    hazard_threshold: float = 0.3
+    hazard_threshold: float = 0.6
     hazard_from_s: float = 0.2
 
 

@@ -642,14 +642,26 @@ def _segment_distances(points: np.ndarray, starts: np.ndarray, ends: np.ndarray)
 
 
 def distance_to_capsules(points_in_world, starts, ends) -> np.ndarray:
-    """(P, C) m: distance from each point (P, 3) to each segment starts → ends (C, 3) (0 on it)."""
-    points = np.asarray(points_in_world, dtype=np.float64).reshape(-1, 1, 3)
-    starts, ends = np.asarray(starts, dtype=np.float64), np.asarray(ends, dtype=np.float64)
-    axis = ends - starts  # (C, 3)
-    length_sq = np.maximum(np.einsum("ij,ij->i", axis, axis), 1e-300)
-    t = np.clip(np.einsum("pcj,cj->pc", points - starts, axis) / length_sq, 0.0, 1.0)
-    foot = starts + t[..., None] * axis
-    return np.linalg.norm(points - foot, axis=-1)
+    """(P, C) m: distance from each point (P, 3) to each segment starts → ends (C, 3) (≈ 1e-8 m on
+    it: d² carries rounding of ≈ 1e-16 m²).
+
+    With u the segment's unit axis, L its length and q = p − a: the foot is at s = clip(q·u, 0, L)
+    along it and d² = |q|² − s (2 q·u − s); |q|² and q·u come from (P, 3) @ (3, C) products, so no
+    (P, C, 3) array is made (≈ 10× the broadcast form)."""
+    points = np.asarray(points_in_world, dtype=np.float64).reshape(-1, 3)
+    starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+    ends = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
+    axis = ends - starts
+    length = np.linalg.norm(axis, axis=1)
+    unit = axis / np.maximum(length, 1e-300)[:, None]
+    along = points @ unit.T - np.einsum("cj,cj->c", starts, unit)  # q·u (P, C)
+    square = (
+        np.einsum("pj,pj->p", points, points)[:, None]
+        - 2.0 * (points @ starts.T)
+        + np.einsum("cj,cj->c", starts, starts)[None, :]
+    )  # |q|²
+    foot = np.clip(along, 0.0, length)
+    return np.sqrt(np.maximum(square - foot * (2.0 * along - foot), 0.0))
 
 
 @functools.lru_cache(maxsize=32)

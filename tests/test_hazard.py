@@ -40,7 +40,7 @@ def test_features_see_voxels_near_a_line_of_sight_and_occluded_neighbours():
     counts[v] = 2
     features = hazard_features(DOME, PROJECTION, NO_FRONTS, counts, occluded, middle[None])
     row = dict(zip(FEATURES, features[v], strict=True))
-    assert row["near_0.05"] == pytest.approx(np.log(2)) and row["gap"] == pytest.approx(0.0, abs=1e-12)
+    assert row["near_0.05"] == pytest.approx(np.log(2)) and row["gap"] == pytest.approx(0.0, abs=1e-7)
     assert row["count"] == pytest.approx(np.log(3))
     assert row["neighbours_occluded"] == pytest.approx(1 / len(DOME.neighbours[v]))
     assert all(row[f"fronts_{t:g}"] == 0 for t in (0.1, 0.2, 0.33, 0.5))
