@@ -685,14 +685,19 @@ def near_arm(centres_in_world, robot: UR10, q, padding: float = DEFAULT_SELF_PAD
     starts, ends, low, high, reach = _padded_capsules(
         arm, np.asarray(q, dtype=np.float64).reshape(6).tobytes(), padding
     )
-    in_box = np.ones((len(centres), len(reach)), dtype=bool)  # (M, C), an axis at a time: 10× a (M, C, 3) test
+    near = np.zeros(len(centres), dtype=bool)
+    # the whole arm's box first (most of a cell is far from the arm), then each capsule's
+    candidates = np.flatnonzero(np.all((centres >= low.min(axis=0)) & (centres <= high.max(axis=0)), axis=1))
+    if not len(candidates):
+        return near
+    inside = centres[candidates]
+    in_box = np.ones((len(inside), len(reach)), dtype=bool)  # (M, C), an axis at a time: 10× a (M, C, 3) test
     for axis in range(3):
-        coordinate = centres[:, axis, None]
+        coordinate = inside[:, axis, None]
         in_box &= (coordinate >= low[:, axis]) & (coordinate <= high[:, axis])
     point, capsule = np.nonzero(in_box)
-    distance = _segment_distances(centres[point], starts[capsule], ends[capsule])
-    near = np.zeros(len(centres), dtype=bool)
-    near[point[distance <= reach[capsule]]] = True
+    distance = _segment_distances(inside[point], starts[capsule], ends[capsule])
+    near[candidates[point[distance <= reach[capsule]]]] = True
     return near
 
 

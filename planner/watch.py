@@ -130,33 +130,32 @@ class WatchRegion:
         return np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
 
 
-# Key offsets of the 26 neighbours of a voxel (`planner.fronts.lattice_keys`: x << 42 | y << 21 | z).
-_NEIGHBOUR_STEPS = np.array(
-    [
-        (dx << 42) + (dy << 21) + dz
-        for dx in (-1, 0, 1)
-        for dy in (-1, 0, 1)
-        for dz in (-1, 0, 1)
-        if (dx, dy, dz) != (0, 0, 0)
-    ],
-    dtype=np.int64,
+# The 26 neighbours of a voxel, as cell offsets.
+_NEIGHBOURS = np.array(
+    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1) if (dx, dy, dz) != (0, 0, 0)]
 )
 
 
 def isolated_voxels(centres, voxel_size: float) -> np.ndarray:
-    """(M,) bool: the voxels (centres (M, 3) m of a lattice of edge ``voxel_size``, each once) with
+    """(M,) bool: the voxels (centres (M, 3) m of one lattice of edge ``voxel_size``, each once) with
     none of their 26 neighbours occupied — a flying pixel or a stray return more likely than a
     surface, which the sensors see as connected voxels (the datasets' fusion drops such points by
-    its neighbour count, `planner.synth.fuse`)."""
-    from planner.fronts import lattice_keys
-
-    keys = lattice_keys(centres, voxel_size)
-    if len(keys) == 0:
+    its neighbour count, `planner.synth.fuse`). A dense grid over their bounding box, gathered at
+    the 26 offsets (no hashing)."""
+    points = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
         return np.zeros(0, dtype=bool)
-    ordered = np.sort(keys)
-    candidates = keys[:, None] + _NEIGHBOUR_STEPS[None, :]  # (M, 26)
-    slot = np.minimum(np.searchsorted(ordered, candidates), len(ordered) - 1)
-    return ~(ordered[slot] == candidates).any(axis=1)
+    cells = np.round((points - points.min(axis=0)) / float(voxel_size)).astype(np.int64) + 1  # a border of 1
+    shape = tuple(int(n) for n in cells.max(axis=0) + 2)
+    flat = np.ravel_multi_index(tuple(cells.T), shape)
+    grid = np.zeros(int(np.prod(shape)), dtype=bool)
+    grid[flat] = True
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    steps = _NEIGHBOURS @ strides  # (26,) flat offsets (the border keeps every neighbour in the grid)
+    neighbours = np.zeros(len(points), dtype=bool)
+    for step in steps.tolist():  # a flat offset per neighbour: one gather each
+        neighbours |= grid[flat + step]
+    return ~neighbours
 
 
 def _sensor_rays(
