@@ -175,7 +175,6 @@ def hazard_features(
     voxels = np.asarray(watch_voxels, dtype=np.float64).reshape(-1, 3)
     if len(voxels):
         starts, ends = lines_of_sight(dome, projection)
-        # only voxels that can be within the largest distance of some line of sight
         distance = distance_to_capsules(voxels, starts[views], ends[views])  # (W, V)
         for i, d in enumerate(NEAR_DISTANCES):
             out[:, column + i] = np.log1p(np.count_nonzero(distance < d, axis=0))

@@ -18,11 +18,14 @@ Policies (`POLICIES`):
   moving fronts of the occupied space around it are extrapolated onto the dome
   (`planner.fronts`, from the watch region of `planner.watch`: it sees a hand before it enters).
   The camera leaves a free view only when it is *threatened*: predicted occluded within
-  ``threat_s`` by the tracks, or by ≥ ``threat_voxels`` front voxels. Then (and when the held
+  ``threat_s`` by the tracks, or by ≥ ``threat_voxels`` front voxels, or with a learned hazard
+  ≥ ``hazard_threshold`` (`planner.hazard`: where the occupied space is relative to the view's
+  line of sight, fitted on the benchmark's tuning seeds). Then (and when the held
   view is occluded) staying and eq. 15's best candidates are scored by the frames the target
   would be visible over the transit and the dwell, in transit on the move's own facets
-  (`predictive_chooser`); a move is taken when it wins by more than ``gain_frames`` frames (ties:
-  staying, then eq. 15's order).
+  (`predictive_chooser`; a hazardous candidate counts occluded from ``hazard_from_s`` on); a
+  move is taken when it wins by more than ``gain_frames`` frames (ties: staying, then eq. 15's
+  order).
 * ``oracle`` — dynamic programming over the whole sequence with the future known
   (`planner.foresight.oracle_path` in this module's model of a moving camera, `Transits.tables`;
   unsafe moves blocked per frame): the lower bound on occluded frames + λ · moves.
@@ -435,7 +438,8 @@ def predictive_chooser(
     or None (the tracks alone).
 
     At rest, free and not threatened (no prediction of the held view's occlusion within
-    ``threat_s``: by the tracks at m0, or by ≥ ``threat_voxels`` front voxels), the camera stays:
+    ``threat_s``: by the tracks at m0, or by ≥ ``threat_voxels`` front voxels; no hazard ≥
+    ``hazard_threshold``, `planner.hazard`, computed for the held view only), the camera stays:
     the predictions further ahead are too often wrong to leave on (a hand slows, turns; README,
     Method notes). Otherwise eq. 15's ``candidates`` best views and staying are scored by the
     frames the target would be visible in the camera over a common window — the longest
