@@ -664,6 +664,10 @@ def add_bag_options(p, world_required: bool = True) -> None:
     p.add_argument("--calibration", help="JSON of frame id → 4x4 world←frame, instead of or on top of tf")
     p.add_argument("--base-frame", help="the robot base's tf frame (default base_link, if the bag has it)")
     p.add_argument("--cell", metavar="SPEC", help="cell spec (dnbv-scene/1, clouds optional); default: the demo's")
+    p.add_argument(
+        "--joints-topic",
+        help="the arm's sensor_msgs/JointState topic, for the self-filter (default /joint_states, if the bag has it)",
+    )
 
 
 def open_bag_argument(args):
@@ -692,6 +696,7 @@ def open_bag_argument(args):
             args.base_frame,
             args.cell,
             progress=reading,
+            joints_topic=getattr(args, "joints_topic", None),
         )
 
 

@@ -78,10 +78,12 @@ def open_bag(
     base_frame: str | None = None,
     cell: str | None = None,
     progress=None,
+    joints_topic: str | None = None,
 ) -> BagSequence:
     """A bag as a `BagSequence` from the command line's options (the same for `dnbv track --bag`,
     `dnbv serve --bag` and `dnbv import-bag`): ``topics`` as NAME=TOPIC,...; ``cell``: a cell spec
-    (dnbv-scene/1) for the target, workcell and mount, default the demo's. InputError: one line."""
+    (dnbv-scene/1) for the target, workcell and mount, default the demo's; ``joints_topic``: the arm's
+    JointState topic (default ``/joint_states`` where the bag has it). InputError: one line."""
     from planner import bags
 
     source = bags.BagSource(
@@ -93,6 +95,7 @@ def open_bag(
         calibration,
         base_frame or bags.DEFAULT_BASE_FRAME,
         progress=progress,
+        joints_topic=joints_topic or bags.DEFAULT_JOINTS_TOPIC,
     )
     if base_frame and source.base_pose is None:
         raise InputError(f"--base-frame {base_frame}: not in the bag's tf tree nor the calibration")

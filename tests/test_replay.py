@@ -180,3 +180,17 @@ def test_dnbv_serve_bag_starts_on_the_recording(recording):
     finally:
         process.terminate()
         process.communicate(timeout=30)
+
+
+def test_a_joint_states_topic_the_bag_lacks_is_one_line(recording):
+    path, _ = recording
+    cli = subprocess.run(
+        [sys.executable, "-m", "planner.cli", "track", "--bag", str(path), "--world-frame", "world"]
+        + ["--joints-topic", "/arm/joint_states"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert cli.returncode == 2
+    assert "joint states topic /arm/joint_states is not in the bag" in cli.stderr
+    assert "Traceback" not in cli.stderr and len(cli.stderr.strip().splitlines()) == 1, cli.stderr
