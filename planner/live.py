@@ -165,22 +165,23 @@ class Cell:
         )
         return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors, margin=reach - self.dome.radius)
 
-    def beyond_cone(self, watch_voxels: np.ndarray) -> np.ndarray:
-        """(B, 3) world m: the watch region's voxels (W, 3) (`planner.watch`'s lattice) not wholly
-        in the cone — some of their children of the cone's voxel size have their centre in no
-        cone voxel. The cone's own labels cover the rest, finer."""
+    def beyond_cone(self, region_voxels: np.ndarray) -> np.ndarray:
+        """(B, 3) world m: the sweep region's voxels (V, 3) (its `planner.watch` lattice, which the
+        watch region shares) not wholly in the cone — some of their children of the cone's voxel
+        size have their centre in no cone voxel. The cone's own labels cover the rest, finer."""
         from planner.voxels import subdivide_voxels
 
-        voxels = np.asarray(watch_voxels, dtype=np.float64).reshape(-1, 3)
-        watch_size = self.watch.voxel_size
-        # A child's centre is within half the watch voxel's diagonal of its centre, and lies in a cone
+        voxels = np.asarray(region_voxels, dtype=np.float64).reshape(-1, 3)
+        region = self.sweep_region
+        region_size = region.voxel_size
+        # A child's centre is within half a region voxel's diagonal of its centre, and lies in a cone
         # voxel only within half a cone voxel's diagonal of that voxel's centre: voxels further out
         # than that from every cone centre are kept untested (most of the region).
-        reach = self._cone_reach + 0.5 * math.sqrt(3.0) * (watch_size + self.grid.voxel_size)
-        offset = voxels - self.watch.centre
+        reach = self._cone_reach + 0.5 * math.sqrt(3.0) * (region_size + self.grid.voxel_size)
+        offset = voxels - region.centre
         near = np.flatnonzero(np.einsum("ij,ij->i", offset, offset) <= reach * reach)
-        parts = max(int(round(watch_size / self.grid.voxel_size)), 1)
-        children = subdivide_voxels(voxels[near], watch_size, parts)
+        parts = max(int(round(region_size / self.grid.voxel_size)), 1)
+        children = subdivide_voxels(voxels[near], region_size, parts)
         indices, inside = self.grid.voxel_indices(children)
         in_cone = np.zeros(len(children), dtype=bool)
         in_cone[inside] = self.cone.slot[np.ravel_multi_index(tuple(indices[inside].T), self.grid.shape)] >= 0
@@ -190,9 +191,9 @@ class Cell:
 
     @functools.cached_property
     def _cone_reach(self) -> float:
-        """m: the furthest cone voxel centre from the watch region's centre."""
+        """m: the furthest cone voxel centre from the sweep region's centre."""
         centres = self.grid.voxel_centres(self.cone.index)
-        return float(np.linalg.norm(centres - self.watch.centre, axis=1).max()) if len(centres) else 0.0
+        return float(np.linalg.norm(centres - self.sweep_region.centre, axis=1).max()) if len(centres) else 0.0
 
     def frame(self, counts: np.ndarray, scene: Scene | None = None) -> Frame:
         """A planner Frame of this cell with the counts ``counts`` (and ``scene`` for drawing)."""

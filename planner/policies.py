@@ -387,13 +387,13 @@ def move_collides(robot, kinematics, at: int, target: int, occupied: Sequence[np
 
 def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):
     """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0)."""
-    from planner.sweep import detour
+    from planner.sweep import detour, sweep_collides
 
-    if not move_collides(robot, kinematics, at, target, occupied, k, frame):
+    obstacles = _obstacles(robot, kinematics, at, occupied, k, frame)  # once: the detour sweeps the same
+    if not sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides:
         return target, 0
     if not avoid:
         return target, 1
-    obstacles = _obstacles(robot, kinematics, at, occupied, k, frame)
     way = detour(robot, at, target, kinematics, obstacles, max_vias=8)
     return (at if way is None else way.views[1]), 0
 
