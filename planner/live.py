@@ -253,13 +253,27 @@ class LivePlanner:
             return self._raycast_counts(frame)
         return self._label_and_count(frame, seen=False)[0]
 
-    def occupancy(self, frame: SensorFrame) -> FrameOccupancy:
-        """The frame's occupied space (`FrameOccupancy`) from its depth images: one labelling of
-        the cone, one pass over the watch region's pixels and one over the sweep region's."""
-        depths = self.depths_of(frame)
+    def occupancy(
+        self,
+        frame: SensorFrame,
+        depths: Mapping[str, np.ndarray] | None = None,
+        watch: bool = True,
+        beyond: bool = True,
+    ) -> FrameOccupancy:
+        """The frame's occupied space (`FrameOccupancy`) from its depth images (``depths``: the
+        frame's `depths_of`, computed if None): one labelling of the cone, one pass over the watch
+        region's pixels and one over the sweep region's. ``watch`` / ``beyond`` False: that part is
+        not read (empty; a live tracker reads the space beyond the cone only for a move it checks)."""
+        depths = dict(self.depths_of(frame) if depths is None else depths)
         counts, seen = self._label_and_count(frame, seen=True, depths=depths)
         assert seen is not None
-        return FrameOccupancy(counts, seen, self.watched(depths, frame), self.obstacles_beyond_cone(depths, frame))
+        nothing = np.zeros((0, 3))
+        return FrameOccupancy(
+            counts,
+            seen,
+            self.watched(depths, frame) if watch else nothing,
+            self.obstacles_beyond_cone(depths, frame) if beyond else nothing,
+        )
 
     def watched(self, depths: Mapping[str, np.ndarray], frame: SensorFrame) -> np.ndarray:
         """(W, 3) world m: the watch region's occupied voxels (`FrameOccupancy.watch`) from the

@@ -38,6 +38,7 @@ moves, camera path length (m, the camera's positions along the joint trajectory)
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -121,6 +122,14 @@ class Run:
     plan_ms: np.ndarray
     collisions: int = -1  # moves whose sweep met the deciding frame's voxels; −1: not checked
     camera_positions_in_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def trajectory(self, joints: np.ndarray, limits: JointLimits = UR10_LIMITS) -> Trajectory:
+        """The run's UR10 joint trajectory (`planner.motion.time_path`): from the start through each
+        move's target (``joints``: (N, 6) rad per view), each move leaving at the frame it was
+        decided — the motion the simulation's camera makes, for a robot's driver."""
+        views = [self.start] + [to for _, _, to, _ in self.moves]
+        decided = [k / self.rate_hz for k, _, _, _ in self.moves]
+        return time_path(np.asarray(joints, dtype=np.float64)[views], limits, not_before=decided)
 
     def metrics(self) -> dict:
         k = len(self.held)
@@ -286,6 +295,98 @@ def transits_for(frames: SequenceFrames, limits: JointLimits) -> Transits:
     return _TRANSITS[key]
 
 
+@dataclass(frozen=True, eq=False)
+class ArmStep:
+    """One frame of the arm under a policy (`ArmStepper.step`). held: the view it is at rest on, −1
+    in transit; camera_view: the facet nearest the camera's actual direction (the view its
+    occlusion is judged on); camera_position_in_world: (3,) m; joints: (6,) rad, the arm's
+    configuration at the frame (the joint trajectory sampled in transit); plan_ms: ms the choice
+    took, NaN in transit; started: (from, to, the move) when a move left at this frame, else None
+    (to: a detour's first view); collided: the move made here sweeps through the frame's voxels
+    (``avoid`` off only); chosen: the policy's choice at rest before the sweep check, −1 in transit."""
+
+    k: int
+    held: int
+    camera_view: int
+    camera_position_in_world: np.ndarray
+    joints: np.ndarray
+    plan_ms: float
+    started: tuple[int, int, Move] | None = None
+    collided: bool = False
+    chosen: int = -1
+
+
+class ArmStepper:
+    """The arm moving in real time under a policy, one frame at a time: at rest, the chooser picks
+    the target; a move leaves at once and takes `move_duration`; each frame the camera is at the
+    joint trajectory's pose (`Move.facets`: the departure frame on the held view, then the facet
+    nearest the camera). The one model of a moving camera's frames: `simulate` over a whole
+    sequence, `planner.tracker.LiveTracker` frame by frame.
+
+    occupied: per frame the occupied voxels (`Occupancy`, or a list of SEEN cone centres (M, 3)),
+    indexed by frame, or None (no sweep checks): a chosen move's swept volume is checked against
+    the deciding frame's (`planner.sweep`: the links' capsules, 2 cm margin). avoid: a colliding
+    move is detoured through the first free intermediate view (the arm goes there first), or not
+    made; else it is made and counted in ``collisions``."""
+
+    def __init__(
+        self,
+        transits: Transits,
+        frame,
+        start: int,
+        rate_hz: float,
+        occupied: Sequence[np.ndarray] | None = None,
+        avoid: bool = True,
+    ):
+        self.transits, self.frame, self.rate_hz = transits, frame, float(rate_hz)
+        self.occupied, self.avoid = occupied, avoid
+        self.at, self.rest_since = int(start), -np.inf  # at rest since before frame 0: no dwell to wait out
+        self.move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
+        self.moves: list[tuple[int, int, int, float]] = []
+        self.path_m, self.joint_rad, self.collisions = 0.0, 0.0, 0
+
+    def step(self, k: int, choose: Chooser) -> ArmStep:
+        """Frame k (0, 1, … in order): arrive if the move is over, choose at rest, report the pose."""
+        t = k / self.rate_hz
+        if self.move is not None and k - self.move[1] >= len(self.move[0].facets):
+            chosen, left, target = self.move
+            self.at, self.rest_since, self.move = target, left / self.rate_hz + chosen.duration, None
+        plan_ms, started, collided, chosen = math.nan, None, False, -1
+        if self.move is None:
+            clock = time.perf_counter()
+            target = chosen = int(choose(k, self.at, t - self.rest_since))
+            plan_ms = (time.perf_counter() - clock) * 1e3
+            if target != self.at and self.occupied is not None:
+                kin = self.frame.kinematics
+                target, collided = _safe_target(
+                    self.transits.robot, kin, self.at, target, self.occupied, k, self.frame, self.avoid
+                )
+                self.collisions += collided
+            if target != self.at:
+                chosen = self.transits.move(self.at, target)
+                self.moves.append((k, self.at, target, chosen.duration))
+                self.path_m += chosen.path_m
+                self.joint_rad += float(np.linalg.norm(chosen.delta))
+                self.move = (chosen, k, target)
+                started = (self.at, target, chosen)
+        joints = self.joints_at(k)
+        if self.move is None or k == self.move[1]:  # at rest, or at the frame the move leaves
+            position = self.frame.dome.positions_in_world[self.at]
+            return ArmStep(k, self.at, self.at, position, joints, plan_ms, started, bool(collided), chosen)
+        chosen, left, _ = self.move
+        step = k - left
+        return ArmStep(k, -1, int(chosen.facets[step]), chosen.positions_in_world[step], joints, plan_ms)
+
+    def joints_at(self, k: int) -> np.ndarray:
+        """(6,) rad: the arm's configuration at frame k (≥ the last stepped frame): the joint
+        trajectory of the move under way sampled there (its end once over), else the held view's."""
+        q_at = np.asarray(self.frame.kinematics.joints[self.at], dtype=np.float64)
+        if self.move is None:
+            return q_at
+        chosen, left, _ = self.move
+        return q_at + chosen.profile.sample(min((k - left) / self.rate_hz, chosen.duration))
+
+
 def simulate(
     frames: SequenceFrames,
     start: int,
@@ -295,64 +396,26 @@ def simulate(
     occluders: Sequence[np.ndarray] | None = None,
     avoid: bool = True,
 ) -> Run:
-    """Run the arm through the frames: at rest, ``choose`` picks the target; a move leaves at once
-    and takes `move_duration`; each frame's occlusion is judged at the camera's actual pose
-    (`Move.facets`: the departure frame on the held view, then the facet nearest the camera).
-
-    occluders: per frame the SEEN voxel centres (M, 3), world: each chosen move's swept volume is
-    checked against the deciding frame's (`planner.sweep`, the links' capsules, 2 cm margin).
-    avoid: a colliding move is detoured through the first free intermediate view (the arm goes
-    there first), or not made; else it is made and counted in ``collisions``."""
+    """Run the arm through the frames (`ArmStepper`) and judge each frame's occlusion at the
+    camera's actual pose: the facet nearest the camera, occluded in that frame (eq. 7 at m0)."""
     first = frames.frames[0]
-    kin = first.kinematics
-    transits = transits_for(frames, settings.limits)
-    occluded_table = np.array([occluded_views(f, settings.m0) for f in frames.frames])
-    n_frames, rate = len(frames.frames), frames.rate_hz
-    held = np.empty(n_frames, dtype=np.int64)
-    camera_view = np.empty(n_frames, dtype=np.int64)
-    positions = np.empty((n_frames, 3))
-    plan_ms = np.full(n_frames, np.nan)  # ms spent choosing, at the frames a choice was made
-    moves: list[tuple[int, int, int, float]] = []
-    at, rest_since = int(start), -np.inf  # at the start view since before frame 0: no dwell to wait out
-    move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
-    path, joints, collisions = 0.0, 0.0, 0
-    for k in range(n_frames):
-        t = k / rate
-        if move is not None and k - move[1] >= len(move[0].facets):
-            at, rest_since, move = move[2], move[1] / rate + move[0].duration, None
-        if move is None:
-            started = time.perf_counter()
-            target = int(choose(k, at, t - rest_since))
-            plan_ms[k] = (time.perf_counter() - started) * 1e3
-            if target != at and occluders is not None:
-                target, collided = _safe_target(transits.robot, kin, at, target, occluders, k, first, avoid)
-                collisions += collided
-            if target != at:
-                chosen = transits.move(at, target)
-                moves.append((k, at, target, chosen.duration))
-                path += chosen.path_m
-                joints += float(np.linalg.norm(chosen.delta))
-                move = (chosen, k, target)
-        if move is None:
-            held[k], camera_view[k], positions[k] = at, at, first.dome.positions_in_world[at]
-        else:
-            step = k - move[1]
-            held[k], camera_view[k] = (at if step == 0 else -1), move[0].facets[step]
-            positions[k] = first.dome.positions_in_world[at] if step == 0 else move[0].positions_in_world[step]
-    occluded = occluded_table[np.arange(n_frames), camera_view].astype(bool)
+    arm = ArmStepper(transits_for(frames, settings.limits), first, start, frames.rate_hz, occluders, avoid)
+    steps = [arm.step(k, choose) for k in range(len(frames.frames))]
+    camera_view = np.array([s.camera_view for s in steps], dtype=np.int64)
+    occluded = np.array([occluded_views(f, settings.m0)[v] for f, v in zip(frames.frames, camera_view, strict=True)])
     return Run(
         policy,
         int(start),
-        rate,
-        held,
+        frames.rate_hz,
+        np.array([s.held for s in steps], dtype=np.int64),
         camera_view,
-        occluded,
-        tuple(moves),
-        path,
-        joints,
-        plan_ms,
-        collisions if occluders is not None else -1,
-        positions,
+        occluded.astype(bool),
+        tuple(arm.moves),
+        arm.path_m,
+        arm.joint_rad,
+        np.array([s.plan_ms for s in steps]),
+        arm.collisions if occluders is not None else -1,
+        np.array([s.camera_position_in_world for s in steps], dtype=np.float64).reshape(-1, 3),
     )
 
 

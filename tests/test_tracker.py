@@ -1,0 +1,158 @@
+"""The live tracker (planner/tracker.py): sensor frames in one at a time, the arm's state and its
+commands out — the same moves as the offline simulation of planner/policies.py, on the built
+dynamic sequence's depth images."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.errors import InputError
+from planner.live import planner_for, sequence_sensor_frame
+from planner.policies import Occupancy, PolicySettings, run_policy
+from planner.sequence_tracking import SequenceFrames
+from planner.tracker import LIVE_POLICIES, LiveTracker, RecentFrames
+
+STARTS = (10, 2, 21)  # 0-based: the paper's starts 11, 3, 22
+
+
+@pytest.fixture(scope="module")
+def dynamic(built_datasets):
+    """The sequence, and its frames and occupancy as the live planner reads its depth images (the
+    offline runs' input; `planner.sequence_tracking.sequence_frames` labels the fused clouds)."""
+    sequence = built_datasets.load_sequence("dynamic")
+    planner = planner_for(sequence.frame(0))
+    read = [planner.occupancy(sequence_sensor_frame(sequence, k)) for k in range(sequence.n_frames)]
+    frames = SequenceFrames(
+        "dynamic",
+        "full",
+        sequence.rate_hz,
+        np.arange(sequence.n_frames),
+        tuple(planner.cell.frame(r.counts) for r in read),
+        {},
+    )
+    return sequence, frames, Occupancy.of_frames(read)
+
+
+@pytest.fixture(scope="module")
+def tracked(dynamic):
+    """Each live policy from each start, frame by frame, with the offline run beside it."""
+    sequence, frames, occupancy = dynamic
+    out = {}
+    for policy in LIVE_POLICIES:
+        trackers = [LiveTracker(sequence.frame(0), policy, start, rate_hz=sequence.rate_hz) for start in STARTS]
+        for k in range(sequence.n_frames):
+            frame = sequence_sensor_frame(sequence, k)
+            sensed = trackers[0].sense(frame)  # one reading serves the trackers of one cell and policy
+            for tracker in trackers:
+                tracker.step(frame, sensed)
+        for start, tracker in zip(STARTS, trackers, strict=True):
+            out[policy, start] = tracker, run_policy(policy, frames, start, PolicySettings(), occupancy)
+    return out
+
+
+def test_a_live_tracker_makes_the_moves_the_simulation_makes(tracked):
+    moved = 0
+    for (policy, start), (tracker, offline) in tracked.items():
+        live = tracker.run()
+        assert live.moves == offline.moves, (policy, start)
+        for name in ("held", "camera_view", "occluded", "camera_positions_in_world"):
+            assert np.array_equal(getattr(live, name), getattr(offline, name)), (policy, start, name)
+        assert live.collisions == offline.collisions
+        assert live.collisions == 0 or policy == "paper"  # paper's are counted, the others avoid them
+        moved += len(live.moves)
+    assert moved > 0  # the comparison covers moves, not only staying
+
+
+def test_a_move_leaves_with_its_joint_trajectory_and_the_steps_follow_it(tracked, dynamic):
+    from planner.robot import robot_for
+
+    sequence, frames, _ = dynamic
+    kinematics = frames.frames[0].kinematics
+    robot = robot_for(frames.frames[0].scene.mount)
+    commands = 0
+    for tracker, _ in tracked.values():
+        steps = tracker.steps
+        whole = tracker.trajectory()
+        for step in steps:  # every frame's configuration is the whole run's trajectory at its time
+            assert np.allclose(step.arm.joints, whole.sample(step.k / sequence.rate_hz), atol=1e-9)
+        for step in steps:
+            if step.command is None:
+                continue
+            commands += 1
+            i, j, move = step.arm.started
+            command = step.command
+            assert np.allclose(command.sample(0.0), kinematics.joints[i])
+            assert command.duration == pytest.approx(move.duration)
+            camera_at_end = robot.camera_pose(command.sample(command.duration))
+            assert np.allclose(camera_at_end[:3, 3], frames.frames[0].dome.positions_in_world[j], atol=1e-6)
+            for later in steps[step.k + 1 : step.k + len(move.facets)]:
+                assert later.arm.held == -1
+                assert np.allclose(later.arm.joints, command.sample((later.k - step.k) / sequence.rate_hz))
+    assert commands > 0
+
+
+def test_the_space_beyond_the_cone_is_read_only_on_a_frame_a_move_is_checked(tracked):
+    checked = blocked = 0
+    for tracker, _ in tracked.values():
+        for step in tracker.steps:
+            wants_to_move = step.arm.chosen not in (-1, step.arm.held)
+            assert (step.beyond_ms > 0) == wants_to_move
+            assert step.sense_ms > 0
+            checked += wants_to_move
+            blocked += wants_to_move and step.arm.started is None
+    assert checked > blocked > 0  # some moves were made, and a sweep check held one back
+
+
+def test_the_watch_region_is_read_for_the_predictive_policy_only(dynamic):
+    sequence, _, _ = dynamic
+    frame = sequence_sensor_frame(sequence, 30)
+    watched = {p: len(LiveTracker(sequence.frame(0), p, 10).sense(frame).occupancy.watch) for p in LIVE_POLICIES}
+    assert watched["paper"] == watched["hysteresis"] == 0 < watched["predictive"]
+
+
+def test_a_frame_without_joint_states_is_filtered_where_the_arm_was_commanded(dynamic):
+    sequence, frames, _ = dynamic
+    frame = sequence_sensor_frame(sequence, 0)
+    tracker = LiveTracker(sequence.frame(0), "predictive", 10)
+    sensed = tracker.sense(replace(frame, arm_joints=None))
+    assert np.array_equal(sensed.frame.arm_joints, frames.frames[0].kinematics.joints[10])
+    assert np.array_equal(tracker.sense(frame).frame.arm_joints, frame.arm_joints)  # as the sensors saw it
+
+
+def test_live_tracking_refuses_bad_input(dynamic):
+    sequence, frames, _ = dynamic
+    cell = sequence.frame(0)
+    with pytest.raises(InputError, match="oracle.*needs the future"):
+        LiveTracker(cell, "oracle")
+    with pytest.raises(InputError, match="policy 'fast'"):
+        LiveTracker(cell, "fast")
+    with pytest.raises(InputError, match="rate"):
+        LiveTracker(cell, "paper", 10, rate_hz=0.0)
+    unreachable = np.flatnonzero(~frames.frames[0].kinematics.reachable)
+    if len(unreachable):
+        with pytest.raises(InputError, match=f"start view {unreachable[0] + 1}"):
+            LiveTracker(cell, "paper", int(unreachable[0]))
+    with pytest.raises(InputError, match="start view 100"):
+        LiveTracker(cell, "paper", 99)
+
+
+@settings(max_examples=60, deadline=None)
+@given(keep=st.integers(1, 6), count=st.integers(1, 30))
+def test_recent_frames_keep_frame_zero_and_the_last_few(keep, count):
+    recent: RecentFrames[int] = RecentFrames(keep)
+    for k in range(count):
+        recent.append(k * 10)
+    assert len(recent) == count and recent[0] == 0 and recent[-1] == (count - 1) * 10
+    for k in range(count):
+        if k == 0 or k >= count - keep:
+            assert recent[k] == k * 10
+        else:
+            with pytest.raises(IndexError, match=f"frame {k}: not kept"):
+                recent[k]
+    with pytest.raises(IndexError):
+        recent[count]
