@@ -363,12 +363,12 @@ class ArmStepper:
                 )
                 self.collisions += collided
             if target != self.at:
-                chosen = self.transits.move(self.at, target)
-                self.moves.append((k, self.at, target, chosen.duration))
-                self.path_m += chosen.path_m
-                self.joint_rad += float(np.linalg.norm(chosen.delta))
-                self.move = (chosen, k, target)
-                started = (self.at, target, chosen)
+                made = self.transits.move(self.at, target)
+                self.moves.append((k, self.at, target, made.duration))
+                self.path_m += made.path_m
+                self.joint_rad += float(np.linalg.norm(made.delta))
+                self.move = (made, k, target)
+                started = (self.at, target, made)
         joints = self.joints_at(k)
         if self.move is None or k == self.move[1]:  # at rest, or at the frame the move leaves
             position = self.frame.dome.positions_in_world[self.at]

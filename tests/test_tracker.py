@@ -100,6 +100,7 @@ def test_the_space_beyond_the_cone_is_read_only_on_a_frame_a_move_is_checked(tra
     checked = blocked = 0
     for tracker, _ in tracked.values():
         for step in tracker.steps:
+            assert isinstance(step.arm.chosen, int)
             wants_to_move = step.arm.chosen not in (-1, step.arm.held)
             assert (step.beyond_ms > 0) == wants_to_move
             assert step.sense_ms > 0
