@@ -538,6 +538,10 @@ def command_track(args) -> int:
             _check_output_file(path, option)  # before the work, not after
     if args.trajectory_bag and not Path(args.trajectory_bag).parent.is_dir():
         raise InputError(f"--trajectory-bag {args.trajectory_bag}: folder {Path(args.trajectory_bag).parent} not found")
+    if (args.trajectory or args.trajectory_bag) and args.policy == "all":
+        raise InputError("--trajectory with --policy all: expected one policy (each writes its own)")
+    if args.live:
+        return _track_live(args, weights, given, dataset_dir)
     bag_occluders = None  # a bag's frames' occupied space, read with them (the policies' input)
     if args.bag:  # a recording through the live planner, every frame
         from planner.replay import bag_sequence_frames
@@ -599,6 +603,82 @@ def _track_benchmark(args, weights) -> int:
     return 0
 
 
+def _track_live(args, weights, starts, dataset_dir) -> int:
+    """dnbv track --live --policy P: the frames fed one at a time to a live tracker per start
+    (planner/tracker.py: one frame in memory, the moves' commands as they leave), the metrics and
+    the time per frame; --trajectory / --trajectory-bag: each start's joint trajectory."""
+    import time
+
+    from planner import datasets, policies, tracker
+    from planner.live import sequence_sensor_frame
+
+    if args.policy not in tracker.LIVE_POLICIES:
+        raise InputError(f"--live: --policy expected one of {', '.join(tracker.LIVE_POLICIES)}, got {args.policy!r}")
+    if args.labeller != "projective":
+        raise InputError("--live: frames go through the live planner (--labeller projective)")
+    if args.decisions:
+        raise InputError("--decisions: not written by --live (the moves are in the trajectory)")
+    sequence = open_bag_argument(args) if args.bag else datasets.load_sequence(args.sequence, dataset_dir)
+    starts = starts if starts is not None else list(getattr(sequence, "starts", ()) or (None,))
+    settings = policies.PolicySettings(weights=weights, m0=args.m0)
+    first = getattr(sequence, "cell", None) or sequence.frame(0)  # a bag: its cell; a built sequence: frame 0
+    trackers = []
+    for start in starts:
+        shared = trackers[0].planner if trackers else None
+        start0 = None if start is None else int(start) - 1
+        trackers.append(tracker.LiveTracker(first, args.policy, start0, settings, sequence.rate_hz, shared))
+    frame_ms = []
+    with ProgressBar(f"tracking {sequence.name} live") as bar:
+        for k in range(sequence.n_frames):
+            frame = sequence_sensor_frame(sequence, k)
+            clock = time.perf_counter()
+            sensed = trackers[0].sense(frame)  # one reading serves every start
+            for live in trackers:
+                live.step(frame, sensed)
+            frame_ms.append((time.perf_counter() - clock) * 1e3)
+            bar(f"frame {k + 1}/{sequence.n_frames}", (k + 1) / sequence.n_frames)
+    rows = [live.run().metrics() for live in trackers]
+    steps = [s for live in trackers for s in live.steps]
+    beyond = [s.beyond_ms for s in steps if s.beyond_ms > 0]
+    timing = {
+        "frame_ms_median": float(np.median(frame_ms)),
+        "frame_ms_p95": float(np.percentile(frame_ms, 95)),
+        "sense_ms_median": float(np.median([s.sense_ms for s in trackers[0].steps])),
+        "sweep_checks": len(beyond),
+        "beyond_ms_median": float(np.median(beyond)) if beyond else 0.0,
+        "trackers": len(trackers),
+    }
+    for option, path in (("--trajectory", args.trajectory), ("--trajectory-bag", args.trajectory_bag)):
+        if path:
+            _write_run_trajectories(option, path, [(live.start, live.trajectory()) for live in trackers])
+    if args.json:
+        print(json.dumps({"sequence": sequence.name, "rate_hz": sequence.rate_hz, "runs": rows, "timing": timing}))
+        return 0
+    print(policies.format_metrics(rows))
+    print(
+        f"live: frame → arm state {timing['frame_ms_median']:.2f} ms median ({timing['frame_ms_p95']:.2f} p95, "
+        f"{len(trackers)} start(s)), of which reading the frame {timing['sense_ms_median']:.2f} ms; "
+        f"{len(beyond)} sweep check(s) read the space beyond the cone "
+        f"({timing['beyond_ms_median']:.2f} ms median); a frame every {1e3 / sequence.rate_hz:.1f} ms"
+    )
+    return 0
+
+
+def _write_run_trajectories(option: str, path: str, runs) -> None:
+    """One UR10 trajectory per (0-based start, `planner.motion.Trajectory`): ``path`` itself for one
+    run, else ``<stem>-from<S>``; CSV for --trajectory, a ROS 2 bag for --trajectory-bag."""
+    from planner import motion
+
+    target = Path(path)
+    for start, trajectory in runs:
+        out = target if len(runs) == 1 else target.with_name(f"{target.stem}-from{start + 1}{target.suffix}")
+        if option == "--trajectory":
+            motion.write_csv(out, trajectory)
+        else:
+            motion.write_ros2_bag(out, trajectory, overwrite=True)
+        print(f"dnbv: {option} {out}: {trajectory.n_waypoints} waypoints, {trajectory.duration:.2f} s", file=sys.stderr)
+
+
 def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) -> int:
     """dnbv track --policy: the arm moving in real time under each policy (planner/policies.py).
     occluders: the frames' SEEN voxels (the predictor's input and the swept-volume checks'
@@ -612,9 +692,13 @@ def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) 
 
         sequence = datasets.load_sequence(args.sequence, dataset_dir)
         occluders = policies.occluding_voxels(sequence, frames.frame_indices)
-    rows = [
-        policies.run_policy(name, frames, int(s) - 1, settings, occluders).metrics() for s in starts for name in names
-    ]
+    runs = [policies.run_policy(name, frames, int(s) - 1, settings, occluders) for s in starts for name in names]
+    rows = [run.metrics() for run in runs]
+    joints = frames.frames[0].kinematics.joints
+    for option, path in (("--trajectory", args.trajectory), ("--trajectory-bag", args.trajectory_bag)):
+        if path:  # one policy (checked before the work)
+            trajectories = [(run.start, run.trajectory(joints, settings.limits)) for run in runs]
+            _write_run_trajectories(option, path, trajectories)
     print(
         json.dumps({"sequence": frames.name, "rate_hz": frames.rate_hz, "runs": rows})
         if args.json
@@ -625,21 +709,10 @@ def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) 
 
 def _write_trajectories(option: str, path: str, result, frames) -> None:
     """One UR10 trajectory per tracked start: ``path`` itself for one start, else ``<stem>-from<S>``."""
-    from planner import motion, sequence_tracking
+    from planner import sequence_tracking
 
-    target = Path(path)
-    for track in result.tracks:
-        out = (
-            target
-            if len(result.tracks) == 1
-            else target.with_name(f"{target.stem}-from{track.start + 1}{target.suffix}")
-        )
-        trajectory = sequence_tracking.track_trajectory(track, frames)
-        if option == "--trajectory":
-            motion.write_csv(out, trajectory)
-        else:
-            motion.write_ros2_bag(out, trajectory, overwrite=True)
-        print(f"dnbv: {option} {out}: {trajectory.n_waypoints} waypoints, {trajectory.duration:.2f} s", file=sys.stderr)
+    runs = [(track.start, sequence_tracking.track_trajectory(track, frames)) for track in result.tracks]
+    _write_run_trajectories(option, path, runs)
 
 
 def _check_output_file(path: str, option: str) -> None:
@@ -954,6 +1027,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=(*POLICY_NAMES, "all"),
         help="the arm moving in real time under a tracking policy (or all): occluded fraction, moves, path, "
         "joints, transit frames, planning ms; use with --mode full",
+    )
+    track.add_argument(
+        "--live",
+        action="store_true",
+        help="feed the frames one at a time to the live tracker of --policy (paper, hysteresis or predictive; "
+        "planner/tracker.py): the metrics, the time per frame, and with --trajectory the arm's motion",
     )
     add_bag_options(track, world_required=False)
     _add_labeller_option(track)

@@ -107,8 +107,9 @@ class Run:
     held: (K,) the view the camera is on at each frame, −1 in transit; camera_view: (K,) the facet
     nearest to the camera's actual direction; occluded: (K,) the target occluded in the camera
     (that facet occluded in the frame); moves: (frame decided, from, to, duration s); plan_ms: (K,)
-    ms spent choosing at the frames the arm was at rest (NaN in transit); camera_positions_in_world:
-    (K, 3) m, where the camera is at each frame (the view's position at rest, FK in transit)."""
+    ms the policy took at each frame: choosing at rest, watching in transit (NaN if it does not);
+    camera_positions_in_world: (K, 3) m, where the camera is at each frame (the view's position at
+    rest, FK in transit)."""
 
     policy: str
     start: int
@@ -133,6 +134,7 @@ class Run:
 
     def metrics(self) -> dict:
         k = len(self.held)
+        decided = self.plan_ms[self.held >= 0]  # the frames at rest, where the policy chose
         return {
             "policy": self.policy,
             "start": self.start + 1,
@@ -144,8 +146,8 @@ class Run:
             "joint_rad": self.joint_rad,
             "transit_frames": int((self.held < 0).sum()),
             "collisions": self.collisions if self.collisions >= 0 else None,
-            "plan_ms_per_frame": float(np.nanmedian(self.plan_ms)) if np.isfinite(self.plan_ms).any() else 0.0,
-            # all the choosing over all the frames (a predictor's catching up after a transit included)
+            "plan_ms_per_frame": float(np.nanmedian(decided)) if np.isfinite(decided).any() else 0.0,
+            # all the policy's work over all the frames (a predictor's watching in transit included)
             "plan_ms_mean": float(np.nansum(self.plan_ms) / k) if k else 0.0,
         }
 
@@ -164,6 +166,19 @@ def nearest_facet(dome, position_in_world: np.ndarray) -> int:
 
 
 Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
+
+
+@dataclass(frozen=True)
+class WatchingChooser:
+    """A chooser that also watches every frame (``observe(k)``, called by `ArmStepper` at each
+    frame before any choice): its predictors kept up to date in transit too, so a live frame never
+    pays for a whole transit's catching up."""
+
+    choose: Chooser
+    observe: Callable[[int], None]
+
+    def __call__(self, k: int, held: int, rested: float) -> int:
+        return self.choose(k, held, rested)
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,9 +315,10 @@ class ArmStep:
     """One frame of the arm under a policy (`ArmStepper.step`). held: the view it is at rest on, −1
     in transit; camera_view: the facet nearest the camera's actual direction (the view its
     occlusion is judged on); camera_position_in_world: (3,) m; joints: (6,) rad, the arm's
-    configuration at the frame (the joint trajectory sampled in transit); plan_ms: ms the choice
-    took, NaN in transit; started: (from, to, the move) when a move left at this frame, else None
-    (to: a detour's first view); collided: the move made here sweeps through the frame's voxels
+    configuration at the frame (the joint trajectory sampled in transit); plan_ms: ms the policy
+    took at the frame — choosing at rest, watching in transit (`WatchingChooser`; NaN if it does
+    not); started: (from, to, the move) when a move left at this frame, else None (to: a
+    detour's first view); collided: the move made here sweeps through the frame's voxels
     (``avoid`` off only); chosen: the policy's choice at rest before the sweep check, −1 in transit."""
 
     k: int
@@ -352,8 +368,11 @@ class ArmStepper:
             chosen, left, target = self.move
             self.at, self.rest_since, self.move = target, left / self.rate_hz + chosen.duration, None
         plan_ms, started, collided, chosen = math.nan, None, False, -1
+        clock = time.perf_counter()
+        if isinstance(choose, WatchingChooser):
+            choose.observe(k)  # every frame, at rest or not: no frame pays for a transit's catching up
+            plan_ms = (time.perf_counter() - clock) * 1e3
         if self.move is None:
-            clock = time.perf_counter()
             target = chosen = int(choose(k, self.at, t - self.rest_since))
             plan_ms = (time.perf_counter() - clock) * 1e3
             if target != self.at and self.occupied is not None:
@@ -588,7 +607,7 @@ def predictive_chooser(
             return candidates[best]
         return held
 
-    return choose  # frames passed in transit are observed at the next choice (observe_up_to)
+    return WatchingChooser(choose, observe_up_to)  # observed every frame; a plain call catches up
 
 
 def prediction_times(horizon_s: float, step_s: float) -> np.ndarray:

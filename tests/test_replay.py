@@ -194,3 +194,30 @@ def test_a_joint_states_topic_the_bag_lacks_is_one_line(recording):
     assert cli.returncode == 2
     assert "joint states topic /arm/joint_states is not in the bag" in cli.stderr
     assert "Traceback" not in cli.stderr and len(cli.stderr.strip().splitlines()) == 1, cli.stderr
+
+
+def test_dnbv_track_bag_live_tracks_as_the_whole_recording_read_first(recording):
+    path, _ = recording
+    common = ["track", "--bag", str(path), "--world-frame", "world", "--starts", "11,3,22", "--json"]
+    rows = {}
+    for how in ("offline", "live"):
+        for policy in ("paper", "predictive"):
+            cli = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "planner.cli",
+                    *common,
+                    "--policy",
+                    policy,
+                    *(["--live"] if how == "live" else []),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=600,
+            )
+            assert cli.returncode == 0, cli.stderr
+            for row in json.loads(cli.stdout)["runs"]:
+                row.pop("plan_ms_per_frame"), row.pop("plan_ms_mean")
+                rows.setdefault(how, []).append(row)
+    assert rows["live"] == rows["offline"]

@@ -157,3 +157,43 @@ def test_recent_frames_keep_frame_zero_and_the_last_few(keep, count):
                 recent[k]
     with pytest.raises(IndexError):
         recent[count]
+
+
+def _dnbv(*args: str, timeout: int = 600):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "planner.cli", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_dnbv_track_live_prints_the_metrics_and_writes_the_arms_motion(dynamic, tmp_path):
+    import json
+
+    sequence, frames, occupancy = dynamic
+    out = tmp_path / "arm.csv"
+    run = _dnbv("track", "--policy", "predictive", "--live", "--starts", "11", "--json", "--trajectory", str(out))
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    (row,) = result["runs"]
+    offline = run_policy("predictive", frames, 10, PolicySettings(), occupancy)
+    assert row["moves"] == len(offline.moves) > 0 and row["frames"] == sequence.n_frames
+    assert row["occluded_frames"] == int(offline.occluded.sum())
+    assert result["timing"]["frame_ms_median"] > 0 and result["timing"]["sweep_checks"] >= row["moves"]
+    samples = np.loadtxt(out, delimiter=",", skiprows=2)
+    joints = frames.frames[0].kinematics.joints
+    target = offline.moves[-1][2]
+    assert np.allclose(samples[0, 1:7], joints[10]) and np.allclose(samples[-1, 1:7], joints[target], atol=1e-9)
+    assert np.allclose(samples[:, 1:7], offline.trajectory(joints).sample_many(samples[:, 0]))
+
+
+def test_dnbv_track_live_refuses_what_it_cannot_do_in_one_line(built_datasets, tmp_path):
+    for args, expected in (
+        (("--policy", "oracle", "--live"), "--live: --policy expected one of paper, hysteresis, predictive"),
+        (("--policy", "all", "--live"), "--live: --policy expected one of"),
+        (("--policy", "all", "--trajectory", str(tmp_path / "x.csv")), "--trajectory with --policy all"),
+        (("--policy", "paper", "--live", "--labeller", "raycast"), "--labeller projective"),
+    ):
+        bad = _dnbv("track", "--mode", "full", *args, timeout=120)
+        assert bad.returncode == 2 and expected in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
+        assert len(bad.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.csv").exists()
