@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -144,6 +145,7 @@ def run(repeats: int = 5, with_agreement: bool = True) -> list[tuple[str, float]
         )
     )
     out += predictive_rows(live, frame, repeats)
+    out += tracker_rows(repeats)
     grid = live.cell.grid
     unseen = replace(scene, projection=replace(scene.projection, count_unseen=True))
     raycast = median_ms(lambda: occluder_counts(unseen, live.cell.dome, grid), repeats)
@@ -335,3 +337,48 @@ if __name__ == "__main__":
     else:
         for label, value in run():
             print(f"  {label:<110} {value:10.3f}")
+
+
+def tracker_rows(repeats: int) -> list[tuple[str, float]]:
+    """The live tracker end to end (`planner.tracker.LiveTracker.step`: read the frame, watch,
+    choose, check a move's sweep, advance the arm) over the built dynamic sequence's frames (their
+    depth images decoded beforehand), from the paper's start 11: each run's median ms per frame,
+    then the median over ``repeats`` runs; the same for paper, and predictive's excess over it
+    (the issue's "adds ≤ 5 ms of planning per frame on top of the frame pipeline")."""
+    from planner import datasets
+    from planner.live import sequence_sensor_frame
+    from planner.tracker import LiveTracker
+
+    if "dynamic" not in datasets.list_sequences():
+        return []
+    sequence = datasets.load_sequence("dynamic")
+    cell = sequence.frame(0)
+    frames = [sequence_sensor_frame(sequence, k) for k in range(sequence.n_frames)]
+    medians: dict[str, list[float]] = {}
+    worst: dict[str, list[float]] = {}
+    for _ in range(max(repeats, 1)):
+        for policy in ("paper", "predictive"):
+            tracker = LiveTracker(cell, policy, 10, rate_hz=sequence.rate_hz)
+            tracker.step(frames[0])  # the chooser's set-up (the hazard model, the fronts) is the cell's
+            times = []
+            for frame in frames[1:]:
+                clock = time.perf_counter()
+                tracker.step(frame)
+                times.append((time.perf_counter() - clock) * 1e3)
+            medians.setdefault(policy, []).append(float(np.median(times)))
+            worst.setdefault(policy, []).append(float(np.percentile(times, 95)))
+    paper, predictive = (float(np.median(medians[p])) for p in ("paper", "predictive"))
+    n = len(frames) - 1
+    return [
+        (
+            f"live tracker, paper: frame → arm state, median per frame ({n} frames; p95 "
+            f"{np.median(worst['paper']):.2f} ms)",
+            paper,
+        ),
+        (
+            f"live tracker, predictive: the same (p95 {np.median(worst['predictive']):.2f} ms; "
+            f"{predictive / paper:.2f}× paper's)",
+            predictive,
+        ),
+        ("live tracker: what predictive adds per frame over paper (goal ≤ 5 ms)", predictive - paper),
+    ]

@@ -86,42 +86,49 @@ def lattice_keys(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
 
 
-# Key offsets of the six face neighbours (±x, ±y, ±z: one voxel edge away).
-_FACE_STEPS = tuple(np.int64(step) for step in (1 << 42, -(1 << 42), 1 << 21, -(1 << 21), 1, -1))
+# The six face neighbours (±x, ±y, ±z: one voxel edge away).
+_FACE_OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64)
 
 
-def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """(K,) bool: which ``keys`` are in ``sorted_keys`` (sorted, non-empty)."""
-    slot = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
-    return sorted_keys[slot] == keys
+def fresh_voxels(now: np.ndarray, before: np.ndarray, voxel_size: float, faces: bool = True) -> np.ndarray:
+    """(M,) bool: the voxels of ``now`` (M, 3) m not occupied in ``before`` (B, 3) m (one lattice of
+    edge ``voxel_size``, its cells floor(p / voxel_size)) — and with ``faces`` none of their six face
+    neighbours occupied in it either. A dense grid over both sets' bounding box (a border of one
+    cell), gathered at the voxel and its six offsets: no hashing, no sorting."""
+    cells_now = np.floor(np.asarray(now, dtype=np.float64).reshape(-1, 3) / voxel_size).astype(np.int64)
+    cells_before = np.floor(np.asarray(before, dtype=np.float64).reshape(-1, 3) / voxel_size).astype(np.int64)
+    if len(cells_now) == 0 or len(cells_before) == 0:
+        return np.ones(len(cells_now), dtype=bool)
+    # per column: a reduction over axis 0 of an (M, 3) array is several times slower
+    low = [min(int(cells_now[:, i].min()), int(cells_before[:, i].min())) - 1 for i in range(3)]
+    high = [max(int(cells_now[:, i].max()), int(cells_before[:, i].max())) + 1 for i in range(3)]
+    strides = ((high[1] - low[1] + 1) * (high[2] - low[2] + 1), high[2] - low[2] + 1, 1)
+
+    def flat(cells: np.ndarray) -> np.ndarray:
+        return (cells[:, 0] - low[0]) * strides[0] + (cells[:, 1] - low[1]) * strides[1] + (cells[:, 2] - low[2])
+
+    grid = np.zeros((high[0] - low[0] + 1) * strides[0], dtype=bool)
+    grid[flat(cells_before)] = True
+    at = flat(cells_now)
+    fresh = ~grid[at]
+    if faces:
+        for step in (_FACE_OFFSETS @ np.array(strides, dtype=np.int64)).tolist():  # the border keeps them in
+            fresh &= ~grid[at + step]
+    return fresh
 
 
-def moving_fronts(
-    now: np.ndarray,
-    before: np.ndarray,
-    dt: float,
-    settings: FrontSettings,
-    keys_now: np.ndarray | None = None,
-    keys_before: np.ndarray | None = None,
-) -> Fronts:
+def moving_fronts(now: np.ndarray, before: np.ndarray, dt: float, settings: FrontSettings) -> Fronts:
     """The fronts (module docstring) between the occupied voxel centres ``before`` (B, 3) m and
-    ``now`` (M, 3) m, ``dt`` s apart. keys_now, keys_before: their `lattice_keys`, if known
-    (keys_before sorted)."""
+    ``now`` (M, 3) m, ``dt`` s apart."""
     now = np.asarray(now, dtype=np.float64).reshape(-1, 3)
     before = np.asarray(before, dtype=np.float64).reshape(-1, 3)
     empty = Fronts(np.zeros((0, 3)), np.zeros((0, 3)))
     if len(now) == 0 or len(before) == 0 or not dt > 0:
         return empty
-    keys_now = lattice_keys(now, settings.voxel_size) if keys_now is None else keys_now
-    keys_before = np.sort(lattice_keys(before, settings.voxel_size)) if keys_before is None else keys_before
-    fresh = ~_contains(keys_before, keys_now)
     # A voxel with a face neighbour occupied before (one edge, < min_shift) is a still surface's
-    # jitter, not a front: dropped here exactly by six lattice lookups, without the tree (half the
-    # new voxels are these; looking farther costs more lookups than the tree saves).
-    if settings.min_shift_voxels > 1.0:
-        for step in _FACE_STEPS:
-            fresh[fresh] &= ~_contains(keys_before, keys_now[fresh] + step)
-    new = now[fresh]
+    # jitter, not a front: dropped here exactly by the lattice, without the tree (half the new
+    # voxels are these; looking farther costs more lookups than the tree saves).
+    new = now[fresh_voxels(now, before, settings.voxel_size, faces=settings.min_shift_voxels > 1.0)]
     if len(new) == 0:
         return empty
     tree = KDTree(before, leafsize=32, balanced_tree=False, compact_nodes=False)  # built once, queried once
@@ -155,7 +162,7 @@ class FrontPredictor:
         self.dome = dome
         self.projection = projection if projection is not None else ProjectionSettings()
         self.settings = settings if settings is not None else FrontSettings()
-        self._frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=self.settings.lag + 1)
+        self._frames: deque[tuple[float, np.ndarray]] = deque(maxlen=self.settings.lag + 1)
         self.fronts = Fronts(np.zeros((0, 3)), np.zeros((0, 3)))
 
     def observe(self, stamp: float, voxels: np.ndarray) -> Fronts:
@@ -163,10 +170,10 @@ class FrontPredictor:
         if self._frames and stamp <= self._frames[-1][0]:
             raise ValueError(f"stamp {stamp!r} s: expected later than the last frame's {self._frames[-1][0]!r} s")
         voxels = np.asarray(voxels, dtype=np.float64).reshape(-1, 3)
-        self._frames.append((stamp, voxels, lattice_keys(voxels, self.settings.voxel_size)))
+        self._frames.append((stamp, voxels))
         if len(self._frames) == self._frames.maxlen:
-            (then, before, keys_before), (now, current, keys_now) = self._frames[0], self._frames[-1]
-            self.fronts = moving_fronts(current, before, now - then, self.settings, keys_now, np.sort(keys_before))
+            (then, before), (now, current) = self._frames[0], self._frames[-1]
+            self.fronts = moving_fronts(current, before, now - then, self.settings)
         return self.fronts
 
     def counts(self, horizons: np.ndarray) -> np.ndarray:

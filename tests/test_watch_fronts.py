@@ -286,3 +286,20 @@ def test_isolated_voxels_have_no_occupied_neighbour(seed, count):
     ]
     np.testing.assert_array_equal(isolated_voxels(centres, EDGE), expected)
     assert isolated_voxels(np.zeros((0, 3)), EDGE).shape == (0,)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(0, 50), st.integers(0, 50), st.booleans())
+def test_fresh_voxels_are_those_no_voxel_before_had_nor_touched(seed, n_now, n_before, faces):
+    from planner.fronts import fresh_voxels
+
+    rng = np.random.default_rng(seed)
+    offset = rng.integers(-40, 40, 3)  # anywhere on the lattice, negative cells too
+    now = np.unique(rng.integers(-5, 6, (n_now, 3)), axis=0) + offset
+    before = np.unique(rng.integers(-5, 6, (n_before, 3)), axis=0) + offset
+    occupied = {tuple(c) for c in before.tolist()}
+    steps = [(0, 0, 0)] + ([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)] if faces else [])
+    expected = [not any((x + a, y + b, z + c) in occupied for a, b, c in steps) for x, y, z in now.tolist()]
+    centres = lambda cells: (cells + 0.5) * EDGE  # noqa: E731 - voxel centres of the cells
+    got = fresh_voxels(centres(now).reshape(-1, 3), centres(before).reshape(-1, 3), EDGE, faces)
+    np.testing.assert_array_equal(got, np.array(expected, dtype=bool).reshape(-1))
