@@ -114,6 +114,7 @@ CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 DEFAULT_JOINTS_TOPIC = "/joint_states"
+JOINT_STATE_GAP_S = 0.1  # s: a longer gap between joint states is reported (UR drivers publish at 125-500 Hz)
 DEPTH_ENCODINGS = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}  # mm, mm, m
 QUIET_READ_S = 0.5  # the first read reports progress only once it has taken this long (a bad bag: one line)
 MOVING_TRANSLATION_M = 0.005  # a sensor chain moving more than this over the recording is reported
@@ -714,6 +715,7 @@ class BagSource:
                 f"frames cover {self._times[0] / 1e9:.3f}..{self._times[-1] / 1e9:.3f} s, where every sensor has "
                 "messages (" + ", ".join(f"{n} {a:.3f}..{b:.3f} s" for n, a, b in spans) + ")"
             )
+        self.warnings += self._joint_state_warnings()
         self._rotations = [s.transform_sensor_to_world[:3, :3].T.astype(np.float32) for s in self.sensors]
         self._translations = [s.transform_sensor_to_world[:3, 3].astype(np.float32) for s in self.sensors]
 
@@ -821,6 +823,36 @@ class BagSource:
         if msgtype != JOINT_STATE:
             raise InputError(f"{self.path}: topic {topic}: type {msgtype}, expected {JOINT_STATE}")
         return connections
+
+    def _joint_state_warnings(self) -> list[str]:
+        """What the self-filter will lack: no joint states at all, frames beyond them, or gaps
+        between them longer than `JOINT_STATE_GAP_S` (a configuration interpolated over a gap may
+        be far from where the arm was)."""
+        if self.joints_topic is None:
+            return []
+        stamps = self.joint_stamps_ns
+        if not len(stamps):
+            return [
+                f"no {JOINT_STATE} on {self.joints_topic}: the arm's own points are not filtered from the "
+                "space the tracking watches and sweeps (dnbv track --live filters them where it commands the arm)"
+            ]
+        out = []
+        tolerance = int(round(self.tolerance_s * 1e9))
+        missing = int(np.count_nonzero((self._times < stamps[0] - tolerance) | (self._times > stamps[-1] + tolerance)))
+        if missing:
+            out.append(
+                f"{self.joints_topic}: joint states cover {stamps[0] / 1e9:.3f}..{stamps[-1] / 1e9:.3f} s; "
+                f"{missing} of {len(self._times)} frames have none (not self-filtered)"
+            )
+        gaps = np.diff(stamps) / 1e9
+        if len(gaps) and gaps.max() > JOINT_STATE_GAP_S:
+            at = int(np.argmax(gaps))
+            out.append(
+                f"{self.joints_topic}: {int(np.count_nonzero(gaps > JOINT_STATE_GAP_S))} gap(s) over "
+                f"{JOINT_STATE_GAP_S:g} s between joint states (the longest {gaps[at]:.3f} s from "
+                f"{stamps[at] / 1e9:.3f} s): the arm's configuration is interpolated across them"
+            )
+        return out
 
     def arm_joints_at(self, time_ns: int) -> np.ndarray | None:
         """(6,) rad: the arm's configuration at ``time_ns`` (linear between the JointState messages

@@ -743,9 +743,9 @@ def add_bag_options(p, world_required: bool = True) -> None:
     )
 
 
-def open_bag_argument(args):
+def open_bag_argument(args, notes: bool = True):
     """The bag named by ``args.bag`` as a `planner.replay.BagSequence`, with a progress bar for long
-    reads (a bad bag gives its one line, no bar)."""
+    reads (a bad bag gives its one line, no bar); ``notes``: its warnings printed (stderr)."""
     import time
 
     from planner.replay import open_bag
@@ -759,7 +759,7 @@ def open_bag_argument(args):
             if time.perf_counter() - started > 1.0:
                 bar(message, fraction)
 
-        return open_bag(
+        sequence = open_bag(
             args.bag,
             args.world_frame,
             args.topics,
@@ -771,6 +771,10 @@ def open_bag_argument(args):
             progress=reading,
             joints_topic=getattr(args, "joints_topic", None),
         )
+    if notes:
+        for warning in sequence.source.warnings:
+            print(f"dnbv: note: {warning}", file=sys.stderr)
+    return sequence
 
 
 def command_import_bag(args) -> int:
@@ -779,7 +783,7 @@ def command_import_bag(args) -> int:
     out = Path(args.out)
     if out.exists() and not args.force:
         raise InputError(f"{out}: already exists (use --force to replace it)")
-    sequence = open_bag_argument(args)
+    sequence = open_bag_argument(args, notes=False)  # the import's summary says them
     source = sequence.source
     with ProgressBar("frames") as bar:
         summary = bags.import_bag(source, out, sequence.cell, progress=bar, force=args.force)

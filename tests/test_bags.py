@@ -361,6 +361,7 @@ def test_the_arm_joints_come_from_joint_states_at_each_frame(tmp_path, storage):
     suffix = ".bag" if storage == "ros1" else ""
     with BagSource(write_small_bag(tmp_path / f"plain{suffix}", storage), "world", rate_hz=10) as plain:
         assert all(plain.frame(k)[0].arm_joints is None for k in range(plain.n_frames))
+        assert any("on /joint_states: the arm's own points are not filtered" in w for w in plain.warnings)
 
     def q_at(t: float) -> np.ndarray:
         return np.array([0.1, -1.0, 1.5, -2.0, -1.57, 0.3]) + 0.5 * t  # rad, a slow sweep
@@ -381,6 +382,23 @@ def test_the_arm_joints_come_from_joint_states_at_each_frame(tmp_path, storage):
         for k in range(8):
             np.testing.assert_allclose(frames[k].arm_joints, q_at(k / 10), atol=1e-9)
         assert frames[8].arm_joints is None and frames[9].arm_joints is None
+        assert [w for w in source.warnings if "joint" in w] == [
+            f"/joint_states: joint states cover {EPOCH / 1e9:.3f}..{EPOCH / 1e9 + 0.7:.3f} s; 2 of 10 frames have "
+            "none (not self-filtered)"
+        ]
+    gap = tmp_path / f"gap-joints{suffix}"
+    with BagWriter(gap, storage) as bag:
+        bag.write("/tf_static", bag.tf_message([("world", "a", pose(0.3, 0, 1.5))], EPOCH), EPOCH)
+        for m in range(10):
+            bag.write("/a/points", bag.cloud_message("a", EPOCH + m * 100_000_000, small_cloud(m * 0.01)))
+        for m in [*range(0, 11), *range(30, 50)]:  # nothing from 0.2 to 0.6 s
+            positions = [0.02] + list(reversed(q_at(m / 50).tolist()))
+            bag.write("/joint_states", bag.joint_state(names, positions, EPOCH + m * 20_000_000))
+    with BagSource(gap, "world", rate_hz=10, base_frame=None) as source:
+        assert [w for w in source.warnings if "joint" in w] == [
+            f"/joint_states: 1 gap(s) over 0.1 s between joint states (the longest 0.400 s from "
+            f"{EPOCH / 1e9 + 0.2:.3f} s): the arm's configuration is interpolated across them"
+        ]
     with pytest.raises(InputError, match="joint states topic /arm/joints is not in the bag"):
         BagSource(target, "world", rate_hz=10, joints_topic="/arm/joints")
     broken = tmp_path / f"broken-joints{suffix}"
