@@ -84,13 +84,14 @@ def write_sequence_bag(path: Path, storage: str, scenes: dict, payload: str) -> 
         else:
             static += [("world", s.name, s.transform_sensor_to_world) for s in first.sensors]
         bag.write("/tf_static", bag.tf_message(static, EPOCH), EPOCH)
+        arm = first.notes.get("arm_joints")
+        if arm is not None:  # the parked arm the simulated sensors see, as a driver publishes it: at 50 Hz
+            from planner.motion import JOINT_NAMES
+
+            for stamp in range(stamp_ns(FRAMES[0], 0), stamp_ns(FRAMES[-1], 0) + 20_000_000, 20_000_000):
+                bag.write("/joint_states", bag.joint_state(JOINT_NAMES, arm, stamp))
         for k in FRAMES:
             scene = scenes[k]
-            arm = scene.notes.get("arm_joints")
-            if arm is not None:  # the parked arm the simulated sensors see, as a driver publishes it
-                from planner.motion import JOINT_NAMES
-
-                bag.write("/joint_states", bag.joint_state(JOINT_NAMES, arm, stamp_ns(k, 0)))
             if chain:
                 links = [
                     ("world", f"{s.name}_link", s.transform_sensor_to_world @ np.linalg.inv(LINK))
