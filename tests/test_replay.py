@@ -201,7 +201,7 @@ def test_dnbv_track_bag_live_tracks_as_the_whole_recording_read_first(recording)
     common = ["track", "--bag", str(path), "--world-frame", "world", "--starts", "11,3,22", "--json"]
     rows = {}
     for how in ("offline", "live"):
-        for policy in ("paper", "predictive"):
+        for policy in ("predictive",):  # the others: tests/test_tracker.py, on the built sequence
             cli = subprocess.run(
                 [
                     sys.executable,
