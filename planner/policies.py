@@ -193,9 +193,9 @@ class Occupancy(Sequence[np.ndarray]):
     the sweeps' obstacles besides the cone's, or None (the cone alone). Indexing gives a frame's
     cone voxels, so a plain list of them serves where no watch region was read."""
 
-    cone: tuple[np.ndarray, ...]
-    watch: tuple[np.ndarray, ...] | None = None
-    beyond: tuple[np.ndarray, ...] | None = None
+    cone: Sequence[np.ndarray]  # a tuple offline; the live tracker's recent frames (`planner.tracker`)
+    watch: Sequence[np.ndarray] | None = None
+    beyond: Sequence[np.ndarray] | None = None
     beyond_voxel_size: float = WATCH_VOXEL  # m, the watch region's lattice
 
     def __post_init__(self) -> None:

@@ -90,7 +90,7 @@ class RecentFrames(Sequence[T]):
         return self._recent[k - oldest]
 
 
-class _BeyondOnDemand(Sequence):
+class _BeyondOnDemand(Sequence[np.ndarray]):
     """The sweep region's voxels beyond the cone (`FrameOccupancy.beyond`) of the current frame,
     read from its depth images the first time a sweep check asks (other frames: not kept)."""
 
@@ -100,7 +100,7 @@ class _BeyondOnDemand(Sequence):
     def __len__(self) -> int:
         return self._tracker.frames_seen
 
-    def __getitem__(self, k):  # type: ignore[override]
+    def __getitem__(self, k) -> np.ndarray:  # type: ignore[override]
         return self._tracker.beyond(int(k))
 
 
@@ -138,7 +138,8 @@ class TrackerStep:
 class LiveTracker:
     """One causal policy (`LIVE_POLICIES`) tracking from ``start`` (0-based, reachable) in the
     cell of ``scene``, one `SensorFrame` at a time (`step`). ``planner``: a `LivePlanner` of the
-    cell to share (one is made if None)."""
+    cell to share (one is made if None); ``record``: keep every step (``steps``, for `run` and
+    `trajectory`; ≈ 1 kB a frame) — off for a cell that runs for hours."""
 
     def __init__(
         self,
@@ -148,6 +149,7 @@ class LiveTracker:
         settings: PolicySettings | None = None,
         rate_hz: float = 30.0,
         planner: LivePlanner | None = None,
+        record: bool = True,
     ):
         if policy not in LIVE_POLICIES:
             why = " (it needs the future)" if policy == "oracle" else ""
@@ -171,15 +173,12 @@ class LiveTracker:
         self._frames: RecentFrames = RecentFrames(keep)
         self._cone: RecentFrames[np.ndarray] = RecentFrames(keep)
         self._watch: RecentFrames[np.ndarray] = RecentFrames(keep)
-        self.occupancy = Occupancy(
-            self._cone,  # type: ignore[arg-type]
-            self._watch if policy == "predictive" else None,  # type: ignore[arg-type]
-            _BeyondOnDemand(self),  # type: ignore[arg-type]
-        )
+        self.occupancy = Occupancy(self._cone, self._watch if policy == "predictive" else None, _BeyondOnDemand(self))
         self._current: Sensed | None = None  # the frame being stepped: its depth images, for the sweep check
         self._beyond: tuple[int, np.ndarray, float] | None = None  # (frame, voxels, ms) of the current frame
         self._arm: ArmStepper | None = None
         self._choose = None
+        self.record = bool(record)
         self.steps: list[TrackerStep] = []  # light: no images
 
     @property
@@ -245,7 +244,8 @@ class LiveTracker:
         result = TrackerStep(
             k, float(frame.stamp), arm, occluded, sensed.occupancy.counts, sensed.ms, beyond_ms, command
         )
-        self.steps.append(result)
+        if self.record:
+            self.steps.append(result)
         return result
 
     def _chooser(self, frames: SequenceFrames):
@@ -257,7 +257,8 @@ class LiveTracker:
 
     def run(self) -> Run:
         """The frames so far as a `planner.policies.Run` (its metrics, as `simulate`'s)."""
-        assert self._arm is not None, "no frame tracked yet"
+        if self._arm is None or not self.record:
+            raise InputError("live tracker: no recorded frames (none tracked yet, or record=False)")
         steps = self.steps
         return Run(
             self.policy,

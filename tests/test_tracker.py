@@ -140,6 +140,13 @@ def test_live_tracking_refuses_bad_input(dynamic):
             LiveTracker(cell, "paper", int(unreachable[0]))
     with pytest.raises(InputError, match="start view 100"):
         LiveTracker(cell, "paper", 99)
+    with pytest.raises(InputError, match="no recorded frames"):
+        LiveTracker(cell, "paper", 10).run()
+    unrecorded = LiveTracker(cell, "paper", 10, record=False)
+    step = unrecorded.step(sequence_sensor_frame(sequence, 0))
+    assert step.k == 0 and unrecorded.steps == []
+    with pytest.raises(InputError, match="record=False"):
+        unrecorded.trajectory()
 
 
 @settings(max_examples=60, deadline=None)
