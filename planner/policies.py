@@ -365,8 +365,8 @@ class ArmStepper:
         """Frame k (0, 1, … in order): arrive if the move is over, choose at rest, report the pose."""
         t = k / self.rate_hz
         if self.move is not None and k - self.move[1] >= len(self.move[0].facets):
-            chosen, left, target = self.move
-            self.at, self.rest_since, self.move = target, left / self.rate_hz + chosen.duration, None
+            arrived, left, target = self.move
+            self.at, self.rest_since, self.move = target, left / self.rate_hz + arrived.duration, None
         plan_ms, started, collided, chosen = math.nan, None, False, -1
         clock = time.perf_counter()
         if isinstance(choose, WatchingChooser):
