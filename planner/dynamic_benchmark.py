@@ -187,7 +187,8 @@ def run_benchmark(folder: Path | str, seeds=SEEDS, policies=None, settings=None,
 
 def summarise(rows: list[dict]) -> list[dict]:
     """Per (split, policy): the mean occluded fraction, moves, path, joint travel, transit frames,
-    the total collisions and the median planning ms, over its (seed, start) runs."""
+    the total collisions (moves that met occupied voxels) and transit contacts (frames), the median
+    planning ms, over its (seed, start) runs."""
     out = []
     for split in ("tuning", "held-out"):
         mine = [r for r in rows if r["held_out"] == (split == "held-out")]
@@ -204,6 +205,7 @@ def summarise(rows: list[dict]) -> list[dict]:
                     "joint_rad": float(np.mean([r["joint_rad"] for r in runs])),
                     "transit_frames": float(np.mean([r["transit_frames"] for r in runs])),
                     "collisions": int(sum(r["collisions"] or 0 for r in runs)),
+                    "transit_contacts": int(sum(r.get("transit_contacts") or 0 for r in runs)),
                     "plan_ms_per_frame": float(np.median([r["plan_ms_per_frame"] for r in runs])),
                     "plan_ms_mean": float(np.mean([r.get("plan_ms_mean", 0.0) for r in runs])),
                 }

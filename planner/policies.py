@@ -121,8 +121,9 @@ class Run:
     path_m: float
     joint_rad: float
     plan_ms: np.ndarray
-    collisions: int = -1  # moves whose sweep met the deciding frame's voxels; −1: not checked
+    collisions: int = -1  # moves that met occupied voxels, leaving (paper) or on the way; −1: not checked
     camera_positions_in_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    contacts: int = -1  # frames in transit whose arm motion met that frame's occupied voxels; −1: not checked
 
     def trajectory(self, joints: np.ndarray, limits: JointLimits = UR10_LIMITS) -> Trajectory:
         """The run's UR10 joint trajectory (`planner.motion.time_path`): from the start through each
@@ -146,6 +147,7 @@ class Run:
             "joint_rad": self.joint_rad,
             "transit_frames": int((self.held < 0).sum()),
             "collisions": self.collisions if self.collisions >= 0 else None,
+            "transit_contacts": self.contacts if self.contacts >= 0 else None,
             "plan_ms_per_frame": float(np.nanmedian(decided)) if np.isfinite(decided).any() else 0.0,
             # all the policy's work over all the frames (a predictor's watching in transit included)
             "plan_ms_mean": float(np.nansum(self.plan_ms) / k) if k else 0.0,
@@ -232,7 +234,8 @@ class Move:
     to delta; facets: (d,) int64, d = ceil(duration · rate), the view the camera is judged on at
     each frame of the move — the frame of departure on i, then the facet nearest the camera's
     actual direction, interpolated along the joint trajectory; positions_in_world: (d, 3) m, the
-    camera's actual position at those frames (FK); path_m: m the camera travels."""
+    camera's actual position at those frames (FK); path_m: m the camera travels; offsets: (d, 6)
+    rad, the joints' motion from i at those frames (the profile sampled)."""
 
     duration: float
     delta: np.ndarray
@@ -240,6 +243,7 @@ class Move:
     facets: np.ndarray
     positions_in_world: np.ndarray
     path_m: float
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
 
 
 class Transits:
@@ -259,11 +263,12 @@ class Transits:
             delta = move_delta(q_from, q_to, self.limits)
             profile = time_path(np.stack([np.zeros(6), delta]), self.limits)
             n_frames = int(np.ceil(duration * self.rate_hz - 1e-9)) if duration > 0 else 0
-            q = np.asarray(q_from, float) + profile.sample_many(np.arange(max(n_frames, 1)) / self.rate_hz)
+            offsets = profile.sample_many(np.arange(max(n_frames, 1)) / self.rate_hz)
+            q = np.asarray(q_from, float) + offsets
             positions = np.array([self.robot.camera_pose(qk)[:3, 3] for qk in q]).reshape(-1, 3)[:n_frames]
             facets = np.concatenate([[i], nearest_facets(self.dome, positions[1:])]).astype(np.int64)[:n_frames]
             path = camera_path_length(self.robot, np.asarray(q_from, float), delta)
-            self._moves[i, j] = Move(duration, delta, profile, facets, positions, path)
+            self._moves[i, j] = Move(duration, delta, profile, facets, positions, path, offsets[:n_frames])
         return self._moves[i, j]
 
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
@@ -319,7 +324,9 @@ class ArmStep:
     took at the frame — choosing at rest, watching in transit (`WatchingChooser`; NaN if it does
     not); started: (from, to, the move) when a move left at this frame, else None (to: a
     detour's first view); collided: the move made here sweeps through the frame's voxels
-    (``avoid`` off only); chosen: the policy's choice at rest before the sweep check, −1 in transit."""
+    (``avoid`` off only); chosen: the policy's choice at rest before the sweep check, −1 in transit;
+    contact: the arm's motion since the previous frame met this frame's occupied voxels (in transit,
+    or arriving: a hand came into the path of a move checked free when it left)."""
 
     k: int
     held: int
@@ -330,6 +337,7 @@ class ArmStep:
     started: tuple[int, int, Move] | None = None
     collided: bool = False
     chosen: int = -1
+    contact: bool = False
 
 
 class ArmStepper:
@@ -341,9 +349,11 @@ class ArmStepper:
 
     occupied: per frame the occupied voxels (`Occupancy`, or a list of SEEN cone centres (M, 3)),
     indexed by frame, or None (no sweep checks): a chosen move's swept volume is checked against
-    the deciding frame's (`planner.sweep`: the links' capsules, 2 cm margin). avoid: a colliding
-    move is detoured through the first free intermediate view (the arm goes there first), or not
-    made; else it is made and counted in ``collisions``."""
+    the deciding frame's (`planner.sweep`: the links' capsules, 2 cm margin), and in transit each
+    frame's motion against that frame's (`transit_contact`: counted in ``contacts``, frames). avoid:
+    a colliding move is detoured through the first free intermediate view (the arm goes there
+    first), or not made; else it is made. ``collisions``: the moves that met occupied voxels, when
+    they left (``avoid`` off) or on the way."""
 
     def __init__(
         self,
@@ -360,10 +370,21 @@ class ArmStepper:
         self.move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
         self.moves: list[tuple[int, int, int, float]] = []
         self.path_m, self.joint_rad, self.collisions = 0.0, 0.0, 0
+        self.contacts = 0  # frames in transit whose arm motion met that frame's occupied voxels
+        self._met = False  # the move under way has met occupied voxels (counted once in collisions)
 
     def step(self, k: int, choose: Chooser) -> ArmStep:
-        """Frame k (0, 1, … in order): arrive if the move is over, choose at rest, report the pose."""
+        """Frame k (0, 1, … in order): the arm's motion since the last frame checked against this
+        frame's voxels, arrive if the move is over, choose at rest, report the pose."""
         t = k / self.rate_hz
+        contact = False
+        if self.move is not None and self.occupied is not None and k > self.move[1]:
+            contact = transit_contact(
+                self.transits.robot, self.joints_at(k - 1), self.joints_at(k), self.occupied, k, self.frame
+            )
+            self.contacts += contact
+            if contact and not self._met:
+                self.collisions, self._met = self.collisions + 1, True
         if self.move is not None and k - self.move[1] >= len(self.move[0].facets):
             arrived, left, target = self.move
             self.at, self.rest_since, self.move = target, left / self.rate_hz + arrived.duration, None
@@ -388,13 +409,15 @@ class ArmStepper:
                 self.joint_rad += float(np.linalg.norm(made.delta))
                 self.move = (made, k, target)
                 started = (self.at, target, made)
+                self._met = bool(collided)
         joints = self.joints_at(k)
         if self.move is None or k == self.move[1]:  # at rest, or at the frame the move leaves
             position = self.frame.dome.positions_in_world[self.at]
-            return ArmStep(k, self.at, self.at, position, joints, plan_ms, started, bool(collided), chosen)
-        chosen, left, _ = self.move
+            return ArmStep(k, self.at, self.at, position, joints, plan_ms, started, bool(collided), chosen, contact)
+        under_way, left, _ = self.move
         step = k - left
-        return ArmStep(k, -1, int(chosen.facets[step]), chosen.positions_in_world[step], joints, plan_ms)
+        position = under_way.positions_in_world[step]
+        return ArmStep(k, -1, int(under_way.facets[step]), position, joints, plan_ms, contact=contact)
 
     def joints_at(self, k: int) -> np.ndarray:
         """(6,) rad: the arm's configuration at frame k (≥ the last stepped frame): the joint
@@ -435,16 +458,22 @@ def simulate(
         np.array([s.plan_ms for s in steps]),
         arm.collisions if occluders is not None else -1,
         np.array([s.camera_position_in_world for s in steps], dtype=np.float64).reshape(-1, 3),
+        arm.contacts if occluders is not None else -1,
     )
 
 
-def _obstacles(robot, kinematics, at: int, occupied: Sequence[np.ndarray], k: int, frame) -> tuple:
-    """Frame k's `planner.sweep.Obstacles` sets, the arm at view ``at`` self-filtered: the cone's
-    SEEN voxels (a plain list of them: those alone) and the space beyond the cone (`Occupancy`)."""
+def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
+    """Frame k's (centres (M, 3) world m, voxel size m) sets: the cone's SEEN voxels (a plain list
+    of them: those alone) and the space beyond the cone (`Occupancy.obstacle_voxels`)."""
+    return occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
+
+
+def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, sets=None) -> tuple:
+    """Frame k's `planner.sweep.Obstacles` sets (`_voxel_sets`, or ``sets``), the arm at ``q_arm``
+    (6,) rad self-filtered."""
     from planner.sweep import occupied_obstacles
 
-    voxel = frame.grid.voxel_size
-    sets = occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
+    sets = _voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
     return tuple(
         occupied_obstacles(
             centres,
@@ -452,7 +481,7 @@ def _obstacles(robot, kinematics, at: int, occupied: Sequence[np.ndarray], k: in
             size,
             frame.scene.projection.target_clearance,
             robot,
-            kinematics.joints[at],
+            q_arm,
         )
         for centres, size in sets
     )
@@ -463,15 +492,44 @@ def move_collides(robot, kinematics, at: int, target: int, occupied: Sequence[np
     voxels (`_obstacles`)."""
     from planner.sweep import sweep_collides
 
-    obstacles = _obstacles(robot, kinematics, at, occupied, k, frame)
+    obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)
     return sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides
+
+
+def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame):
+    """Whether the arm's motion from ``q_before`` (frame k − 1's configuration, rad) to ``q_now``
+    (frame k's) meets frame k's occupied voxels that frame k − 1 had too (the voxel or a face
+    neighbour: `planner.fronts.fresh_voxels`), self-filtered at q_now: a move checked safe when it
+    left can still meet a hand that came into its path since. Checked every frame of a move, a
+    single frame's stray returns (a speck, gone the next frame) would stop the arm for nothing;
+    a hand is there in both."""
+    from planner.fronts import fresh_voxels
+    from planner.sweep import sweep_collides
+
+    voxel = frame.grid.voxel_size
+    before = {size: centres for centres, size in (_voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
+    lasting = [
+        (centres[~fresh_voxels(centres, before.get(size, np.zeros((0, 3))), size)], size)
+        for centres, size in _voxel_sets(occupied, k, voxel)
+    ]
+    obstacles = _obstacles(robot, q_now, occupied, k, frame, lasting)
+    return sweep_collides(robot, q_before, q_now, obstacles).collides
+
+
+def transit_meets(robot, kinematics, move: Move, i: int, k: int, occupied: Sequence[np.ndarray], frame) -> bool:
+    """Whether the move from view i (``move``, leaving at frame k) meets, on some frame up to its
+    arrival (over the frames ``occupied`` holds), that frame's occupied voxels (`transit_contact`):
+    what `ArmStepper` would count in ``contacts`` for it."""
+    q = np.asarray(kinematics.joints[i], dtype=np.float64) + np.vstack([move.offsets, move.delta])  # + the end
+    last = min(len(move.facets), len(occupied) - 1 - k)  # the arrival frame, k + d, included
+    return any(transit_contact(robot, q[step - 1], q[step], occupied, k + step, frame) for step in range(1, last + 1))
 
 
 def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):
     """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0)."""
     from planner.sweep import detour, sweep_collides
 
-    obstacles = _obstacles(robot, kinematics, at, occupied, k, frame)  # once: the detour sweeps the same
+    obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
     if not sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides:
         return target, 0
     if not avoid:
@@ -650,17 +708,25 @@ def oracle_chooser(
         planned = [(max(first_in_transit - 1, 0), i, j) for first_in_transit, i, j in path.move_list]
         if occluders is None:
             break
-        unsafe = []
-        for move in planned:
+
+        def is_unsafe(move: tuple[int, int, int]) -> bool:
             if move not in checked:
                 k, i, j = move
-                checked[move] = move_collides(transits.robot, kin, i, j, occluders, k, frames.frames[k])
-            if checked[move]:
-                unsafe.append(move)
+                robot, frame = transits.robot, frames.frames[k]
+                checked[move] = move_collides(robot, kin, i, j, occluders, k, frame) or transit_meets(
+                    robot, kin, transits.move(i, j), i, k, occluders, frame
+                )  # the future known: a hand coming into the path blocks the move too
+            return checked[move]
+
+        unsafe = [move for move in planned if is_unsafe(move)]
         if not unsafe:
             break
-        for k, i, j in unsafe:
-            blocked[min(k + 1, n_frames - 1), i, j] = True
+        for k, i, j in unsafe:  # blocked at every later departure that is unsafe too, at once
+            if k == 0:
+                blocked[0, i, j] = True  # a move the DP dates at frame 0 is the simulation's at frame 0 too
+            while k < n_frames and is_unsafe((k, i, j)):
+                blocked[min(k + 1, n_frames - 1), i, j] = True
+                k += 1
     moves = {k: j for k, _, j in planned}
 
     def choose(k: int, held: int, rested: float) -> int:

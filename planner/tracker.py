@@ -11,9 +11,11 @@ fed a sequence's frames makes the moves `simulate` makes (tested).
 Per frame it reads only what the policy needs: the cone's counts and SEEN voxels (every policy:
 eq. 15, and the sweep checks), the watch region (predictive only: the fronts and the hazard);
 the sweep region beyond the cone (`planner.live.LivePlanner.obstacles_beyond_cone`) is read only
-on a frame where a move is checked. Memory is bounded: the per-frame inputs are kept for the
-last few moves' worth of frames (a policy reads the current frame and catches up over a
-transit's frames, `planner.policies.predictive_chooser`), not for the whole run.
+on a frame where a move is checked or the arm is moving (its motion since the last frame checked
+against what the sensors see now and saw then: `planner.policies.transit_contact`). Memory is
+bounded: the per-frame inputs are kept for the last few moves' worth of frames (a policy reads
+the current frame and catches up over a transit's frames, `planner.policies.predictive_chooser`),
+not for the whole run.
 
 Time is the frame count at ``rate_hz`` (frame k at k / rate_hz s): the frames are assumed
 evenly spaced, as `planner.bags.BagSource` lays them. The oracle needs the future and is not a
@@ -121,7 +123,7 @@ class TrackerStep:
     transit; the facet under the camera; the camera's position, world m; joints, rad; the plan's
     ms; the move that left here); occluded: the target occluded in the camera (that facet at m0,
     eq. 7); counts: m_t (N,); sense_ms: ms reading the frame (labelling, counting, the watch
-    region), beyond_ms: ms reading the space beyond the cone for the sweep check (0 if none);
+    region), beyond_ms: ms reading the space beyond the cone for a sweep check (0 if none);
     command: the joint trajectory of a move that leaves at this frame (absolute, rad; time 0 =
     this frame), else None."""
 
@@ -176,6 +178,7 @@ class LiveTracker:
         self.occupancy = Occupancy(self._cone, self._watch if policy == "predictive" else None, _BeyondOnDemand(self))
         self._current: Sensed | None = None  # the frame being stepped: its depth images, for the sweep check
         self._beyond: tuple[int, np.ndarray, float] | None = None  # (frame, voxels, ms) of the current frame
+        self._beyond_before: tuple[int, np.ndarray, float] | None = None  # the previous frame's, if read
         self._arm: ArmStepper | None = None
         self._choose = None
         self.record = bool(record)
@@ -205,9 +208,11 @@ class LiveTracker:
 
     def beyond(self, k: int) -> np.ndarray:
         """(B, 3) world m: frame k's sweep-region voxels beyond the cone, read on first ask; only
-        the current frame's depth images are kept, so only the current frame can be asked."""
-        if self._beyond is not None and self._beyond[0] == k:
-            return self._beyond[1]
+        the current frame's depth images are kept, so only the current frame can be read (and the
+        previous one's, if it was, asked again: a moving arm's check compares the two)."""
+        for kept in (self._beyond, self._beyond_before):
+            if kept is not None and kept[0] == k:
+                return kept[1]
         sensed = self._current
         if k != len(self._frames) - 1 or sensed is None:
             raise IndexError(f"frame {k}: the space beyond the cone is read for the current frame only")
@@ -235,7 +240,7 @@ class LiveTracker:
         assert self._choose is not None
         arm = self._arm.step(k, self._choose)
         beyond_ms = self._beyond[2] if self._beyond is not None and self._beyond[0] == k else 0.0
-        self._current, self._beyond = None, None  # its depth images are not kept
+        self._current, self._beyond, self._beyond_before = None, None, self._beyond  # its images are not kept
         command = None
         if arm.started is not None:
             i, j, _ = arm.started
@@ -273,6 +278,7 @@ class LiveTracker:
             np.array([s.arm.plan_ms for s in steps]),
             self._arm.collisions,
             np.array([s.arm.camera_position_in_world for s in steps]).reshape(-1, 3),
+            self._arm.contacts,
         )
 
     def trajectory(self) -> Trajectory:

@@ -247,3 +247,37 @@ def test_moves_through_occupied_space_beyond_the_cone_are_counted_and_avoided(ba
     careful = run_policy("hysteresis", frames, a, occluders=seen)
     assert careful.collisions == 0
     assert not careful.moves or careful.moves[0][2] != b or careful.moves[0][1] != a
+
+
+def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_gone_the_next_frame(base_frame):
+    """The path a → b is free when the move leaves; a blob of SEEN voxels then appears half-way
+    along it and stays: the arm meets it in transit (contacts, one collision for the move), which
+    the oracle, knowing the future, avoids. The same blob for one frame only (a speck) is no
+    contact: a transit contact needs the voxels in the frame before too."""
+    from planner.motion import move_delta
+    from planner.policies import transits_for
+    from planner.robot import robot_for
+
+    views = reachable(base_frame)
+    a = views[0]
+    frames = frames_with(base_frame, [[]] * 5 + [[a]] * 55)
+    free = run_policy("hysteresis", frames, a, occluders=[np.zeros((0, 3))] * len(frames.frames))
+    (left, _, b, _), *_ = free.moves
+    assert free.collisions == 0 and free.contacts == 0
+    robot = robot_for(base_frame.scene.mount)
+    q_a, q_b = base_frame.kinematics.joints[a], base_frame.kinematics.joints[b]
+    middle = robot.camera_pose(q_a + 0.5 * move_delta(q_a, q_b))[:3, 3]
+    offsets = np.stack(np.meshgrid(*[np.arange(-3, 4) * 0.01] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    blob, nothing = middle + offsets, np.zeros((0, 3))
+    d = len(transits_for(frames, PolicySettings().limits).move(a, b).facets)
+    stays = [nothing if k < left + 3 else blob for k in range(len(frames.frames))]
+    hit = run_policy("hysteresis", frames, a, occluders=stays)
+    assert hit.moves[0][:3] == (left, a, b)  # free when it left
+    assert hit.contacts >= 1 and hit.collisions == 1
+    oracle = run_policy("oracle", frames, a, occluders=stays)
+    assert oracle.contacts == 0 and oracle.collisions == 0
+    passing = [np.zeros((0, 3))] * len(frames.frames)
+    for k in range(left + 1, left + d):  # a speck on one frame, wherever the arm is: never twice running
+        speck = list(passing)
+        speck[k] = blob
+        assert run_policy("hysteresis", frames, a, occluders=speck).contacts == 0

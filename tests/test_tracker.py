@@ -62,7 +62,7 @@ def test_a_live_tracker_makes_the_moves_the_simulation_makes(tracked):
         assert live.moves == offline.moves, (policy, start)
         for name in ("held", "camera_view", "occluded", "camera_positions_in_world"):
             assert np.array_equal(getattr(live, name), getattr(offline, name)), (policy, start, name)
-        assert live.collisions == offline.collisions
+        assert live.collisions == offline.collisions and live.contacts == offline.contacts >= 0
         assert live.collisions == 0 or policy == "paper"  # paper's are counted, the others avoid them
         moved += len(live.moves)
     assert moved > 0  # the comparison covers moves, not only staying
@@ -96,17 +96,20 @@ def test_a_move_leaves_with_its_joint_trajectory_and_the_steps_follow_it(tracked
     assert commands > 0
 
 
-def test_the_space_beyond_the_cone_is_read_only_on_a_frame_a_move_is_checked(tracked):
-    checked = blocked = 0
+def test_the_space_beyond_the_cone_is_read_only_on_a_frame_a_move_or_the_arm_is_checked(tracked):
+    checked = blocked = moving = 0
     for tracker, _ in tracked.values():
-        for step in tracker.steps:
+        for before, step in zip([None, *tracker.steps], tracker.steps, strict=False):
             assert isinstance(step.arm.chosen, int)
             wants_to_move = step.arm.chosen not in (-1, step.arm.held)
-            assert (step.beyond_ms > 0) == wants_to_move
+            # in transit, or arriving: the arm's motion since the last frame is checked against this one
+            was_moving = before is not None and (before.arm.held == -1 or before.arm.started is not None)
+            assert (step.beyond_ms > 0) == (wants_to_move or was_moving)
             assert step.sense_ms > 0
             checked += wants_to_move
             blocked += wants_to_move and step.arm.started is None
-    assert checked > blocked > 0  # some moves were made, and a sweep check held one back
+            moving += was_moving
+    assert checked > blocked > 0 and moving > 0  # moves made, one held back by a sweep check, transits checked
 
 
 def test_the_watch_region_is_read_for_the_predictive_policy_only(dynamic):
