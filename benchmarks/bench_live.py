@@ -342,9 +342,11 @@ if __name__ == "__main__":
 def tracker_rows(repeats: int) -> list[tuple[str, float]]:
     """The live tracker end to end (`planner.tracker.LiveTracker.step`: read the frame, watch,
     choose, check a move's sweep, advance the arm) over the built dynamic sequence's frames (their
-    depth images decoded beforehand), from the paper's start 11: each run's median ms per frame,
-    then the median over ``repeats`` runs; the same for paper, and predictive's excess over it
-    (the issue's "adds ≤ 5 ms of planning per frame on top of the frame pipeline")."""
+    depth images decoded beforehand), from the paper's start 11: per run the median ms of the
+    frames at rest (where the policies differ: predictive watches and predicts) and of the frames
+    in transit (the arm's motion checked against each frame, the same for every policy), then the
+    median over ``repeats`` runs; predictive's excess over paper at rest is the issue's "adds ≤ 5 ms
+    of planning per frame on top of the frame pipeline"."""
     from planner import datasets
     from planner.live import sequence_sensor_frame
     from planner.tracker import LiveTracker
@@ -354,31 +356,50 @@ def tracker_rows(repeats: int) -> list[tuple[str, float]]:
     sequence = datasets.load_sequence("dynamic")
     cell = sequence.frame(0)
     frames = [sequence_sensor_frame(sequence, k) for k in range(sequence.n_frames)]
-    medians: dict[str, list[float]] = {}
+    figures: dict[tuple[str, str], list[float]] = {}
     worst: dict[str, list[float]] = {}
     for _ in range(max(repeats, 1)):
         for policy in ("paper", "predictive"):
             tracker = LiveTracker(cell, policy, 10, rate_hz=sequence.rate_hz)
             tracker.step(frames[0])  # the chooser's set-up (the hazard model, the fronts) is the cell's
-            times = []
+            times: dict[str, list[float]] = {"rest": [], "transit": []}
+            moving = False
             for frame in frames[1:]:
                 clock = time.perf_counter()
-                tracker.step(frame)
-                times.append((time.perf_counter() - clock) * 1e3)
-            medians.setdefault(policy, []).append(float(np.median(times)))
-            worst.setdefault(policy, []).append(float(np.percentile(times, 95)))
-    paper, predictive = (float(np.median(medians[p])) for p in ("paper", "predictive"))
-    n = len(frames) - 1
-    return [
+                step = tracker.step(frame)
+                elapsed = (time.perf_counter() - clock) * 1e3
+                if moving or step.arm.held < 0:
+                    times["transit"].append(elapsed)
+                elif step.beyond_ms == 0:  # at rest with no move to check
+                    times["rest"].append(elapsed)
+                moving = step.arm.held < 0 or step.arm.started is not None
+            for part, values in times.items():
+                if values:
+                    figures.setdefault((policy, part), []).append(float(np.median(values)))
+            worst.setdefault(policy, []).append(float(np.percentile(list(times["rest"]) + list(times["transit"]), 95)))
+    rest = {p: float(np.median(figures[p, "rest"])) for p in ("paper", "predictive")}
+    out = [
         (
-            f"live tracker, paper: frame → arm state, median per frame ({n} frames; p95 "
+            f"live tracker, paper: a frame at rest, frame → arm state (p95 over all frames "
             f"{np.median(worst['paper']):.2f} ms)",
-            paper,
+            rest["paper"],
         ),
         (
-            f"live tracker, predictive: the same (p95 {np.median(worst['predictive']):.2f} ms; "
-            f"{predictive / paper:.2f}× paper's)",
-            predictive,
+            f"live tracker, predictive: a frame at rest (p95 over all frames {np.median(worst['predictive']):.2f} ms; "
+            f"{rest['predictive'] / rest['paper']:.2f}× paper's)",
+            rest["predictive"],
         ),
-        ("live tracker: what predictive adds per frame over paper (goal ≤ 5 ms)", predictive - paper),
+        (
+            "live tracker: what predictive adds per frame at rest over paper (goal ≤ 5 ms)",
+            rest["predictive"] - rest["paper"],
+        ),
     ]
+    transit = [v for p in ("paper", "predictive") for v in figures.get((p, "transit"), [])]
+    if transit:
+        out.append(
+            (
+                "live tracker: a frame in transit, the arm's motion checked against it (either policy)",
+                float(np.median(transit)),
+            )
+        )
+    return out

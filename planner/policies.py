@@ -504,7 +504,7 @@ def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Se
     single frame's stray returns (a speck, gone the next frame) would stop the arm for nothing;
     a hand is there in both."""
     from planner.fronts import fresh_voxels
-    from planner.sweep import sweep_collides
+    from planner.sweep import DEFAULT_MARGIN, near_motion, sweep_collides
 
     voxel = frame.grid.voxel_size
     before = {size: centres for centres, size in (_voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
@@ -512,7 +512,10 @@ def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Se
         (centres[~fresh_voxels(centres, before.get(size, np.zeros((0, 3))), size)], size)
         for centres, size in _voxel_sets(occupied, k, voxel)
     ]
-    obstacles = _obstacles(robot, q_now, occupied, k, frame, lasting)
+    # only what the arm could reach in one frame's motion: the obstacles' trees stay small
+    reach = DEFAULT_MARGIN + 0.5 * math.sqrt(3.0) * max((size for _, size in lasting), default=voxel)
+    nearby = [(c[near_motion(c, robot, q_before, q_now, reach)], size) for c, size in lasting]
+    obstacles = _obstacles(robot, q_now, occupied, k, frame, nearby)
     return sweep_collides(robot, q_before, q_now, obstacles).collides
 
 

@@ -701,6 +701,22 @@ def near_arm(centres_in_world, robot: UR10, q, padding: float = DEFAULT_SELF_PAD
     return near
 
 
+def near_motion(centres_in_world, robot: UR10, q_before, q_now, padding: float) -> np.ndarray:
+    """(M,) bool: a superset of the points (M, 3) m, world, within ``padding`` m of the arm swept
+    from q_before to q_now ((6,) rad, one frame apart): those within padding + twice the largest
+    capsule-end displacement + 1 cm of the arm at either end (a rigid link's points move no more
+    than its ends; the joint-space path between two close configurations bows out little). A crop
+    before a short sweep's obstacles are built: the result of the sweep is the same."""
+    arm = swept_arm(robot)
+    before = _padded_capsules(arm, np.asarray(q_before, dtype=np.float64).reshape(6).tobytes(), 0.0)
+    now = _padded_capsules(arm, np.asarray(q_now, dtype=np.float64).reshape(6).tobytes(), 0.0)
+    moved = max(
+        float(np.linalg.norm(now[0] - before[0], axis=1).max()), float(np.linalg.norm(now[1] - before[1], axis=1).max())
+    )
+    reach = padding + 2.0 * moved + 0.01
+    return near_arm(centres_in_world, robot, q_now, reach) | near_arm(centres_in_world, robot, q_before, reach)
+
+
 def occupied_obstacles(
     seen_in_world,
     target_in_world,

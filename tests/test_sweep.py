@@ -422,6 +422,28 @@ def test_near_arm_is_the_distance_to_every_capsule(robot, arm, seed, padding):
     assert S.near_arm(np.zeros((0, 3)), robot, q).shape == (0,)
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.0, 0.08), st.floats(0.001, 0.06))
+def test_near_motion_holds_every_point_near_the_arm_between_two_frames(robot, arm, seed, padding, step):
+    """The crop before a frame's motion is checked keeps every point within ``padding`` of the arm
+    anywhere on the joint-space path between the two configurations (up to 0.06 rad a joint)."""
+    rng = np.random.default_rng(seed)
+    q_before = rng.uniform(-math.pi, math.pi, 6)
+    q_now = q_before + rng.uniform(-step, step, 6)
+    on_path = q_before + np.linspace(0.0, 1.0, 9)[:, None] * (q_now - q_before)
+    starts, ends = S.capsule_segments(arm, on_path)  # (9, C, 3)
+    picks = rng.integers(0, arm.capsules.n_capsules, 400)
+    at = rng.integers(0, len(on_path), 400)
+    points = starts[at, picks] + rng.uniform(0, 1, (400, 1)) * (ends[at, picks] - starts[at, picks])
+    points += rng.normal(0.0, 0.08, (400, 3))
+    near_path = np.zeros(len(points), dtype=bool)
+    for s_, e_ in zip(starts, ends, strict=True):
+        near_path |= np.any(S.distance_to_capsules(points, s_, e_) <= np.asarray(arm.capsules.radius) + padding, axis=1)
+    assert near_path.any()
+    kept = S.near_motion(points, robot, q_before, q_now, padding)
+    assert np.all(kept[near_path])
+
+
 def test_several_obstacle_sets_are_one_check_at_their_own_sizes(base_frame, robot, arm):
     """A wall in the second of two sets collides as it does alone; balls keep their own radius."""
     wall, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.15)
