@@ -514,7 +514,13 @@ def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Se
     ]
     # only what the arm could reach in one frame's motion: the obstacles' trees stay small
     reach = DEFAULT_MARGIN + 0.5 * math.sqrt(3.0) * max((size for _, size in lasting), default=voxel)
-    nearby = [(c[near_motion(c, robot, q_before, q_now, reach)], size) for c, size in lasting]
+    together = np.concatenate([c for c, _ in lasting]) if lasting else np.zeros((0, 3))
+    within = np.split(
+        near_motion(together, robot, q_before, q_now, reach), np.cumsum([len(c) for c, _ in lasting])[:-1]
+    )
+    nearby = [(c[keep], size) for (c, size), keep in zip(lasting, within, strict=True) if keep.any()]
+    if not nearby:
+        return False  # nothing lasting within reach: no trees to build, no sweep
     obstacles = _obstacles(robot, q_now, occupied, k, frame, nearby)
     return sweep_collides(robot, q_before, q_now, obstacles).collides
 

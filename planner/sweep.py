@@ -678,14 +678,19 @@ def _padded_capsules(arm: SweptArm, q_bytes: bytes, padding: float) -> tuple[np.
 def near_arm(centres_in_world, robot: UR10, q, padding: float = DEFAULT_SELF_PADDING) -> np.ndarray:
     """(M,) bool: the points (M, 3) m, world, within ``padding`` m of the arm's capsules (the
     camera body's included) at configuration q (6,) rad — the arm itself, as the sensors see it."""
-    centres = np.asarray(centres_in_world, dtype=np.float64).reshape(-1, 3)
-    if len(centres) == 0:
-        return np.zeros(0, dtype=bool)
-    arm = swept_arm(robot)
     starts, ends, low, high, reach = _padded_capsules(
-        arm, np.asarray(q, dtype=np.float64).reshape(6).tobytes(), padding
+        swept_arm(robot), np.asarray(q, dtype=np.float64).reshape(6).tobytes(), padding
     )
+    return _near_capsules(centres_in_world, starts, ends, low, high, reach)
+
+
+def _near_capsules(centres_in_world, starts, ends, low, high, reach) -> np.ndarray:
+    """(M,) bool: the points within ``reach`` (C,) m of the segments starts → ends (C, 3) m, whose
+    padded boxes are low, high (C, 3) m."""
+    centres = np.asarray(centres_in_world, dtype=np.float64).reshape(-1, 3)
     near = np.zeros(len(centres), dtype=bool)
+    if len(centres) == 0:
+        return near
     # the whole arm's box first (most of a cell is far from the arm), then each capsule's
     candidates = np.flatnonzero(np.all((centres >= low.min(axis=0)) & (centres <= high.max(axis=0)), axis=1))
     if not len(candidates):
@@ -708,13 +713,17 @@ def near_motion(centres_in_world, robot: UR10, q_before, q_now, padding: float) 
     than its ends; the joint-space path between two close configurations bows out little). A crop
     before a short sweep's obstacles are built: the result of the sweep is the same."""
     arm = swept_arm(robot)
-    before = _padded_capsules(arm, np.asarray(q_before, dtype=np.float64).reshape(6).tobytes(), 0.0)
-    now = _padded_capsules(arm, np.asarray(q_now, dtype=np.float64).reshape(6).tobytes(), 0.0)
+    q = np.stack([np.asarray(q_before, dtype=np.float64).reshape(6), np.asarray(q_now, dtype=np.float64).reshape(6)])
+    starts, ends = capsule_segments(arm, q)  # (2, C, 3) each: the capsules at both configurations
     moved = max(
-        float(np.linalg.norm(now[0] - before[0], axis=1).max()), float(np.linalg.norm(now[1] - before[1], axis=1).max())
+        float(np.linalg.norm(ends[1] - ends[0], axis=1).max()),
+        float(np.linalg.norm(starts[1] - starts[0], axis=1).max()),
     )
-    reach = padding + 2.0 * moved + 0.01
-    return near_arm(centres_in_world, robot, q_now, reach) | near_arm(centres_in_world, robot, q_before, reach)
+    reach = np.tile(np.asarray(arm.capsules.radius) + padding + 2.0 * moved + 0.01, 2)
+    starts, ends = starts.reshape(-1, 3), ends.reshape(-1, 3)
+    low = np.minimum(starts, ends) - reach[:, None]
+    high = np.maximum(starts, ends) + reach[:, None]
+    return _near_capsules(centres_in_world, starts, ends, low, high, reach)
 
 
 def occupied_obstacles(
