@@ -756,18 +756,32 @@ def run_policy(
         raise InputError(f"policy {policy!r}: expected one of {', '.join(POLICIES)}")
     if not frames.frames[0].kinematics.reachable[start]:
         raise InputError(f"start view {start + 1}: unreachable")
-    if policy == "paper":
-        chooser = paper_chooser(frames, settings)
-    elif policy == "hysteresis":
-        chooser = hysteresis_chooser(frames, settings)
-    elif policy == "predictive":
-        if occluders is None:
-            raise InputError("policy predictive: needs the occluding voxels of every frame")
-        watch = occluders.watch if isinstance(occluders, Occupancy) else None
-        chooser = predictive_chooser(frames, occluders, settings, watch)
-    else:
+    if policy == "oracle":
         chooser = oracle_chooser(frames, start, settings, occluders)
-    return simulate(frames, start, chooser, settings, policy, occluders, avoid=policy != "paper")
+    else:
+        if policy == "predictive" and occluders is None:
+            raise InputError("policy predictive: needs the occluding voxels of every frame")
+        chooser = causal_chooser(policy, frames, settings, occluders)
+    return simulate(frames, start, chooser, settings, policy, occluders, avoid=avoids_collisions(policy))
+
+
+def causal_chooser(policy: str, frames: SequenceFrames, settings: PolicySettings, occupied=None) -> Chooser:
+    """The chooser of a policy that needs no future (paper, hysteresis, predictive: what a live
+    tracker runs, `planner.tracker`); ``occupied``: per frame the occupied voxels (`Occupancy`, or
+    the cone's SEEN centres), predictive's input."""
+    if policy == "paper":
+        return paper_chooser(frames, settings)
+    if policy == "hysteresis":
+        return hysteresis_chooser(frames, settings)
+    assert policy == "predictive" and occupied is not None, policy
+    watch = occupied.watch if isinstance(occupied, Occupancy) else None
+    return predictive_chooser(frames, occupied, settings, watch)
+
+
+def avoids_collisions(policy: str) -> bool:
+    """Every policy but the paper's detours or waits where a move's sweep meets occupied voxels;
+    the paper's makes the move, counted in its collisions."""
+    return policy != "paper"
 
 
 def occluding_voxels(sequence, frame_numbers: Sequence[int] | np.ndarray) -> Occupancy:

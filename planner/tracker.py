@@ -45,9 +45,8 @@ from planner.policies import (
     Occupancy,
     PolicySettings,
     Run,
-    hysteresis_chooser,
-    paper_chooser,
-    predictive_chooser,
+    avoids_collisions,
+    causal_chooser,
     transits_for,
 )
 from planner.scene import Scene
@@ -234,8 +233,8 @@ class LiveTracker:
         self._watch.append(sensed.occupancy.watch)
         if self._arm is None:
             frames = self._frames_of(self._frames)
-            self._choose = self._chooser(frames)
-            avoid = self.policy != "paper"  # as `planner.policies.run_policy`: paper's collisions are counted
+            self._choose = causal_chooser(self.policy, frames, self.settings, self.occupancy)
+            avoid = avoids_collisions(self.policy)
             self._arm = ArmStepper(self.transits, planner_frame, self.start, self.rate_hz, self.occupancy, avoid)
         assert self._choose is not None
         arm = self._arm.step(k, self._choose)
@@ -252,13 +251,6 @@ class LiveTracker:
         if self.record:
             self.steps.append(result)
         return result
-
-    def _chooser(self, frames: SequenceFrames):
-        if self.policy == "paper":
-            return paper_chooser(frames, self.settings)
-        if self.policy == "hysteresis":
-            return hysteresis_chooser(frames, self.settings)
-        return predictive_chooser(frames, self.occupancy, self.settings, self.occupancy.watch)
 
     def run(self) -> Run:
         """The frames so far as a `planner.policies.Run` (its metrics, as `simulate`'s)."""
