@@ -45,6 +45,12 @@ def framing(dome) -> tuple[np.ndarray, np.ndarray]:
     return target + np.array([0.3, -1.6, 0.0]) + 1.3 * up, target + 0.2 * up
 
 
+def paths_shown(state: AppState) -> bool:
+    """The tracked paths and the policy's camera path are drawn: a sequence is shown, its paths
+    are on, and no blind labelling (the paths are the planner's choices)."""
+    return state.shown.sequence is not None and state.playback.show_paths and not state.labelling.hides_choices
+
+
 class SceneView:
     """target: the server (every browser sees it) or one client. on_click(view0): a facet was
     clicked. The view keeps no reference to any controller."""
@@ -110,7 +116,7 @@ class SceneView:
             if changed & {"shown", "selection"}:
                 self.voxels.draw(dict(state.selection.voxels), frame.grid.voxel_size)
             self._draw_plan(state)
-            if changed & {"shown", "playback"}:
+            if changed & {"shown", "playback", "labelling"}:  # labelling: blind hides the paths
                 self._draw_paths(state)
 
     def _draw_frame(self, state: AppState) -> None:
@@ -158,10 +164,11 @@ class SceneView:
         frame, decision, poses = state.shown.frame, state.shown.decision, state.shown.prepared.camera_poses
         assert frame is not None
         labelling = state.labelling.enabled
-        blind = labelling and state.labelling.blind
+        blind = state.labelling.hides_choices
         view = state.shown.view
-        if decision is not None:
-            self.dome.recolour(facet_colours(decision, frame.kinematics, state.display.colour_mode))
+        if decision is not None:  # P_total's colours show the argmax: blind labelling sees the states only
+            mode = "state" if blind and state.display.colour_mode == "p_total" else state.display.colour_mode
+            self.dome.recolour(facet_colours(decision, frame.kinematics, mode))
         self.dome.frustum("current", None if view is None else poses[view], CURRENT)
         planned = None if decision is None or blind or decision.next == decision.start else poses[decision.next]
         self.dome.frustum("planned", planned, PLANNED)
@@ -192,7 +199,7 @@ class SceneView:
     def _draw_paths(self, state: AppState) -> None:
         """The tracked paths over the dome (as Fig. 7f) and a marker each at the view it holds in
         the shown frame."""
-        tracks = state.playback.tracks if state.shown.sequence is not None and state.playback.show_paths else {}
+        tracks = state.playback.tracks if paths_shown(state) else {}
         key = (id(state.playback.tracks), bool(tracks))
         if key != self._paths_key:
             self.dome.draw_paths([t.path for t in tracks.values()], names=[str(s + 1) for s in tracks])
@@ -205,7 +212,7 @@ class SceneView:
     def _draw_policy_path(self, state: AppState) -> None:
         """The chosen policy's camera path (the arm in real time) and where the camera is now."""
         playback = state.playback
-        shown = state.shown.sequence is not None and playback.show_paths
+        shown = paths_shown(state)
         run = playback.policy_runs.get(playback.policy) if shown else None
         key = (id(run), shown)
         if key != self._policy_key:

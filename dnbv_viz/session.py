@@ -140,5 +140,6 @@ class Session:
                 pass  # a browser that just disconnected
 
     def stop(self) -> None:
+        self.labelling.stop()
         self.ctx.stop()
         self.view.stop()

@@ -30,7 +30,7 @@ import planner.training as training
 from dnbv_viz.render import Clouds, thin_clouds
 from planner.errors import InputError
 from planner.files import write_atomic  # noqa: F401  (re-exported for the controllers)
-from planner.live import LivePlanner, SensorFrame, planner_for, sequence_sensor_frame
+from planner.live import LivePlanner, SensorFrame, planner_for, sequence_frame_name, sequence_sensor_frame
 from planner.robot import robot_for
 from planner.synth import look_at
 from planner.tracking import Frame, prepare_frame
@@ -231,6 +231,26 @@ class Library:
         self._display: dict[tuple[str, int, int], Clouds] = {}  # (sequence, k, points) → thinned clouds
         self.scene_errors: dict[str, str] = {}
         self._lock = threading.Lock()
+        self._label_listeners: list[Callable[[], None]] = []
+
+    def on_label_files_changed(self, listener: Callable[[], None]) -> Callable[[], None]:
+        """Call ``listener()`` whenever a session creates a label file; returns the unsubscribe."""
+        with self._lock:
+            self._label_listeners.append(listener)
+
+        def unsubscribe() -> None:
+            with self._lock:
+                if listener in self._label_listeners:
+                    self._label_listeners.remove(listener)
+
+        return unsubscribe
+
+    def label_files_changed(self) -> None:
+        """Tell every session that the labels folder has another file (its "compare with" choices)."""
+        with self._lock:
+            listeners = list(self._label_listeners)
+        for listener in listeners:
+            listener()
 
     def static(self, name: str, progress: Progress | None = None) -> Prepared:
         """The prepared frame of static scene ``name`` (loaded and cached on first use)."""
@@ -290,7 +310,8 @@ class Library:
         counts = planner.counts(self.raw_frame(sequence, k))
         with self._lock:
             self.counts[(name, int(k))] = counts
-        return Prepared(planner.cell.frame(counts), poses), (time.perf_counter() - started) * 1e3
+        frame = planner.cell.frame(counts, name=sequence_frame_name(name, k))
+        return Prepared(frame, poses), (time.perf_counter() - started) * 1e3
 
     def light_frame(self, name: str, sequence, k: int) -> Prepared:
         """Frame k of the sequence without its clouds: its counts (kept, 44 numbers a frame, for
@@ -301,7 +322,7 @@ class Library:
         if counts is None:
             return self.plan_raw(name, sequence, k)[0]
         planner, poses = self.live(name, sequence)
-        return Prepared(planner.cell.frame(counts), poses)
+        return Prepared(planner.cell.frame(counts, name=sequence_frame_name(name, k)), poses)
 
     def display_clouds(self, name: str, sequence, k: int, max_points: int) -> Clouds:
         """Frame k's clouds thinned to ``max_points`` for drawing, made once (playback and

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from planner.labels import Case
 from planner.objective import Weights
 from planner.tracking import Frame
 from planner.training import DEFAULT_READING, PAPER_ALPHAS, Reading
@@ -115,9 +116,13 @@ class Playback:
 class Labelling:
     """The labeller's file and what the supervisor sees.
 
-    blind: hide the planner's choice (red arrow, planned frustum, status) and the compared file's
-    label (green arrow) while labelling, so neither biases the supervisor.
-    undo: (file, scene, start1, the next1 it replaced or None), newest last.
+    blind: while labelling (``hides_choices``), hide everything that reveals the planner's choice
+    or the compared file's labels — the red arrow, the planned frustum, the status's next view,
+    the chart's P curves and P_total colours, the tracked and policy paths and their timelines,
+    the green arrow, the disagreements — so neither biases the supervisor.
+    undo: (file, the `planner.labels.Case`, the next1 it replaced or None), newest last.
+    files: the label files of the dataset's labels folder (names), refreshed when any session
+    creates one (the "compare with" choices).
     agreement: planner vs ``truth`` — (agree here, compared here, agree, compared) or None.
     between: this labeller's file vs ``truth`` (`planner.evaluation.LabelAgreement`) or None.
     """
@@ -131,11 +136,17 @@ class Labelling:
     truth_path: Path | None = None
     truth: Any = None
     truth_error: str | None = None
-    undo: tuple[tuple[Path, str, int, int | None], ...] = ()
+    undo: tuple[tuple[Path, Case, int | None], ...] = ()
     agreement: tuple[int, int, int, int] | None = None
     agreement_error: str | None = None
     between: Any = None
     show_disagreements: bool = False
+    files: tuple[str, ...] = ()
+
+    @property
+    def hides_choices(self) -> bool:
+        """Blind labelling is on: nothing that reveals the planner's or the compared file's choice is shown."""
+        return self.enabled and self.blind
 
 
 @dataclass(frozen=True, eq=False)

@@ -484,8 +484,31 @@ def command_label_agreement(args) -> int:
     return 0
 
 
+def _sequence_frame_loader(dataset_dir, source: str):
+    """(sequence, k) → the planner Frame of the dataset sequence's frame k, as `dnbv track`
+    prepares it; an unknown sequence is an InputError naming ``source``."""
+    from planner import datasets
+    from planner.tracking import prepare_frame
+
+    loaded: dict = {}
+
+    def frame_of(name: str, k: int):
+        if name not in loaded:
+            known = datasets.list_sequences(dataset_dir)
+            if name not in known:
+                raise InputError(f"{source}: label for unknown sequence {name!r} (known: {', '.join(known) or 'none'})")
+            loaded[name] = datasets.load_sequence(name, dataset_dir)
+        sequence = loaded[name]
+        if not 0 <= k < sequence.n_frames:
+            raise InputError(f"{source}: {name} frame {k}: expected a frame in 0..{sequence.n_frames - 1}")
+        return prepare_frame(sequence.frame(k))
+
+    return frame_of
+
+
 def command_evaluate(args) -> int:
     import time
+    from dataclasses import replace
 
     from planner import evaluation, report, training
 
@@ -507,6 +530,11 @@ def command_evaluate(args) -> int:
     known = report.known_scene_names(dataset_dir) | {a.name for a in arrays}
     start = time.perf_counter()
     result = evaluation.evaluate(arrays, labels, weights, args.m0, str(label_path), known)
+    if labels.sequence_labels:
+        sequences = evaluation.evaluate_sequence_labels(
+            labels, _sequence_frame_loader(dataset_dir, str(label_path)), weights, args.m0, str(label_path)
+        )
+        result = replace(result, sequences=sequences)
     seconds = time.perf_counter() - start
     if args.report:
         _write_report(args, frames, labels, label_path, dataset_dir)

@@ -23,15 +23,21 @@ Labels are {(scene, start 1-based): next 1-based} mappings, or a `planner.labels
 (anything with ``lookup()``). Labels for starts that are unreachable here are not cases: they are
 counted as ignored. Labels naming unknown scenes or views outside 1..N are input errors.
 
+Labels of sequence frames (`planner.labels.SequenceLabel`: in frame k of a sequence, from the
+view held there, the next view) are cases of their own, reported in a separate row per sequence
+(`evaluate_sequence_labels`): the planner's next view at frame k from the labelled start,
+against the label's. They are not among the paper's 328.
+
 `label_agreement` compares two label files with each other (no planner): percent agreement and
 Cohen's κ over the cases both label (`dnbv evaluate --labels A --against B`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -116,7 +122,7 @@ class End:
 
 @dataclass(frozen=True)
 class Disagreement:
-    scene: str
+    scene: str  # the scene's name, or the sequence's when ``frame`` is set
     start: int  # 0-based
     ours: End
     label: End
@@ -124,10 +130,12 @@ class Disagreement:
     margin: float  # P_total(ours) − P_total(label); NaN when the label is unreachable
     decided_by: str
     pivotal: tuple[str, ...]
+    frame: int | None = None  # the sequence's frame (0-based) of a sequence label's case
 
     def to_json(self) -> dict:
+        where = {"scene": self.scene} if self.frame is None else {"sequence": self.scene, "frame": self.frame}
         return {
-            "scene": self.scene,
+            **where,
             "start": self.start + 1,
             "ours": self.ours.to_json(),
             "label": self.label.to_json(),
@@ -149,6 +157,30 @@ class SceneEvaluation:
 
 
 @dataclass(frozen=True)
+class SequenceEvaluation:
+    """The planner against one sequence's frame labels: ``labelled`` cases (frame, reachable
+    start), ``agreements`` of them; ``disagreements`` (rows with ``frame`` set); ``ignored``:
+    (frame, start 1-based) labels whose start is unreachable (not cases)."""
+
+    sequence: str
+    labelled: int
+    agreements: int
+    disagreements: tuple[Disagreement, ...]
+    ignored: tuple[tuple[int, int], ...] = ()
+
+    def to_json(self) -> dict:
+        return {
+            "sequence": self.sequence,
+            "labelled": self.labelled,
+            "agreements": self.agreements,
+            "disagreements": len(self.disagreements),
+            "agreement_rate": self.agreements / self.labelled if self.labelled else None,
+            "ignored_unreachable_starts": [{"frame": f, "start": s} for f, s in self.ignored],
+            "rows": [d.to_json() for d in self.disagreements],
+        }
+
+
+@dataclass(frozen=True)
 class Evaluation:
     weights: Weights
     m0: int
@@ -158,6 +190,7 @@ class Evaluation:
     behaviour: Behaviour  # over all cases, labelled or not
     ignored: tuple[tuple[str, int], ...] = ()
     unlabelled: tuple[tuple[str, int], ...] = field(default=())
+    sequences: tuple[SequenceEvaluation, ...] = ()  # sequence labels, a row each (not among ``cases``)
 
     @property
     def cases(self) -> int:
@@ -209,6 +242,7 @@ class Evaluation:
             "ignored_unreachable_starts": [{"scene": sc, "start": st} for sc, st in self.ignored],
             "unlabelled_cases": [{"scene": sc, "start": st} for sc, st in self.unlabelled],
             "rows": [d.to_json() for d in self.disagreements],
+            "sequences": [q.to_json() for q in self.sequences],
             "paper": dict(PAPER),
         }
 
@@ -260,7 +294,7 @@ def evaluate(
     m0 = check_m0(m0)
     weights = validate.instance(weights, "weights", Weights, "planner.objective.Weights").validated()
     arrays = as_arrays(frames, m0)
-    if labels is not None and hasattr(labels, "labels") and not labels.labels:
+    if labels is not None and hasattr(labels, "labels") and not getattr(labels, "n_labels", len(labels.labels)):
         raise InputError(f"{source}: field 'labels': the list is empty; expected at least one label")
     lookup = label_lookup(labels)
     ignored = check_labels(lookup, arrays, source, known_scenes) if lookup else []
@@ -284,6 +318,52 @@ def evaluate(
                 rows.append(explain(arr, weights, int(start), int(ours), wanted - 1))
         scenes.append(SceneEvaluation(arr.name, len(arr.views), labelled, agreements, nxt, arr.views.copy()))
     return Evaluation(weights, m0, source, tuple(scenes), tuple(rows), behaviour, tuple(ignored), tuple(unlabelled))
+
+
+def evaluate_sequence_labels(
+    labels,
+    frame_of: Callable[[str, int], object],
+    weights: Weights = Weights.paper(),
+    m0: int = 3,
+    source: str = "labels",
+) -> tuple[SequenceEvaluation, ...]:
+    """The planner against the sequence labels of ``labels`` (a `planner.labels.LabelFile`): for
+    each labelled frame, eq. 15's next view from each labelled start, a `SequenceEvaluation` per
+    sequence (in the file's order). ``frame_of(sequence, k)``: the planner Frame of frame k (0-based);
+    it raises InputError for an unknown sequence or a frame out of range. Labels whose views lie
+    outside 1..N are input errors naming ``source``."""
+    m0 = check_m0(m0)
+    weights = validate.instance(weights, "weights", Weights, "planner.objective.Weights").validated()
+    w = weights.as_array()
+    by_frame: dict[str, dict[int, list]] = {}
+    for label in getattr(labels, "sequence_labels", ()):
+        by_frame.setdefault(label.sequence, {}).setdefault(int(label.frame), []).append(label)
+    out = []
+    for sequence, frames in by_frame.items():
+        labelled = agreements = 0
+        rows, ignored = [], []
+        for k in sorted(frames):
+            arr = as_arrays([frame_of(sequence, k)], m0)[0]
+            ours = dict(zip((int(v) for v in arr.views), (int(n) for n in decide(arr, w)), strict=True))
+            for label in sorted(frames[k], key=lambda x: x.start):
+                for what, view in (("start", label.start), ("next", label.next)):
+                    if not 1 <= view <= arr.n_views:
+                        raise InputError(
+                            f"{source}: {sequence} frame {k} start {label.start}: {what} view {view} "
+                            f"is not a view (1..{arr.n_views})"
+                        )
+                start = label.start - 1
+                if start not in ours:
+                    ignored.append((k, label.start))
+                    continue
+                labelled += 1
+                if ours[start] == label.next - 1:
+                    agreements += 1
+                else:
+                    row = explain(arr, weights, start, ours[start], label.next - 1)
+                    rows.append(dataclasses.replace(row, scene=sequence, frame=k))
+        out.append(SequenceEvaluation(sequence, labelled, agreements, tuple(rows), tuple(ignored)))
+    return tuple(out)
 
 
 def table_rows(evaluation: Evaluation) -> list[dict]:
@@ -325,6 +405,17 @@ def format_text(evaluation: Evaluation, limit: int | None = 40) -> str:
     )
     if e.ignored:
         lines.append(f"ignored {len(e.ignored)} label(s) whose start is unreachable here")
+    for q in e.sequences:
+        rate = f" (agreement {100 * q.agreements / q.labelled:.1f} %)" if q.labelled else ""
+        lines.append(
+            f"sequence {q.sequence}: {q.agreements} of {q.labelled} labelled frame case(s) agree{rate}"
+            + (f"; ignored {len(q.ignored)} whose start is unreachable" if q.ignored else "")
+        )
+        for d in q.disagreements:
+            lines.append(
+                f"  frame {d.frame} start {d.start + 1}: ours {d.ours.view + 1}, label {d.label.view + 1} "
+                f"(decided by {d.decided_by})"
+            )
     if e.disagreements:
         counts = {k: v for k, v in e.decided_counts().items() if v}
         lines.append("decided by: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
@@ -491,8 +582,10 @@ __all__ = [
     "Evaluation",
     "LabelAgreement",
     "SceneEvaluation",
+    "SequenceEvaluation",
     "check_labels",
     "evaluate",
+    "evaluate_sequence_labels",
     "explain",
     "format_label_agreement",
     "format_text",

@@ -1,9 +1,16 @@
-"""Supervisor label files (paper sec. 7.3): for each (scene, start view), the next view a
-supervisor chose. Schema ``dnbv-labels/1`` (JSON, view indices 1-based):
+"""Supervisor label files (paper sec. 7.3): for each case — a static scene's start view, or the
+view held in one frame of a sequence — the next view a supervisor chose. Schema
+``dnbv-labels/1`` (JSON, view indices 1-based, sequence frames 0-based as `dnbv track` and the
+app number them):
 
     {"schema": "dnbv-labels/1", "labeller": "...", "kind": "rule" | "person",
      "rule": "the rule's text" | null, "created": "ISO-8601 UTC",
-     "labels": [{"scene": "scene1", "start": 1, "next": 6, "by": "...", "time": "ISO-8601 UTC"}, ...]}
+     "labels": [{"scene": "scene1", "start": 1, "next": 6, "by": "...", "time": "ISO-8601 UTC"},
+                {"sequence": "dynamic", "frame": 46, "start": 5, "next": 33, "by": "...", "time": "..."},
+                ...]}
+
+A scene label names a ``scene``; a sequence label names a ``sequence`` and its ``frame`` instead
+(`Case` is either's key). Files without sequence labels read as before.
 
 The paper's ground truth is a person's choice, made without regard to joint limits. Its data
 set is not available, so the shipped ``datasets/labels/rule.json`` is made by an explicit rule
@@ -20,7 +27,7 @@ import contextlib
 import fcntl
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -49,6 +56,32 @@ RULE_TEXT = (
 _LABELLER_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")  # fullmatch: "$" would let a trailing newline in
 _TOP_FIELDS = ("schema", "labeller", "kind", "rule", "created", "labels")
 _LABEL_FIELDS = ("scene", "start", "next", "by", "time")
+_SEQUENCE_LABEL_FIELDS = ("sequence", "frame", "start", "next", "by", "time")
+
+
+@dataclass(frozen=True)
+class Case:
+    """What a label is about: view ``start`` (1-based) held in scene ``name``, or — ``frame`` not
+    None — held in frame ``frame`` (0-based) of sequence ``name``."""
+
+    name: str
+    start: int
+    frame: int | None = None
+
+    @property
+    def is_sequence(self) -> bool:
+        return self.frame is not None
+
+    @property
+    def key(self) -> tuple:
+        """(scene, start) or (sequence, frame, start): the keys of `LabelFile.lookup` and
+        `LabelFile.sequence_lookup`."""
+        return (self.name, self.start) if self.frame is None else (self.name, self.frame, self.start)
+
+    def describe(self) -> str:
+        """ "scene1: start 5" or "dynamic frame 46: start 5" (what a person reads)."""
+        where = self.name if self.frame is None else f"{self.name} frame {self.frame}"
+        return f"{where}: start {self.start}"
 
 
 @dataclass(frozen=True)
@@ -62,18 +95,55 @@ class Label:
     by: str
     time: str
 
+    @property
+    def case(self) -> Case:
+        return Case(self.scene, self.start)
+
+
+@dataclass(frozen=True)
+class SequenceLabel:
+    """One supervisor choice in a sequence: in frame ``frame`` (0-based) of ``sequence``, from the
+    view ``start`` held there, go to view ``next`` (1-based); ``by``, ``time`` as in `Label`."""
+
+    sequence: str
+    frame: int
+    start: int
+    next: int
+    by: str
+    time: str
+
+    @property
+    def case(self) -> Case:
+        return Case(self.sequence, self.start, self.frame)
+
 
 @dataclass(frozen=True)
 class LabelFile:
+    """A label file: ``labels`` the static scenes' labels (the paper's cases), ``sequence_labels``
+    those of sequence frames."""
+
     labeller: str
     kind: str
     rule: str | None
     created: str
     labels: tuple[Label, ...]
+    sequence_labels: tuple[SequenceLabel, ...] = ()
 
     def lookup(self) -> dict[tuple[str, int], int]:
-        """(scene, start) -> next."""
+        """(scene, start) -> next, over the static scenes' labels."""
         return {(label.scene, label.start): label.next for label in self.labels}
+
+    def sequence_lookup(self) -> dict[tuple[str, int, int], int]:
+        """(sequence, frame, start) -> next, over the sequence labels."""
+        return {(label.sequence, label.frame, label.start): label.next for label in self.sequence_labels}
+
+    def next_of(self, case: Case) -> int | None:
+        """The next view (1-based) this file gives ``case``, or None."""
+        return (self.sequence_lookup() if case.is_sequence else self.lookup()).get(case.key)  # type: ignore[call-overload]
+
+    @property
+    def n_labels(self) -> int:
+        return len(self.labels) + len(self.sequence_labels)
 
 
 def utc_now() -> str:
@@ -92,6 +162,10 @@ def _is_time(text) -> bool:
 
 def _is_view(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _is_frame(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
 def validate_labeller(labeller) -> str:
@@ -134,32 +208,51 @@ def _parse(data, where: str) -> LabelFile:
         raise InputError(f"{where}: field 'created': expected an ISO-8601 time, got {data['created']!r}")
     if not isinstance(data["labels"], list):
         raise InputError(f"{where}: field 'labels': expected a list")
-    labels, first_seen = [], {}
+    labels: list[Label] = []
+    sequence_labels: list[SequenceLabel] = []
+    first_seen: dict[tuple, tuple[int, int]] = {}
     for i, entry in enumerate(data["labels"]):
         at = f"{where}: labels[{i}]"
-        if not isinstance(entry, dict):
-            raise InputError(f"{at}: expected an object with fields {', '.join(_LABEL_FIELDS)}")
-        _check_fields(entry, _LABEL_FIELDS, at)
-        if not isinstance(entry["scene"], str) or not entry["scene"]:
-            raise InputError(f"{at}: field 'scene': expected a non-empty string, got {entry['scene']!r}")
-        for key in ("start", "next"):
-            if not _is_view(entry[key]):
-                raise InputError(f"{at}: field '{key}': expected an integer view index >= 1, got {entry[key]!r}")
-        if not isinstance(entry["by"], str) or not entry["by"]:
-            raise InputError(f"{at}: field 'by': expected a non-empty string, got {entry['by']!r}")
-        if not _is_time(entry["time"]):
-            raise InputError(f"{at}: field 'time': expected an ISO-8601 time, got {entry['time']!r}")
-        key = (entry["scene"], entry["start"])
-        if key in first_seen:
-            j, other = first_seen[key]
-            if other == entry["next"]:
-                raise InputError(f"{at}: duplicate label for ({key[0]}, start {key[1]}) (also labels[{j}])")
+        label = _parse_entry(entry, at)
+        case = label.case
+        if case.key in first_seen:
+            j, other = first_seen[case.key]
+            if other == label.next:
+                raise InputError(f"{at}: duplicate label for ({case.describe()}) (also labels[{j}])")
             raise InputError(
-                f"{at}: label for ({key[0]}, start {key[1]}) contradicts labels[{j}] (next {entry['next']} vs {other})"
+                f"{at}: label for ({case.describe()}) contradicts labels[{j}] (next {label.next} vs {other})"
             )
-        first_seen[key] = (i, entry["next"])
-        labels.append(Label(entry["scene"], entry["start"], entry["next"], entry["by"], entry["time"]))
-    return LabelFile(data["labeller"], data["kind"], data["rule"], data["created"], tuple(labels))
+        first_seen[case.key] = (i, label.next)
+        (sequence_labels if isinstance(label, SequenceLabel) else labels).append(label)  # type: ignore[arg-type]
+    return LabelFile(
+        data["labeller"], data["kind"], data["rule"], data["created"], tuple(labels), tuple(sequence_labels)
+    )
+
+
+def _parse_entry(entry, at: str) -> Label | SequenceLabel:
+    """One entry of ``labels``: a scene label, or a sequence label when it names a ``sequence``."""
+    if not isinstance(entry, dict):
+        raise InputError(
+            f"{at}: expected an object with fields {', '.join(_LABEL_FIELDS)} "
+            f"(or {', '.join(_SEQUENCE_LABEL_FIELDS)} for a sequence frame)"
+        )
+    fields = _SEQUENCE_LABEL_FIELDS if "sequence" in entry else _LABEL_FIELDS
+    _check_fields(entry, fields, at)
+    name_field = fields[0]
+    if not isinstance(entry[name_field], str) or not entry[name_field]:
+        raise InputError(f"{at}: field '{name_field}': expected a non-empty string, got {entry[name_field]!r}")
+    for key in ("start", "next"):
+        if not _is_view(entry[key]):
+            raise InputError(f"{at}: field '{key}': expected an integer view index >= 1, got {entry[key]!r}")
+    if not isinstance(entry["by"], str) or not entry["by"]:
+        raise InputError(f"{at}: field 'by': expected a non-empty string, got {entry['by']!r}")
+    if not _is_time(entry["time"]):
+        raise InputError(f"{at}: field 'time': expected an ISO-8601 time, got {entry['time']!r}")
+    if name_field == "scene":
+        return Label(entry["scene"], entry["start"], entry["next"], entry["by"], entry["time"])
+    if not _is_frame(entry["frame"]):
+        raise InputError(f"{at}: field 'frame': expected an integer frame number >= 0, got {entry['frame']!r}")
+    return SequenceLabel(entry["sequence"], entry["frame"], entry["start"], entry["next"], entry["by"], entry["time"])
 
 
 def read_labels(path) -> LabelFile:
@@ -176,7 +269,7 @@ def read_labels(path) -> LabelFile:
 
 def require_labels(label_file: LabelFile, where) -> LabelFile:
     """InputError when ``label_file`` holds no label: there is nothing to evaluate or compare."""
-    if not label_file.labels:
+    if not label_file.n_labels:
         raise InputError(f"{where}: field 'labels': the list is empty; expected at least one label")
     return label_file
 
@@ -187,6 +280,9 @@ def _natural(name: str):
 
 def _document(label_file: LabelFile) -> dict:
     labels = sorted(label_file.labels, key=lambda label: (_natural(label.scene), label.start))
+    sequence_labels = sorted(
+        label_file.sequence_labels, key=lambda label: (_natural(label.sequence), label.frame, label.start)
+    )
     return {
         "schema": LABEL_SCHEMA,
         "labeller": label_file.labeller,
@@ -196,6 +292,17 @@ def _document(label_file: LabelFile) -> dict:
         "labels": [
             {"scene": label.scene, "start": label.start, "next": label.next, "by": label.by, "time": label.time}
             for label in labels
+        ]
+        + [
+            {
+                "sequence": label.sequence,
+                "frame": label.frame,
+                "start": label.start,
+                "next": label.next,
+                "by": label.by,
+                "time": label.time,
+            }
+            for label in sequence_labels
         ],
     }
 
@@ -233,16 +340,47 @@ def _file_lock(path: Path):
 
 
 def add_label(path, scene: str, start: int, next: int, labeller: str) -> LabelFile:  # noqa: A002 - the interface's name
-    """Add (or replace) the label of (scene, start) in the file at ``path``, creating a "person"
-    file if missing. Read-modify-write under an exclusive lock; a corrupt file raises InputError
-    and is left untouched; a "rule" file is refused (it is regenerated by `dnbv label rule`)."""
+    """Add (or replace) the label of (scene, start) in the file at ``path`` (`add_case_label`)."""
+    return add_case_label(path, _checked_case(scene, start), next, labeller)
+
+
+def add_sequence_label(path, sequence: str, frame: int, start: int, next: int, labeller: str) -> LabelFile:  # noqa: A002
+    """Add (or replace) the label of (sequence, frame, start) in the file at ``path`` (`add_case_label`)."""
+    return add_case_label(path, _checked_case(sequence, start, frame), next, labeller)
+
+
+def _checked_case(name: str, start: int, frame: int | None = None) -> Case:
+    """The case, InputError for a bad name, start view or frame."""
+    what = "scene" if frame is None else "sequence"
+    if not isinstance(name, str) or not name:
+        raise InputError(f"{what} {name!r}: expected a non-empty {what} name")
+    if not _is_view(start):
+        raise InputError(f"start view {start!r}: expected an integer view index >= 1")
+    if frame is not None and not _is_frame(frame):
+        raise InputError(f"frame {frame!r}: expected an integer frame number >= 0")
+    return Case(name, int(start), None if frame is None else int(frame))
+
+
+def _with_case(current: LabelFile, case: Case, label: Label | SequenceLabel | None) -> LabelFile:
+    """``current`` with ``case``'s label replaced by ``label`` (None: removed)."""
+    labels = tuple(x for x in current.labels if x.case != case)
+    sequence_labels = tuple(x for x in current.sequence_labels if x.case != case)
+    if isinstance(label, Label):
+        labels += (label,)
+    elif isinstance(label, SequenceLabel):
+        sequence_labels += (label,)
+    return replace(current, labels=labels, sequence_labels=sequence_labels)
+
+
+def add_case_label(path, case: Case, next: int, labeller: str) -> LabelFile:  # noqa: A002 - the interface's name
+    """Add (or replace) ``case``'s label in the file at ``path``, creating a "person" file if
+    missing. Read-modify-write under an exclusive lock; a corrupt file raises InputError and is
+    left untouched; a "rule" file is refused (it is regenerated by `dnbv label rule`)."""
     path = Path(path)
     validate_labeller(labeller)
-    if not isinstance(scene, str) or not scene:
-        raise InputError(f"scene {scene!r}: expected a non-empty scene name")
-    for name, value in (("start", start), ("next", next)):
-        if not _is_view(value):
-            raise InputError(f"{name} view {value!r}: expected an integer view index >= 1")
+    case = _checked_case(case.name, case.start, case.frame)
+    if not _is_view(next):
+        raise InputError(f"next view {next!r}: expected an integer view index >= 1")
     with _file_lock(path):
         now = utc_now()
         if path.exists():
@@ -254,28 +392,28 @@ def add_label(path, scene: str, start: int, next: int, labeller: str) -> LabelFi
                 )
         else:
             current = LabelFile(labeller=labeller, kind="person", rule=None, created=now, labels=())
-        kept = tuple(label for label in current.labels if (label.scene, label.start) != (scene, start))
-        updated = LabelFile(
-            current.labeller,
-            current.kind,
-            current.rule,
-            current.created,
-            kept + (Label(scene, int(start), int(next), labeller, now),),
-        )
-        write_labels(path, updated)
+        if case.frame is None:
+            label: Label | SequenceLabel = Label(case.name, case.start, int(next), labeller, now)
+        else:
+            label = SequenceLabel(case.name, case.frame, case.start, int(next), labeller, now)
+        write_labels(path, _with_case(current, case, label))
         return read_labels(path)
 
 
 def remove_label(path, scene: str, start: int) -> LabelFile:
-    """Remove the label of (scene, start) (undo); same locking. Removing a label that is not there
-    changes nothing. A missing or corrupt file raises InputError."""
+    """Remove the label of (scene, start) (undo; `remove_case_label`)."""
+    return remove_case_label(path, Case(scene, start))
+
+
+def remove_case_label(path, case: Case) -> LabelFile:
+    """Remove ``case``'s label (undo); same locking. Removing a label that is not there changes
+    nothing. A missing or corrupt file raises InputError."""
     path = Path(path)
     with _file_lock(path):
         current = read_labels(path)
-        kept = tuple(label for label in current.labels if (label.scene, label.start) != (scene, start))
-        if len(kept) == len(current.labels):
+        updated = _with_case(current, case, None)
+        if updated.n_labels == current.n_labels:
             return current
-        updated = LabelFile(current.labeller, current.kind, current.rule, current.created, kept)
         write_labels(path, updated)
         return updated
 
@@ -329,12 +467,13 @@ def make_rule_labels(dataset_dir=None, scenes=None, progress=None) -> LabelFile:
 
 
 def label_statistics(label_file: LabelFile, reachable: dict | None = None) -> dict:
-    """{"labels", "stays", "moves", "scenes", "moves_to_unreachable" (when ``reachable`` = {scene:
-    (N,) bool} is given)}."""
+    """{"labels", "stays", "moves", "scenes" (over the static scenes' labels), "sequence_labels",
+    "moves_to_unreachable" (when ``reachable`` = {scene: (N,) bool} is given)}."""
     stats = {
         "labels": len(label_file.labels),
         "stays": sum(label.next == label.start for label in label_file.labels),
         "scenes": len({label.scene for label in label_file.labels}),
+        "sequence_labels": len(label_file.sequence_labels),
     }
     stats["moves"] = stats["labels"] - stats["stays"]
     if reachable is not None:
@@ -345,19 +484,25 @@ def label_statistics(label_file: LabelFile, reachable: dict | None = None) -> di
 
 
 def same_labels(a: LabelFile, b: LabelFile) -> list[str]:
-    """Differences of two label files' (scene, start) -> next maps (empty when equal)."""
-    left, right = a.lookup(), b.lookup()
+    """Differences of two label files' case -> next maps, scene and sequence labels (empty when equal)."""
+    left = {label.case: label.next for label in (*a.labels, *a.sequence_labels)}
+    right = {label.case: label.next for label in (*b.labels, *b.sequence_labels)}
     out = []
-    for key in sorted(set(left) | set(right), key=lambda k: (_natural(k[0]), k[1])):
-        if left.get(key) != right.get(key):
-            out.append(f"({key[0]}, start {key[1]}): {left.get(key)} vs {right.get(key)}")
+    for case in sorted(set(left) | set(right), key=lambda c: (c.is_sequence, _natural(c.name), c.frame or 0, c.start)):
+        if left.get(case) != right.get(case):
+            out.append(f"({case.describe()}): {left.get(case)} vs {right.get(case)}")
     return out
 
 
 __all__ = [
     "LABEL_SCHEMA",
+    "Case",
     "Label",
     "LabelFile",
+    "SequenceLabel",
+    "add_case_label",
+    "add_sequence_label",
+    "remove_case_label",
     "RULE_LABELS_PATH",
     "RULE_LABELLER",
     "RULE_TEXT",

@@ -195,10 +195,15 @@ class Cell:
         centres = self.grid.voxel_centres(self.cone.index)
         return float(np.linalg.norm(centres - self.sweep_region.centre, axis=1).max()) if len(centres) else 0.0
 
-    def frame(self, counts: np.ndarray, scene: Scene | None = None) -> Frame:
-        """A planner Frame of this cell with the counts ``counts`` (and ``scene`` for drawing)."""
+    def frame(self, counts: np.ndarray, scene: Scene | None = None, name: str | None = None) -> Frame:
+        """A planner Frame of this cell with the counts ``counts`` and its own identity: ``scene``
+        (for drawing), else the cell's geometry named ``name``. A cell is shared by every scene of
+        the same geometry (`planner_for`), so a frame without either carries the name of whichever
+        scene built the cell: give a name wherever the frame is shown or labelled."""
+        if scene is None:
+            scene = self.scene if name is None else replace(self.scene, name=name)
         return Frame(
-            scene if scene is not None else self.scene,
+            scene,
             self.dome,
             self.grid,
             self.kinematics,
@@ -428,6 +433,12 @@ def sensor_frame_of(scene: Scene, stamp: float = 0.0) -> SensorFrame:
     loose = [c.points_in_world for c in scene.clouds if not c.sensor]
     arm = arm_joints_of(scene.notes, scene.source)
     return SensorFrame(stamp, depths, clouds, np.concatenate(loose) if loose else None, arm)
+
+
+def sequence_frame_name(sequence: str, k: int) -> str:
+    """The name of frame k (0-based) of sequence ``sequence``, as the built sequences name their
+    frames' scenes ("dynamic-0046")."""
+    return f"{sequence}-{int(k):04d}"
 
 
 def sequence_sensor_frame(sequence, k: int) -> SensorFrame:

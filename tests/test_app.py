@@ -396,8 +396,14 @@ def test_agreement_with_the_planner(demo, labeller):
         demo.planning.set_start(s)
         planned[s] = planner_decision(demo).next
         click(demo, planned[s] if s != starts[0] else (planned[s] + 1) % demo.state.shown.frame.dome.n_views)
-    assert wait_for(lambda: "3 of 4" in demo.panels.weights.agreement.content), demo.panels.weights.agreement.content
-    assert demo.state.labelling.agreement == (3, 4, 3, 4)
+    assert wait_for(lambda: demo.state.labelling.agreement == (3, 4, 3, 4)), demo.state.labelling.agreement
+    # blind labelling (the default) hides how the planner fares against the labels; seen again without it
+    assert "hidden while blind" in demo.panels.weights.agreement.content
+    demo.panels.labelling.blind.value = False
+    try:
+        assert "3 of 4" in demo.panels.weights.agreement.content, demo.panels.weights.agreement.content
+    finally:
+        demo.panels.labelling.blind.value = True
 
 
 def test_labelling_a_whole_scene_moves_to_the_next_scene(demo, labeller, dataset):

@@ -1,5 +1,6 @@
-"""Labelling: the supervisor's next view per (scene, start), saved at once to the labeller's own
-file (`planner.labels.add_label`: locked, atomic), undo, the file to compare with, and the
+"""Labelling: the supervisor's next view per case — a static scene's start view, or the view
+held in a frame of a sequence (`planner.labels.Case`) — saved at once to the labeller's own file
+(`planner.labels.add_case_label`: locked, atomic), undo, the file to compare with, and the
 agreements — planner vs that file, and this labeller vs that file (Cohen's κ)."""
 
 from __future__ import annotations
@@ -14,22 +15,40 @@ from dnbv_viz.sources import describe_error, label_files, person_labels_path, re
 from dnbv_viz.state import AppState
 from planner.errors import InputError
 from planner.evaluation import label_agreement
+from planner.labels import Case
 from planner.tracking import next_view
 
 NO_TRUTH = "(none)"
 
 
+def shown_case(state: AppState) -> Case | None:
+    """The case on screen: the held view of the shown frame of a sequence (its name and frame
+    number), else the start view of the shown static scene; None while nothing is shown. The
+    identity comes from what is shown, never from the frame's scene: a sequence's frames share
+    their cell, and a frame planned live carries no scene of its own."""
+    shown = state.shown
+    if shown.frame is None or shown.view is None:
+        return None
+    if shown.sequence is not None:
+        return Case(str(shown.sequence.name), shown.view + 1, int(shown.frame_index))
+    return Case(shown.frame.scene.name, shown.view + 1)
+
+
 def label_progress(state: AppState, loaded: dict) -> tuple[int, int, int, int, int]:
-    """(labelled starts in the shown scene, its reachable starts, labelled over the loaded static
-    scenes, their reachable starts, loaded static scenes) for the labeller's file.
+    """(labelled cases here, cases here, labelled over the loaded static scenes, their reachable
+    starts, loaded static scenes) for the labeller's file. Here: the shown scene's reachable
+    starts, or — on a sequence frame — its held view (one case).
     loaded: scene name → Prepared of the static scenes loaded so far."""
-    lookup = state.labelling.file.lookup() if state.labelling.file is not None else {}
+    file = state.labelling.file
+    lookup = file.lookup() if file is not None else {}
     done = total = 0
-    frame = state.shown.frame
-    if frame is not None:
+    case = shown_case(state)
+    if case is not None and case.is_sequence:
+        total, done = 1, int(file is not None and file.next_of(case) is not None)
+    elif case is not None:
         reachable = reachable_views(state.shown.prepared)
         total = len(reachable)
-        done = sum((frame.scene.name, v + 1) in lookup for v in reachable)
+        done = sum((case.name, v + 1) in lookup for v in reachable)
     all_done = all_total = 0
     for name, prepared in loaded.items():
         reachable = reachable_views(prepared)
@@ -39,20 +58,25 @@ def label_progress(state: AppState, loaded: dict) -> tuple[int, int, int, int, i
 
 
 def truth_next(state: AppState) -> int | None:
-    """0-based label of the compared file for the shown (scene, held view), or None."""
-    truth, frame, view = state.labelling.truth, state.shown.frame, state.shown.view
-    if truth is None or frame is None or view is None:
+    """0-based label of the compared file for the shown case, or None."""
+    truth, frame, case = state.labelling.truth, state.shown.frame, shown_case(state)
+    if truth is None or frame is None or case is None:
         return None
-    value = truth.lookup().get((frame.scene.name, view + 1))
+    value = truth.next_of(case)
     return int(value) - 1 if value is not None and 1 <= value <= frame.dome.n_views else None
 
 
-def planner_agreement(truth, frames: dict, weights, m0: int, here: str | None) -> tuple[int, int, int, int]:
-    """(agreeing, compared) on scene ``here`` and over ``frames`` (scene name → Frame): the
-    planner's next view (eq. 15 at w, m0) against each label whose start is reachable."""
+def planner_agreement(
+    truth, frames: dict, weights, m0: int, here: Case | None, sequence_frames: dict | None = None
+) -> tuple[int, int, int, int]:
+    """(agreeing, compared) here and overall: the planner's next view (eq. 15 at w, m0) against
+    each label whose start is reachable. frames: scene name → Frame (the scenes' labels);
+    sequence_frames: (sequence, frame) → Frame (the sequence labels of those frames). Here: the
+    shown scene's labels, or the shown sequence frame's."""
     agree = compared = agree_here = compared_here = 0
-    for label in truth.labels:
-        frame = frames.get(label.scene)
+    cases = [(label, frames.get(label.scene)) for label in truth.labels]
+    cases += [(label, (sequence_frames or {}).get((label.sequence, label.frame))) for label in truth.sequence_labels]
+    for label, frame in cases:
         if (
             frame is None
             or not 1 <= label.start <= frame.dome.n_views
@@ -62,7 +86,8 @@ def planner_agreement(truth, frames: dict, weights, m0: int, here: str | None) -
         ours = next_view(frame, label.start - 1, weights, m0).next + 1
         compared += 1
         agree += ours == label.next
-        if label.scene == here:
+        case = label.case
+        if here is not None and (case == here if here.is_sequence else case.name == here.name and not case.is_sequence):
             compared_here += 1
             agree_here += ours == label.next
     return agree_here, compared_here, agree, compared
@@ -78,8 +103,19 @@ class LabellingController:
         self.store.subscribe(("inputs", "shown", "labelling"), self._maybe_agree)
         self._agreement_key: tuple | None = None
         files = label_files(self.dataset_dir)
+        self.store.edit("labelling", files=tuple(p.name for p in files))
         if files:
             self._set_truth_path(files[0])
+        self._unsubscribe = ctx.library.on_label_files_changed(self.refresh_files)
+
+    def refresh_files(self) -> None:
+        """Re-read which label files the labels folder holds (another session created one)."""
+        names = tuple(p.name for p in label_files(self.dataset_dir))
+        if names != self.store.snapshot().labelling.files:
+            self.store.edit("labelling", files=names)
+
+    def stop(self) -> None:
+        self._unsubscribe()
 
     # ------------------------------------------------------------------ the labeller
     def set_labeller(self, name: str) -> bool:
@@ -120,26 +156,29 @@ class LabellingController:
 
     # ------------------------------------------------------------------ labels
     def click(self, view0: int) -> bool:
-        """Record ``view0`` as the labeller's next view for the shown (scene, held view), then go
-        to the next unlabelled start."""
+        """Record ``view0`` as the labeller's next view for the shown case (a scene's start, or a
+        sequence frame's held view), then, in a scene, go to the next unlabelled start."""
         with self.store as state:
             lab = state.labelling
             if lab.path is None or lab.error:
                 self.ctx.notify("Labelling", lab.error or "type your labeller name first", "warning")
                 return False
-            frame, view = state.shown.frame, state.shown.view
-            if frame is None or view is None:
+            case = shown_case(state)
+            if case is None:
                 return False
-            scene, start1, next1 = frame.scene.name, view + 1, int(view0) + 1
-            previous = lab.file.lookup().get((scene, start1)) if lab.file is not None else None
+            next1 = int(view0) + 1
+            previous = lab.file.next_of(case) if lab.file is not None else None
+            created = not lab.path.exists()
             try:
-                file = labels.add_label(lab.path, scene, start1, next1, lab.labeller)
+                file = labels.add_case_label(lab.path, case, next1, lab.labeller)
             except InputError as error:
                 self.store.edit("labelling", error=f"{error} — the file is kept unchanged")
                 self.ctx.notify("Label not saved", str(error), "error")
                 return False
-            self._saved(lab.path, file, lab.undo + ((lab.path, scene, start1, previous),))
-            self.ctx.notify("Label saved", f"{scene}: start {start1} → next {next1}", "success")
+            self._saved(lab.path, file, lab.undo + ((lab.path, case, previous),))
+            self.ctx.notify("Label saved", f"{case.describe()} → next {next1}", "success")
+            if created:
+                self.ctx.library.label_files_changed()
             self._advance_to_unlabelled()
             return True
 
@@ -159,22 +198,20 @@ class LabellingController:
             if not lab.undo:
                 self.ctx.notify("Undo", "nothing to undo", "warning")
                 return False
-            path, scene, start1, previous = lab.undo[-1]
+            path, case, previous = lab.undo[-1]
             try:
                 if previous is None:
-                    file = labels.remove_label(path, scene, start1)
+                    file = labels.remove_case_label(path, case)
                 else:
-                    file = labels.add_label(path, scene, start1, previous, lab.labeller)
+                    file = labels.add_case_label(path, case, previous, lab.labeller)
             except InputError as error:
                 self.ctx.notify("Undo failed", str(error), "error")
                 return False
             self._saved(path, file, lab.undo[:-1])
-            frame = state.shown.frame
-            if frame is not None and frame.scene.name == scene and state.shown.sequence is None:
-                self.planning.set_start(start1 - 1)
-            self.ctx.notify(
-                "Undone", f"{scene}: start {start1}" + (f" back to {previous}" if previous else " unlabelled")
-            )
+            shown = shown_case(state)
+            if shown is not None and not case.is_sequence and not shown.is_sequence and shown.name == case.name:
+                self.planning.set_start(case.start - 1)
+            self.ctx.notify("Undone", case.describe() + (f" back to {previous}" if previous else " unlabelled"))
             return True
 
     def _advance_to_unlabelled(self) -> None:
@@ -211,7 +248,7 @@ class LabellingController:
     # ------------------------------------------------------------------ the file compared with
     def truth_options(self) -> tuple[str, ...]:
         state = self.store.snapshot()
-        names = [p.name for p in label_files(self.dataset_dir)]
+        names = list(state.labelling.files)
         for path in (state.labelling.path, state.labelling.truth_path):
             if path is not None and path.name not in names:
                 names.append(path.name)
@@ -244,6 +281,10 @@ class LabellingController:
             state.inputs.weights_raw,
             state.inputs.m0,
             state.inputs.scene,
+            # a sequence frame's own labels are compared only when the file has sequence labels
+            state.shown.frame_index
+            if state.shown.sequence is not None and getattr(lab.truth, "sequence_labels", ())
+            else None,
             id(lab.truth),
             id(lab.file),
             len(self.ctx.library.scenes.values()),
@@ -252,17 +293,36 @@ class LabellingController:
             self._agreement_key = key
             self._agreement.submit(self._agree)
 
+    def _sequence_frames(self, state: AppState, truth) -> dict:
+        """(sequence, frame) → Frame for the compared file's labels on the shown sequence: the
+        frames planned so far (the library's light frames) and the one on screen."""
+        shown = state.shown
+        if shown.sequence is None or shown.frame is None or not truth.sequence_labels:
+            return {}
+        name = str(shown.sequence.name)
+        out = {(name, int(shown.frame_index)): shown.frame}
+        for label in truth.sequence_labels:
+            key = (label.sequence, label.frame)
+            if (
+                label.sequence == name
+                and key not in out
+                and self.ctx.library.has_light_frame(state.inputs.scene or name, label.frame)
+            ):
+                out[key] = self.ctx.library.light_frame(state.inputs.scene or name, shown.sequence, label.frame).frame
+        return out
+
     def _agree(self) -> None:
         state = self.store.snapshot()
         lab, weights = state.labelling, state.inputs.weights()
         agreement, error, between = None, None, None
         if lab.truth is not None and weights is not None:
             frames = {name: p.frame for name, p in self.ctx.library.loaded_static().items()}
-            if state.shown.frame is not None and state.shown.sequence is None:
-                frames[state.shown.frame.scene.name] = state.shown.frame
-            here = state.shown.frame.scene.name if state.shown.frame is not None else None
+            here = shown_case(state)
+            sequence_frames = self._sequence_frames(state, lab.truth)
+            if here is not None and not here.is_sequence and state.shown.frame is not None:
+                frames[here.name] = state.shown.frame
             try:
-                agreement = planner_agreement(lab.truth, frames, weights, state.inputs.m0, here)
+                agreement = planner_agreement(lab.truth, frames, weights, state.inputs.m0, here, sequence_frames)
             except Exception as problem:
                 error = f"agreement not computed: {describe_error(problem)}"
         if lab.truth is not None and lab.file is not None and lab.truth_path != lab.path:
@@ -283,8 +343,8 @@ def disagreement_moves(state: AppState) -> list[tuple[int, int, int]]:
     """(start, own next, compared next), 0-based, of the shown scene's cases where the labeller's
     file and the compared file disagree."""
     between, frame = state.labelling.between, state.shown.frame
-    if between is None or frame is None:
-        return []
+    if between is None or frame is None or state.shown.sequence is not None:
+        return []  # the compared files' disagreements are over the static scenes' cases
     n = frame.dome.n_views
     return [
         (s - 1, a - 1, b - 1)

@@ -125,7 +125,7 @@ class DynamicPanel:
             self.progress = ProgressBar(gui, "dynamic")
             self.legend = gui.add_html("")
             self.timeline = gui.add_html("")
-        store.subscribe(("shown", "playback", "status"), self.render)
+        store.subscribe(("shown", "playback", "status", "labelling"), self.render)
 
     def render(self, state: AppState, changed: frozenset[str]) -> None:
         sequence, playback = state.shown.sequence, state.playback
@@ -162,7 +162,11 @@ class DynamicPanel:
             + f" · {sequence.rate_hz:g} Hz{fps}  \n"
             + f"keyframes: {keyframes}",
         )
-        set_prop(self.legend, "content", legend_html(state))
-        set_prop(self.timeline, "content", policy_timeline_html(state))
+        if state.labelling.hides_choices:  # the tracked views and the policies' runs are the planner's choices
+            set_prop(self.legend, "content", "<small>tracked paths and policies: hidden while blind labelling</small>")
+            set_prop(self.timeline, "content", "")
+        else:
+            set_prop(self.legend, "content", legend_html(state))
+            set_prop(self.timeline, "content", policy_timeline_html(state))
         with self.binder.quiet():
             set_prop(self.policy, "value", playback.policy)

@@ -85,7 +85,9 @@ def chart_data(state: AppState) -> tuple[np.ndarray, ...] | None:
         column,
     ]
     columns = [np.nan_to_num(np.asarray(c, dtype=np.float64)) for c in columns]
-    blind = state.labelling.enabled and state.labelling.blind
+    blind = state.labelling.hides_choices
+    if blind:  # every P curve (and P̃) peaks near a choice: blind labelling shows none of them
+        columns = [columns[0]] + [np.zeros(n) for _ in columns[1:]]
     marked = (None if blind else decision.next, state.selection.view, None if blind else truth_next(state))
     columns += [marker(n, view, height) for view, height in zip(marked, MARK_HEIGHTS, strict=False)]
     return tuple(columns)
@@ -124,7 +126,7 @@ def view_markdown(state: AppState, view: int) -> str:
         )
         jd = kin.joint_distance_from(s)[view]
         rows.append(f"| joint distance from {s + 1} | " + (f"{jd:.3f} rad" if np.isfinite(jd) else "—") + " |")
-    if decision is not None and not (state.labelling.enabled and state.labelling.blind):
+    if decision is not None and not state.labelling.hides_choices:
         t = decision.terms
         for label, values in (("P_nocc", t.p_nocc), ("P_vis", t.p_vis), ("P_dist", t.p_dist), ("P_jt", t.p_jt)):
             rows.append(f"| {label} | {values[view]:.4f} |")
@@ -182,8 +184,8 @@ class InspectPanel:
                     self.plot,
                     "title",
                     f"P over the views from {decision.start + 1} (next {decision.next + 1})"
-                    if not (state.labelling.enabled and state.labelling.blind)
-                    else f"P over the views from {decision.start + 1}",
+                    if not state.labelling.hides_choices
+                    else f"P over the views from {decision.start + 1}: hidden while blind labelling",
                 )
         view = selection.view
         set_prop(self.make_start, "disabled", view is None or not bool(frame.kinematics.reachable[view]))

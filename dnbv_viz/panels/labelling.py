@@ -7,7 +7,7 @@ import math
 
 import viser
 
-from dnbv_viz.controllers.labelling import LabellingController, label_progress
+from dnbv_viz.controllers.labelling import LabellingController, label_progress, shown_case
 from dnbv_viz.panels.common import Binder, set_prop
 from dnbv_viz.sources import Library
 from dnbv_viz.state import AppState, Store
@@ -25,13 +25,16 @@ def notes_markdown(state: AppState) -> str:
         notes.append(
             "**labelling mode**: click the facet you would move to from the blue start view"
             + (
-                " (blind: the planner's and the compared file's choices are hidden; the UR10 too)"
+                " (blind: the planner's and the compared file's choices are hidden — arrows, frustum, P curves, "
+                "tracked and policy paths; the UR10 too)"
                 if lab.blind
                 else " (the UR10 is hidden so it catches no click)"
             )
         )
         if lab.path is None:
             notes.append("⚠ no labeller yet: type your name above")
+        if lab.blind and lab.show_disagreements:
+            notes.append("*draw disagreements* is off while blind")
     return "  \n".join(notes)
 
 
@@ -41,9 +44,18 @@ def progress_markdown(state: AppState, library: Library) -> str:
         return "<small>no labeller yet</small>"
     done, total, all_done, all_total, loaded = label_progress(state, library.loaded_static())
     scenes = len(library.catalog.static_names())
-    name = state.shown.frame.scene.name if state.shown.frame is not None else "–"
+    case = shown_case(state)
+    if case is not None and case.is_sequence:
+        own = lab.file.next_of(case) if lab.file is not None else None
+        in_sequence = sum(x.sequence == case.name for x in lab.file.sequence_labels) if lab.file is not None else 0
+        here = (
+            f"{case.describe()}: " + (f"**labelled** (next {own})" if own is not None else "**not labelled**")
+            + f" · {in_sequence} label(s) in {case.name}"
+        )
+    else:
+        here = f"{case.name if case is not None else '–'}: **{done} of {total}** starts labelled"
     return (
-        f"file `{lab.path.name}`  \n{name}: **{done} of {total}** starts labelled  \n"
+        f"file `{lab.path.name}`  \n{here}  \n"
         f"all scenes: **{all_done} of {all_total}**"
         + (f" ({loaded} of {scenes} scenes loaded)" if loaded < scenes else "")
     )
@@ -129,3 +141,9 @@ class LabellingPanel:
             set_prop(self.blind, "value", lab.blind)
             set_prop(self.truth, "options", self.labelling.truth_options())
             set_prop(self.truth, "value", lab.truth_path.name if lab.truth_path is not None else NO_TRUTH)
+            set_prop(self.disagreements, "disabled", lab.hides_choices)
+            set_prop(
+                self.disagreements,
+                "label",
+                "draw disagreements (off while blind)" if lab.hides_choices else "draw disagreements",
+            )

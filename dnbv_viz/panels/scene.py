@@ -29,7 +29,7 @@ def status_html(state: AppState) -> str:
     """The status lines: what is shown, the plan from the held view, the catalogue's problems."""
     shown, lines = state.shown, []
     frame, decision = shown.frame, shown.decision
-    blind = state.labelling.enabled and state.labelling.blind
+    blind = state.labelling.hides_choices
     if frame is None:
         lines.append("loading …")
     else:

@@ -7,6 +7,7 @@ import numpy as np
 import viser
 
 from dnbv_viz.controllers.fitting import READINGS, FittingController, reading_text
+from dnbv_viz.controllers.labelling import shown_case
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.panels.common import Binder, ProgressBar, pct, set_prop
 from dnbv_viz.state import AppState, Store
@@ -36,11 +37,15 @@ def agreement_text(state: AppState) -> str:
         return f"<small>⚠ {lab.agreement_error}</small>"
     if lab.agreement is None:
         return "<small>agreement: computing …</small>"
+    if lab.hides_choices:
+        return "<small>planner vs labels: hidden while blind labelling</small>"
     here, compared_here, agree, compared = lab.agreement
-    name = state.shown.frame.scene.name if state.shown.frame is not None else "–"
+    case = shown_case(state)
+    name = "–" if case is None else (f"{case.name} frame {case.frame}" if case.is_sequence else case.name)
+    frames = " and sequence frames" if lab.truth.sequence_labels else ""
     return (
         f"<small>planner vs `{lab.truth_path.name}` (current w, m0):  \n{name}: {pct(here, compared_here)}"
-        f"  \nloaded scenes: {pct(agree, compared)}</small>"
+        f"  \nloaded scenes{frames}: {pct(agree, compared)}</small>"
     )
 
 
