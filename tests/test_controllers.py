@@ -23,9 +23,14 @@ from dnbv_viz.controllers import playback as playback_module
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.fitting import PRESETS_SCHEMA, FittingController, presets_path, read_presets
 from dnbv_viz.controllers.inspect import InspectController
-from dnbv_viz.controllers.labelling import LabellingController, disagreement_moves
+from dnbv_viz.controllers.labelling import LabellingController, disagreement_moves, truth_next
 from dnbv_viz.controllers.planning import PlanningController, keep_sum, opening_start, reachable_views
 from dnbv_viz.controllers.playback import PlaybackController
+from dnbv_viz.panels.inspect import chart_data
+from dnbv_viz.panels.labelling import notes_markdown
+from dnbv_viz.panels.scene import status_html
+from dnbv_viz.panels.weights import agreement_text
+from dnbv_viz.scene_view import paths_shown
 from dnbv_viz.sources import Catalog, Library, Prepared
 from dnbv_viz.state import PAPER_M0, TOPICS, AppState, Display, PlanInputs, Store
 from dnbv_viz.worker import Worker
@@ -1018,3 +1023,119 @@ def test_fit_uses_the_chosen_reading_and_reports_the_distance_to_the_papers_w(ap
     with pytest.raises(InputError, match="fit: expected one of"):
         fitting.set_reading("fitted/next")
     assert app.state.fit.reading == DEFAULT_READING
+
+
+# ---------------------------------------------------------------- labelling sequence frames
+
+
+def test_a_label_clicked_on_a_sequence_frame_after_playback_is_that_frames_own(app, labelling):
+    """Issue 20.1: the stand-in sequence shares the demo's cell, so its live-planned frames carried
+    the demo's name and a click saved a label of the demo scene, replacing that case."""
+    playback = PlaybackController(app.ctx, app.planning)
+    assert labelling.set_labeller("tester")
+    labelling.set_enabled(True)
+    demo_start = app.state.inputs.start
+    assert labelling.click(7)  # a label of the static scene first
+    path = app.state.labelling.path
+    scene_labels = labels_api.read_labels(path).lookup()
+    assert scene_labels == {("demo", demo_start + 1): 8}
+    assert app.planning.select_scene("stand-in")
+    playback.set_playing(True)
+    assert wait_for(lambda: app.state.shown.frame_index >= 2)
+    playback.set_playing(False)
+    assert playback._player.wait_idle(5)
+    state = app.state
+    k, held = state.shown.frame_index, state.shown.view
+    assert state.shown.frame.scene.name != "demo"  # a frame planned live is named as the sequence's frame
+    labelling.set_truth("person-tester.json")
+    assert labelling.click(33)
+    saved = labels_api.read_labels(path)
+    assert saved.lookup() == scene_labels  # the scene's case is untouched
+    assert saved.sequence_lookup() == {("stand-in", k, held + 1): 34}
+    assert app.notes[-1] == ("success", "Label saved", f"stand-in frame {k}: start {held + 1} → next 34")
+    assert app.state.shown.frame_index == k  # a sequence frame is labelled where it is: no advance
+    assert truth_next(app.state) == 33  # the compared file's label of this frame
+    # undo removes the frame's label only
+    assert labelling.undo()
+    assert labels_api.read_labels(path).sequence_lookup() == {}
+    assert labels_api.read_labels(path).lookup() == scene_labels
+
+
+def test_a_sequence_frame_shows_no_label_of_a_scene_with_the_same_start(app, labelling):
+    """The status's "label (file): next N" and the green arrow on a sequence frame come from that
+    frame's labels only, never from a scene case with the same start view."""
+    assert app.planning.select_scene("stand-in")
+    state = app.state
+    k, held = state.shown.frame_index, state.shown.view
+    truth = app.dataset / "labels" / "person-other.json"
+    now = labels_api.utc_now()
+    labels_api.write_labels(
+        truth,
+        labels_api.LabelFile(
+            "other",
+            "person",
+            None,
+            now,
+            (labels_api.Label("demo", held + 1, 9, "other", now),),
+            (labels_api.SequenceLabel("stand-in", k + 1, held + 1, 12, "other", now),),
+        ),
+    )
+    labelling.refresh_files()
+    labelling.set_truth("person-other.json")
+    assert truth_next(app.state) is None and "label (" not in status_html(app.state)
+    PlaybackController(app.ctx, app.planning).show_frame(k + 1)
+    view = app.state.shown.view
+    assert truth_next(app.state) == (11 if view == held else None)
+    assert app.planning.select_scene("small")
+    app.planning.set_start(held)
+    assert truth_next(app.state) == 8
+
+
+def test_compare_with_lists_a_file_another_session_creates(app, shared, tmp_path):
+    """Issue 20: "compare with" lists a label file as soon as any tab creates it."""
+    first = LabellingController(app.ctx, app.planning)
+    other_store = Store()
+    other_ctx = Context(other_store, app.library)
+    other = LabellingController(other_ctx, PlanningController(other_ctx))
+    try:
+        assert app.planning.select_scene("small")
+        assert "person-writer.json" not in other.truth_options()
+        assert first.set_labeller("writer")
+        assert first.click(3)
+        assert "person-writer.json" in other.truth_options()
+        assert other_store.snapshot().labelling.files == ("person-writer.json",)
+    finally:
+        other_ctx.stop()
+        other.stop()
+        first.stop()
+
+
+def test_blind_labelling_hides_every_choice(app, labelling):
+    """Issue 20.2: with blind labelling on, nothing shows the planner's choice or the compared
+    labels: no P curve (each peaks at a choice), no P_total colours, no tracked or policy paths,
+    no agreement; draw disagreements says it is off."""
+    PlaybackController(app.ctx, app.planning)
+    assert app.planning.select_scene("stand-in")
+    assert wait_for(lambda: len(app.state.playback.tracks) == len(app.sequence.starts))
+    labelling.set_truth("(none)")
+    assert paths_shown(app.state)
+    data = chart_data(app.state)
+    assert data is not None and np.argmax(data[1]) + 1 == app.state.shown.decision.next + 1
+    assert labelling.set_labeller("tester")
+    labelling.set_enabled(True)
+    labelling.set_show_disagreements(True)
+    state = app.state
+    assert state.labelling.hides_choices
+    blind_data = chart_data(state)
+    assert blind_data is not None and all(not np.any(column) for column in blind_data[1:7])
+    assert np.array_equal(blind_data[0], data[0])
+    assert not paths_shown(state)
+    assert labelling.click(3)
+    labelling.set_truth("person-tester.json")
+    state = app.state
+    assert truth_next(state) == 3 and not paths_shown(state)
+    assert "hidden" in agreement_text(replace(state, labelling=replace(state.labelling, agreement=(1, 1, 1, 1))))
+    assert "off while blind" in notes_markdown(state)
+    assert f"next <b>{state.shown.decision.next + 1}</b>" not in status_html(state)
+    labelling.set_blind(False)
+    assert paths_shown(app.state) and "off while blind" not in notes_markdown(app.state)

@@ -589,3 +589,80 @@ def test_cli_evaluate_against_compares_two_label_files(tmp_path, capsys):
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip() == f"dnbv: error: {tmp_path / 'missing.json'}: label file not found"
+
+
+# ---------------------------------------------------------------- sequence labels (a row of their own)
+
+
+def test_sequence_labels_are_compared_frame_by_frame(frames):
+    """evaluate_sequence_labels: at each labelled frame, eq. 15 from the labelled start against the
+    label; a disagreement is a Table-1 row naming the sequence and frame; an unreachable start is
+    ignored; a view outside 1..N is one line naming the file and the case."""
+    from planner.labels import SequenceLabel
+
+    w = Weights.paper()
+    reachable = [np.flatnonzero(f.kinematics.reachable) for f in frames]
+    s0, s1 = int(reachable[0][0]), int(reachable[2][1])
+    ours0 = next_view(frames[0], s0, w, 3).next
+    ours2 = next_view(frames[2], s1, w, 3).next
+    other = (ours2 + 1) % frames[2].dome.n_views
+    unreachable = int(np.flatnonzero(~frames[2].kinematics.reachable)[0])
+    t = utc_now()
+    labels = LabelFile(
+        "ann",
+        "person",
+        None,
+        t,
+        (),
+        (
+            SequenceLabel("seq", 0, s0 + 1, ours0 + 1, "ann", t),
+            SequenceLabel("seq", 2, s1 + 1, other + 1, "ann", t),
+            SequenceLabel("seq", 2, unreachable + 1, 1, "ann", t),
+        ),
+    )
+    asked = []
+
+    def frame_of(name, k):
+        asked.append((name, k))
+        return frames[k]
+
+    (row,) = E.evaluate_sequence_labels(labels, frame_of, w, 3, "l.json")
+    assert sorted(asked) == [("seq", 0), ("seq", 2)]  # each labelled frame once
+    assert (row.sequence, row.labelled, row.agreements) == ("seq", 2, 1)
+    assert row.ignored == ((2, unreachable + 1),)
+    (d,) = row.disagreements
+    assert (d.scene, d.frame, d.start, d.ours.view, d.label.view) == ("seq", 2, s1, ours2, other)
+    assert d.to_json()["sequence"] == "seq" and d.to_json()["frame"] == 2 and "scene" not in d.to_json()
+    bad = replace(labels, sequence_labels=(SequenceLabel("seq", 1, s0 + 1, 99, "ann", t),))
+    with pytest.raises(InputError, match=r"l\.json: seq frame 1 start \d+: next view 99 is not a view"):
+        E.evaluate_sequence_labels(bad, frame_of, w, 3, "l.json")
+
+
+def test_cli_evaluate_reads_sequence_labels_as_a_separate_row(built_datasets, tmp_path, capsys):
+    from planner.labels import SequenceLabel
+
+    sequence = built_datasets.load_sequence("dynamic")
+    frame = prepare_frame(sequence.frame(46))
+    start = int(np.flatnonzero(frame.kinematics.reachable)[0])
+    ours = next_view(frame, start, Weights.paper(), 3).next
+    t = utc_now()
+    entries = (
+        SequenceLabel("dynamic", 46, start + 1, ours + 1, "ann", t),
+        SequenceLabel("dynamic", 0, sequence.starts[0], sequence.starts[0], "ann", t),
+    )
+    path = tmp_path / "person-ann.json"
+    write_labels(path, LabelFile("ann", "person", None, t, (Label("scene1", 1, 1, "ann", t),), entries))
+    code, out, err = run_cli(capsys, "evaluate", "--labels", str(path), "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["labelled"] <= 1 and result["cases"] == 328  # the scenes' cases alone
+    (row,) = result["sequences"]
+    assert row["sequence"] == "dynamic" and row["labelled"] == 2 and row["agreements"] >= 1
+    code, out, err = run_cli(capsys, "evaluate", "--labels", str(path))
+    assert code == 0 and "sequence dynamic:" in out
+    write_labels(path, LabelFile("ann", "person", None, t, (), (SequenceLabel("nope", 0, 1, 1, "ann", t),)))
+    code, out, err = run_cli(capsys, "evaluate", "--labels", str(path))
+    assert code == 2 and one_error_line(err) and "unknown sequence 'nope'" in err
+    write_labels(path, LabelFile("ann", "person", None, t, (), (SequenceLabel("dynamic", 999, 1, 1, "ann", t),)))
+    code, out, err = run_cli(capsys, "evaluate", "--labels", str(path))
+    assert code == 2 and one_error_line(err) and "dynamic frame 999" in err

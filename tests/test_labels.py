@@ -18,11 +18,15 @@ from planner.errors import InputError
 from planner.labels import (
     LABEL_SCHEMA,
     RULE_LABELS_PATH,
+    Case,
     Label,
     LabelFile,
+    SequenceLabel,
     add_label,
+    add_sequence_label,
     person_labels_path,
     read_labels,
+    remove_case_label,
     remove_label,
     rule_next_view,
     write_labels,
@@ -66,6 +70,49 @@ def test_round_trip(tmp_path):
     raw = json.loads((tmp_path / "l.json").read_text())
     assert raw["schema"] == "dnbv-labels/1" and set(raw) == {"schema", "labeller", "kind", "rule", "created", "labels"}
     assert set(raw["labels"][0]) == {"scene", "start", "next", "by", "time"}
+
+
+def test_sequence_labels_round_trip_apart_from_the_scenes(tmp_path):
+    """A sequence frame's label is its own case: (sequence, frame, start), never a scene's."""
+    made = LabelFile(
+        "ann",
+        "person",
+        None,
+        T,
+        (Label("scene1", 5, 9, "ann", T),),
+        (SequenceLabel("dynamic", 46, 5, 33, "ann", T), SequenceLabel("dynamic", 3, 5, 7, "ann", T)),
+    )
+    path = tmp_path / "l.json"
+    write_labels(path, made)
+    back = read_labels(path)
+    assert back.lookup() == {("scene1", 5): 9}
+    assert back.sequence_lookup() == {("dynamic", 46, 5): 33, ("dynamic", 3, 5): 7}
+    assert back.next_of(Case("scene1", 5)) == 9 and back.next_of(Case("dynamic", 5, 46)) == 33
+    assert back.next_of(Case("dynamic", 5)) is None and back.next_of(Case("scene1", 5, 46)) is None
+    raw = json.loads(path.read_text())["labels"]
+    assert raw[0] == {"scene": "scene1", "start": 5, "next": 9, "by": "ann", "time": T}
+    assert [(e["sequence"], e["frame"]) for e in raw[1:]] == [("dynamic", 3), ("dynamic", 46)]  # sorted by frame
+    assert set(raw[1]) == {"sequence", "frame", "start", "next", "by", "time"}
+    assert labels.label_statistics(back)["sequence_labels"] == 2
+
+
+def test_sequence_labels_add_replace_and_remove_leave_the_scene_cases(tmp_path):
+    path = tmp_path / "person-ann.json"
+    add_label(path, "scene1", 5, 6, "ann")
+    add_sequence_label(path, "dynamic", 46, 5, 33, "ann")
+    assert read_labels(path).lookup() == {("scene1", 5): 6}  # the issue's bug replaced this case
+    add_sequence_label(path, "dynamic", 46, 5, 34, "ann")  # relabelling replaces
+    add_sequence_label(path, "dynamic", 0, 5, 1, "ann")
+    assert read_labels(path).sequence_lookup() == {("dynamic", 46, 5): 34, ("dynamic", 0, 5): 1}
+    remove_case_label(path, Case("dynamic", 5, 46))
+    back = read_labels(path)
+    assert back.sequence_lookup() == {("dynamic", 0, 5): 1} and back.lookup() == {("scene1", 5): 6}
+    for bad, message in ((-1, "frame -1"), (True, "frame True"), (2.0, "frame 2.0")):
+        with pytest.raises(InputError, match=message):
+            add_sequence_label(path, "dynamic", bad, 5, 1, "ann")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="sequence ''"):
+        add_sequence_label(path, "", 1, 5, 1, "ann")
+    assert read_labels(path) == back
 
 
 @pytest.mark.parametrize(
@@ -124,6 +171,35 @@ def test_round_trip(tmp_path):
                 ]
             ),
             r"labels\[1\]: .*contradicts labels\[0\]",
+        ),
+        (
+            document(labels=[{"sequence": "dynamic", "frame": -1, "start": 1, "next": 2, "by": "a", "time": T}]),
+            r"labels\[0\]: field 'frame': expected an integer frame number >= 0",
+        ),
+        (
+            document(labels=[{"sequence": "dynamic", "frame": 1.0, "start": 1, "next": 2, "by": "a", "time": T}]),
+            r"labels\[0\]: field 'frame'",
+        ),
+        (
+            document(labels=[{"sequence": "dynamic", "start": 1, "next": 2, "by": "a", "time": T}]),
+            r"labels\[0\]: missing field 'frame'",
+        ),
+        (
+            document(labels=[{"sequence": "d", "scene": "s", "frame": 1, "start": 1, "next": 2, "by": "a", "time": T}]),
+            r"labels\[0\]: unknown field 'scene'",
+        ),
+        (
+            document(labels=[{"sequence": "", "frame": 1, "start": 1, "next": 2, "by": "a", "time": T}]),
+            r"labels\[0\]: field 'sequence'",
+        ),
+        (
+            document(
+                labels=[
+                    {"sequence": "d", "frame": 3, "start": 1, "next": 2, "by": "a", "time": T},
+                    {"sequence": "d", "frame": 3, "start": 1, "next": 5, "by": "b", "time": T},
+                ]
+            ),
+            r"labels\[1\]: label for \(d frame 3: start 1\) contradicts labels\[0\]",
         ),
     ],
 )
