@@ -431,3 +431,52 @@ def test_an_exported_scene_opens_offline(browser, studio, main_page, tmp_path):
         "the page fetched from the network"
     )
     page.close()
+
+
+def test_a_facet_clicked_on_a_sequence_frame_after_playback_labels_that_frame(main_page, studio, dataset):
+    """Issue 20.1 as a user met it: label a scene, open the sequence, play, pause, click a facet.
+    The label lands in the labeller's file as that frame's (sequence, frame, start, next), the
+    scene's case stays as it was, the notification names the frame, and a compared file's label of
+    the scene at the same start is not shown on the sequence frame."""
+    page, client, session = main_page
+    session.planning.select_scene("demo")
+    if not session.state.labelling.enabled:
+        start_labelling(page, session)
+    path = label_file(dataset)
+    if not path.exists() or not labels_api.read_labels(path).labels:
+        session.labelling.click(5)
+    before = labels_api.read_labels(path)
+    other = dataset / "labels" / "person-compared.json"
+    now = labels_api.utc_now()
+    cases = tuple(labels_api.Label("demo", v, 44, "compared", now) for v in range(1, 45))
+    labels_api.write_labels(other, labels_api.LabelFile("compared", "person", None, now, cases))
+    session.labelling.refresh_files()
+    session.labelling.set_truth("person-compared.json")
+    session.planning.select_scene("stand-in")
+    open_folder(page, "Dynamic", "tracked paths (Fig. 7f)")
+    page.get_by_text("▶ play", exact=True).first.click()
+    wait_for(lambda: session.state.playback.playing, what="playback")
+    page.wait_for_timeout(2500)
+    page.get_by_text("❚❚ pause", exact=True).first.click()
+    wait_for(lambda: not session.state.playback.playing, what="pause")
+    page.wait_for_timeout(500)
+    state = session.state
+    k, held = state.shown.frame_index, state.shown.view
+    status = page.inner_text("body")
+    assert f"frame {k} of 3" in status and "label (person-compared.json)" not in status
+    view = 33 if held != 32 else 35
+    face_facet(client, session, view)
+    click_canvas_centre(page)
+    wait_for(
+        lambda: labels_api.read_labels(path).sequence_labels,
+        what="the sequence label in the labeller's file",
+    )
+    after = labels_api.read_labels(path)
+    assert after.sequence_lookup() == {("stand-in", k, held + 1): view + 1}
+    assert after.lookup() == before.lookup(), "a scene's case changed"
+    assert labels_api.read_labels(other).lookup() == {("demo", v): 44 for v in range(1, 45)}
+    assert session.ctx.log[-1] == ("success", f"Label saved: stand-in frame {k}: start {held + 1} → next {view + 1}")
+    page.wait_for_function(
+        "(t) => document.body.innerText.includes(t)", arg=f"stand-in frame {k}: start", timeout=30_000
+    )
+    session.labelling.set_truth("(none)")
