@@ -48,10 +48,26 @@ Synchronisation. Message time = its header stamp (the bag's receive time where t
 Frames are laid every 1/rate_hz s over the span where every sensor has messages: from the latest
 first message to the earliest last one (plus the tolerance, for sensors a few ms apart); frame k
 takes, from each sensor, the message nearest its time if within ``tolerance_s`` (default half a
-period; a tie goes to the earlier message). A sensor with none is *dropped* from that frame (the
-frame has no data of it); a sensor whose nearest message is the one the previous frame used is
-*stale* (no newer message was nearer; its data are served again). Sensors whose stamps never
-overlap are an error.
+period; a tie goes to the earlier message). A sensor with none is *dropped* at that frame; a
+sensor whose nearest message is the one the previous frame served is *stale* (no newer message
+was nearer). Sensors whose stamps never overlap are an error.
+
+A frame without a fresh message from every sensor is *held*, never skipped: each sensor without
+one (dropped or stale) serves its last message again — the one the previous frame served; at
+frame 0, its latest message at or before the frame's time (there is one: frames start at the
+latest first message). Every frame therefore has data of every sensor and the frames stay evenly
+spaced: the live tracker's clock is the frame count (`planner.tracker`), so skipping a frame
+would shift time, and a frame with a sensor's data missing would read as that sensor seeing
+nothing (no occluder). `FrameReport.held` names the held sensors per frame (its ``offsets`` give
+the held data's age) and `BagSource.warnings` says how many frames held data. This one rule
+(`_hold`) serves every reader of a bag: ``dnbv track --bag`` (offline, ``--policy``, ``--live``),
+``dnbv serve --bag`` and ``dnbv import-bag``.
+
+Depth units. The first depth image of each sensor with at least
+`planner.projective.DEPTH_CHECK_MIN_PIXELS` valid pixels is checked against the sensor's range
+(`planner.projective.check_depth_range`): most of them outside it is an InputError naming the
+topic, the encoding's unit and the depths seen (a 16UC1 image not in mm). A unit error is in every
+image; a later one mostly out of range (a hand over the lens) is no error.
 
 Reading is streaming: construction reads the bag once for the messages' stamps (their headers;
 no data is kept) and the tf tree, ``frames()`` / iteration read it once more and decode only the
@@ -70,14 +86,16 @@ geometry: built without its clouds' cost).
 
 `import_bag` writes a bag as a dnbv sequence folder readable by
 `planner.datasets.load_sequence_dir`, through a temporary folder renamed at the end:
-``frame_NNNN/scene.json`` (``dnbv-scene/1``, notes: frame, stamp, dropped, stale, arm_joints) with per-sensor
+``frame_NNNN/scene.json`` (``dnbv-scene/1``, notes: frame, stamp, dropped, stale, held, arm_joints, and
+``cell``: the cell spec used) with per-sensor
 ``cloud_<sensor>.ply`` and ``depth_<sensor>.png`` + ``notes.depth_images`` by
 `planner.datasets.write_capture` (the datasets' writer) — a cloud sensor's PLY is its points in
 the workcell; a depth sensor's PNG is its image in mm and its PLY its back-projection fused as
 the live raycast labeller fuses it — and ``sequence.json`` (``dnbv-sequence/1``: rate_hz,
-frames; notes: the bag, sensors and topics, stamps, the per-frame report of offsets, dropped and
-stale sensors, warnings). A frame without any sensor data is left out (and marked "skipped" in
-the report). `dnbv import-bag` runs it. `BagWriter` writes bags (the tests' and benchmarks').
+frames; notes: the bag, sensors and topics, stamps, the per-frame report of offsets, dropped,
+stale and held sensors, warnings). Every frame has every sensor's data (held where not fresh,
+above); a frame with no point inside the workcell is left out (and marked "skipped" in the
+report). `dnbv import-bag` runs it. `BagWriter` writes bags (the tests' and benchmarks').
 """
 
 from __future__ import annotations
@@ -574,15 +592,21 @@ class SensorStream:
 
 @dataclass(frozen=True)
 class FrameReport:
-    """Frame ``index`` at ``stamp`` (s): per used sensor the offset (s) of its message from the
-    frame time; the sensors dropped (no message within the tolerance) and stale (the previous
-    frame's message again)."""
+    """Frame ``index`` at ``stamp`` (s): per sensor the offset (s) of the message it serves from
+    the frame time (a held one's: how old its data are, negative); the sensors dropped (no message
+    within the tolerance) and stale (the previous frame's message again), whose last data are
+    held (module docstring)."""
 
     index: int
     stamp: float
     offsets: dict[str, float]
     dropped: tuple[str, ...] = ()
     stale: tuple[str, ...] = ()
+
+    @property
+    def held(self) -> tuple[str, ...]:
+        """The sensors without a fresh message at this frame (dropped, then stale): their last data served."""
+        return self.dropped + self.stale
 
     def to_json(self) -> dict:
         return {
@@ -591,6 +615,7 @@ class FrameReport:
             "offsets_ms": {name: round(1e3 * dt, 3) for name, dt in self.offsets.items()},
             "dropped": list(self.dropped),
             "stale": list(self.stale),
+            "held": list(self.held),
         }
 
 
@@ -622,6 +647,59 @@ def _plan(
         distance = np.minimum(d_before, d_after)
         choice[:, s] = np.where(distance <= tolerance_ns, order[nearest], -1)
     return t0, times, choice
+
+
+def _hold(streams: list[SensorStream], times: np.ndarray, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(served (K, S) int64: the message each frame serves of each sensor, fresh (K, S) bool):
+    a sensor without a fresh message at a frame — none within the tolerance (−1 in ``choice``),
+    or the message the previous frame served — holds its last one: the previous frame's; at frame
+    0, its latest message at or before the frame's time (its first, if none: not in a `_plan`,
+    whose frames start at the latest first message). The one rule of a bag's frames (module
+    docstring: held, never skipped)."""
+    served = choice.copy()
+    frames = np.arange(len(times))
+    for s, stream in enumerate(streams):
+        column = served[:, s]
+        if column[0] < 0:
+            order = np.argsort(stream.stamps_ns, kind="stable")
+            at = int(np.searchsorted(stream.stamps_ns[order], times[0], side="right")) - 1
+            column[0] = order[max(at, 0)]
+        last_known = np.maximum.accumulate(np.where(column >= 0, frames, 0))  # forward fill of the −1s
+        served[:, s] = column[last_known]
+    fresh = choice >= 0
+    fresh[1:] &= choice[1:] != served[:-1]
+    return served, fresh
+
+
+def _spans(indices: Iterable[int], limit: int = 8) -> str:
+    """'1-5, 9, 12-14' of sorted frame indices (the first ``limit`` runs, then '…')."""
+    runs: list[list[int]] = []
+    for i in indices:
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    text = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:limit])
+    return text + (", …" if len(runs) > limit else "")
+
+
+def held_note(reports: list[FrameReport]) -> str | None:
+    """One line on the frames that held a sensor's last data (None if every frame was fresh):
+    how many, which, per sensor how many frames, and the oldest data served."""
+    held = [r for r in reports if r.held]
+    if not held:
+        return None
+    per_sensor: dict[str, int] = {}
+    for r in held:
+        for name in r.held:
+            per_sensor[name] = per_sensor.get(name, 0) + 1
+    oldest = max(-r.offsets[name] for r in held for name in r.held if name in r.offsets)
+    return (
+        f"{len(held)} of {len(reports)} frames lack a fresh message from every sensor (frames "
+        f"{_spans(r.index for r in held)}): held, each such sensor's last data served again ("
+        + ", ".join(f"{name} {n}" for name, n in per_sensor.items())
+        + f" frame(s); the oldest {max(oldest, 0.0):.3f} s old)"
+    )
 
 
 class BagSource:
@@ -695,7 +773,9 @@ class BagSource:
             self._joints_connections = self._joint_state_connections(reader, joints_topic)
             self.streams, self.tf = self._index(reader, chosen, progress)
             tolerance_ns = int(round(self.tolerance_s * 1e9))
-            self._t0, self._times, self._choice = _plan(self.streams, self.rate_hz, tolerance_ns, self.path)
+            self._t0, self._times, chosen_messages = _plan(self.streams, self.rate_hz, tolerance_ns, self.path)
+            self._choice, self._fresh = _hold(self.streams, self._times, chosen_messages)  # what each frame serves
+            self._dropped = chosen_messages < 0  # (K, S): no message within the tolerance
         except InputError as error:  # every message names the bag
             if str(self.path) in str(error):
                 raise
@@ -707,6 +787,9 @@ class BagSource:
         self.sensors = tuple(self._sensor(stream) for stream in self.streams)
         self.base_pose = self._base_pose(base_frame is not None)
         self.reports = self._reports()
+        note = held_note(self.reports)
+        if note:
+            self.warnings.append(note)
         spans = [(s.name, s.stamps_ns.min() / 1e9, s.stamps_ns.max() / 1e9) for s in self.streams]
         lo, hi = min(a for _, a, _ in spans), max(b for _, _, b in spans)
         reach = self.tolerance_s + 1.0 / self.rate_hz
@@ -716,6 +799,7 @@ class BagSource:
                 "messages (" + ", ".join(f"{n} {a:.3f}..{b:.3f} s" for n, a, b in spans) + ")"
             )
         self.warnings += self._joint_state_warnings()
+        self._units_checked = [stream.kind != "depth" for stream in self.streams]  # a depth sensor's units
         self._rotations = [s.transform_sensor_to_world[:3, :3].T.astype(np.float32) for s in self.sensors]
         self._translations = [s.transform_sensor_to_world[:3, 3].astype(np.float32) for s in self.sensors]
 
@@ -1022,19 +1106,13 @@ class BagSource:
 
     def _reports(self) -> list[FrameReport]:
         reports = []
-        previous = np.full(len(self.streams), -1)
         for k in range(len(self._times)):
-            row = self._choice[k]
             offsets, dropped, stale = {}, [], []
             for s, stream in enumerate(self.streams):
-                j = int(row[s])
-                if j < 0:
-                    dropped.append(stream.name)
-                    continue
+                j = int(self._choice[k, s])
                 offsets[stream.name] = (int(stream.stamps_ns[j]) - int(self._times[k])) / 1e9
-                if j == previous[s]:
-                    stale.append(stream.name)
-            previous = row
+                if not self._fresh[k, s]:  # held: dropped (none within the tolerance) or stale
+                    (dropped if self._dropped[k, s] else stale).append(stream.name)
             reports.append(FrameReport(k, int(self._times[k]) / 1e9, offsets, tuple(dropped), tuple(stale)))
         return reports
 
@@ -1069,6 +1147,15 @@ class BagSource:
                 raise InputError(
                     f"topic {stream.topic}: depth image of {image.shape[1]}x{image.shape[0]}, its "
                     f"CameraInfo {stream.info_topic} says {sensor.width}x{sensor.height}"
+                )
+            if not self._units_checked[s]:  # the sensor's first image with enough returns (module docstring)
+                from planner.projective import check_depth_range
+
+                mm = image.dtype.kind != "f"
+                reading = f"encoding {message.encoding} ({'mm: 1000 units per metre' if mm else 'm'})"
+                where = f"topic {stream.topic} (sensor {stream.name})"
+                self._units_checked[s] = check_depth_range(
+                    image, 1000.0 if mm else 1.0, sensor.min_range, sensor.max_range, where, reading
                 )
             return image
         points = decode_cloud(message, stream.topic)
@@ -1203,7 +1290,7 @@ class BagSource:
                                 break
                     finally:
                         messages.close()
-            while k < total:  # frames of dropped sensors only, or messages the read did not reach
+            while k < total:  # messages the read did not reach
                 if not ready(k):
                     raise InputError(f"{self.path}: frame {start + k}: its messages were not found (the bag changed?)")
                 yield serve(k)
@@ -1240,19 +1327,20 @@ class BagSource:
         """The planner Scene of the recorded cell, without clouds: the bag's sensors; target,
         table normal, dome, workcell, voxel size, camera mount and forced occlusions from
         ``template`` (default: the demo workcell, `default_cell`); the robot base pose from the
-        bag's tf/calibration where it has ``base_frame``, else the template's."""
+        bag's tf/calibration where it has ``base_frame``, else the template's. ``notes.cell`` names
+        the template's spec file (or name); a template that is itself a bag's cell scene keeps its own."""
         from planner.robot import RobotMount
 
         template = default_cell() if template is None else template
         mount = template.mount
         if self.base_pose is not None:
             mount = RobotMount(self.base_pose, template.mount.transform_camera_to_tool)
-        notes = {
-            "made_by": "planner.bags",
-            "bag": str(self.path),
-            "world_frame": self.world_frame,
-            "cell": template.source if template.source and not template.source.startswith("<") else template.name,
-        }
+        template_notes = template.notes if isinstance(template.notes, dict) else {}
+        if template_notes.get("made_by") == "planner.bags" and "cell" in template_notes:
+            cell = template_notes["cell"]  # a bag's cell scene again (dnbv import-bag's): its spec, not the bag
+        else:
+            cell = template.source if template.source and not template.source.startswith("<") else template.name
+        notes = {"made_by": "planner.bags", "bag": str(self.path), "world_frame": self.world_frame, "cell": cell}
         return replace(
             template,
             sensors=self.sensors,
@@ -1263,9 +1351,11 @@ class BagSource:
         )
 
     def summary(self) -> dict:
-        """What the recording gave: sensors, frames, drops and stale data, warnings (JSON-able)."""
+        """What the recording gave: sensors, frames, drops and stale data (sensor frames), the
+        frames that held data, warnings (JSON-able)."""
         dropped = sum(len(r.dropped) for r in self.reports)
         stale = sum(len(r.stale) for r in self.reports)
+        held = sum(1 for r in self.reports if r.held)
         return {
             "bag": str(self.path),
             "world_frame": self.world_frame,
@@ -1278,6 +1368,7 @@ class BagSource:
             "base_frame": self.base_frame if self.base_pose is not None else None,
             "dropped": dropped,
             "stale": stale,
+            "held_frames": held,
             "warnings": list(self.warnings),
         }
 
@@ -1632,6 +1723,7 @@ def frame_scene(cell: Scene, frame: SensorFrame, report: FrameReport) -> tuple[S
         "stamp": report.stamp,
         "dropped": list(report.dropped),
         "stale": list(report.stale),
+        "held": list(report.held),
     }
     if frame.arm_joints is not None:  # the arm while the sensors captured (the live planner's self-filter)
         notes["arm_joints"] = [float(x) for x in frame.arm_joints]
@@ -1647,8 +1739,9 @@ def import_bag(
     description: str | None = None,
 ) -> dict:
     """Write ``source`` as a dnbv sequence folder ``out`` (module docstring) through a temporary
-    folder renamed at the end: ``out`` is never half-written. A frame with no sensor data (or no
-    point inside the workcell) is left out and marked "skipped" in the report. Returns the summary."""
+    folder renamed at the end: ``out`` is never half-written. Every frame has every sensor's data
+    (held where not fresh: `_hold`, noted per frame); a frame with no point inside the workcell is
+    left out and marked "skipped" in the report. Returns the summary."""
     from planner.datasets import SEQUENCE_SCHEMA, write_capture
 
     out = Path(out)
@@ -1670,9 +1763,7 @@ def import_bag(
             entry = report.to_json()
             scene, images = frame_scene(cell, frame, report)
             if not scene.clouds:
-                entry["skipped"] = (
-                    "no sensor data" if not (frame.depths or frame.clouds) else "no point in the workcell"
-                )
+                entry["skipped"] = "no point in the workcell"
                 reports.append(entry)
                 continue
             name = f"frame_{len(frames):04d}"

@@ -543,6 +543,7 @@ def command_track(args) -> int:
     if args.live:
         return _track_live(args, weights, given, dataset_dir)
     bag_occluders = None  # a bag's frames' occupied space, read with them (the policies' input)
+    sequence = None  # a bag's: its frames' held sensors go into the JSON
     if args.bag:  # a recording through the live planner, every frame
         from planner.replay import bag_sequence_frames
 
@@ -563,15 +564,24 @@ def command_track(args) -> int:
     if not starts:
         raise InputError("--starts: expected at least one view")
     if args.policy:
-        return _track_policies(args, frames, starts, weights, dataset_dir, bag_occluders)
+        return _track_policies(args, frames, starts, weights, dataset_dir, bag_occluders, sequence)
     result = sequence_tracking.track_frames(frames, starts, weights, args.m0)
     if args.decisions:
         sequence_tracking.write_jsonl(args.decisions, sequence_tracking.decision_records(result, frames))
     for option, path in (("--trajectory", args.trajectory), ("--trajectory-bag", args.trajectory_bag)):
         if path:
             _write_trajectories(option, path, result, frames)
-    print(json.dumps(result.to_json()) if args.json else sequence_tracking.format_text(result))
+    print(json.dumps(_with_held(result.to_json(), sequence)) if args.json else sequence_tracking.format_text(result))
     return 0
+
+
+def _with_held(out: dict, sequence) -> dict:
+    """A JSON answer with a bag's per-frame held sensors (`planner.replay.BagSequence.held_sensors`:
+    a frame without a fresh message from every sensor holds their last data), unchanged otherwise."""
+    held = getattr(sequence, "held_sensors", None)
+    if held is not None:
+        out["held_sensors_per_frame"] = held()
+    return out
 
 
 def _track_benchmark(args, weights) -> int:
@@ -638,28 +648,25 @@ def _track_live(args, weights, starts, dataset_dir) -> int:
             frame_ms.append((time.perf_counter() - clock) * 1e3)
             bar(f"frame {k + 1}/{sequence.n_frames}", (k + 1) / sequence.n_frames)
     rows = [live.run().metrics() for live in trackers]
-    steps = [s for live in trackers for s in live.steps]
-    beyond = [s.beyond_ms for s in steps if s.beyond_ms > 0]
-    timing = {
-        "frame_ms_median": float(np.median(frame_ms)),
-        "frame_ms_p95": float(np.percentile(frame_ms, 95)),
-        "sense_ms_median": float(np.median([s.sense_ms for s in trackers[0].steps])),
-        "sweep_checks": len(beyond),
-        "beyond_ms_median": float(np.median(beyond)) if beyond else 0.0,
-        "trackers": len(trackers),
-    }
+    timing = tracker.frame_timing(frame_ms, trackers)  # the cold first frame apart
     for option, path in (("--trajectory", args.trajectory), ("--trajectory-bag", args.trajectory_bag)):
         if path:
             _write_run_trajectories(option, path, [(live.start, live.trajectory()) for live in trackers])
     if args.json:
-        print(json.dumps({"sequence": sequence.name, "rate_hz": sequence.rate_hz, "runs": rows, "timing": timing}))
+        out = {"sequence": sequence.name, "rate_hz": sequence.rate_hz, "runs": rows, "timing": timing}
+        print(json.dumps(_with_held(out, sequence)))
         return 0
+
+    def ms(value) -> str:
+        return "n/a" if value is None else f"{value:.2f}"
+
     print(policies.format_metrics(rows))
     print(
-        f"live: frame → arm state {timing['frame_ms_median']:.2f} ms median ({timing['frame_ms_p95']:.2f} p95, "
-        f"{len(trackers)} start(s)), of which reading the frame {timing['sense_ms_median']:.2f} ms; "
-        f"{len(beyond)} sweep check(s) read the space beyond the cone "
-        f"({timing['beyond_ms_median']:.2f} ms median); a frame every {1e3 / sequence.rate_hz:.1f} ms"
+        f"live: frame → arm state {ms(timing['frame_ms_median'])} ms median ({ms(timing['frame_ms_p95'])} p95, "
+        f"{len(trackers)} start(s)) after the first (cold) frame's {ms(timing['first_frame_ms'])} ms, of which "
+        f"reading the frame {ms(timing['sense_ms_median'])} ms; {timing['sweep_checks']} sweep check(s) read the "
+        f"space beyond the cone ({timing['beyond_ms_median']:.2f} ms median); a frame every "
+        f"{1e3 / sequence.rate_hz:.1f} ms"
     )
     return 0
 
@@ -679,10 +686,11 @@ def _write_run_trajectories(option: str, path: str, runs) -> None:
         print(f"dnbv: {option} {out}: {trajectory.n_waypoints} waypoints, {trajectory.duration:.2f} s", file=sys.stderr)
 
 
-def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) -> int:
+def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None, bag=None) -> int:
     """dnbv track --policy: the arm moving in real time under each policy (planner/policies.py).
     occluders: the frames' SEEN voxels (the predictor's input and the swept-volume checks'
-    obstacles), read with a bag's frames; else labelled here from the sequence's sensor data."""
+    obstacles), read with a bag's frames; else labelled here from the sequence's sensor data.
+    bag: the `planner.replay.BagSequence` the frames are of (its held sensors in the JSON)."""
     from planner import policies
 
     names = policies.POLICIES if args.policy == "all" else (args.policy,)
@@ -700,7 +708,7 @@ def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) 
             trajectories = [(run.start, run.trajectory(joints, settings.limits)) for run in runs]
             _write_run_trajectories(option, path, trajectories)
     print(
-        json.dumps({"sequence": frames.name, "rate_hz": frames.rate_hz, "runs": rows})
+        json.dumps(_with_held({"sequence": frames.name, "rate_hz": frames.rate_hz, "runs": rows}, bag))
         if args.json
         else policies.format_metrics(rows)
     )
@@ -791,8 +799,9 @@ def command_import_bag(args) -> int:
         print(f"dnbv: note: {warning}", file=sys.stderr)
     print(
         f"{out}: {summary['written']} frames at {summary['rate_hz']:g} Hz from {source.path.name} "
-        f"({', '.join(summary['sensors'])}; {summary['dropped']} dropped and {summary['stale']} stale sensor "
-        f"frames, {summary['skipped']} frames skipped)"
+        f"({', '.join(summary['sensors'])}; {summary['held_frames']} frames held a sensor's last data: "
+        f"{summary['dropped']} dropped and {summary['stale']} stale sensor frames; {summary['skipped']} frames "
+        "skipped: no point in the workcell)"
     )
     return 0
 

@@ -52,7 +52,6 @@ import numpy as np
 from planner.errors import InputError
 from planner.files import (
     WriteError,
-    check_png,
     ply_bytes,
     quiet_open3d,
     remove_stale,
@@ -309,21 +308,12 @@ def write_capture(capture, directory: Path) -> dict:
 
 
 def load_depth_images(scene_dir) -> dict[str, np.ndarray]:
-    """{sensor: (H, W) float64 depth in m, 0 = no return} of a generated scene folder."""
-    import open3d as o3d
+    """{sensor: (H, W) float64 depth in m, 0 = no return} of a generated scene folder (read and
+    checked as the live planner reads them: `planner.live.read_spec_depth_pngs`)."""
+    from planner.live import read_spec_depth_pngs
 
-    scene_dir = Path(scene_dir)
-    spec = read_spec_file(scene_dir / "scene.json")
-    notes = spec.get("notes", {}) if isinstance(spec, dict) else {}
-    scale = float(notes.get("depth_scale", 1000.0))
-    images = {}
-    for sensor, name in notes.get("depth_images", {}).items():
-        path = scene_dir / name
-        if not path.is_file():
-            raise InputError(f"{path}: depth image not found")
-        check_png(path)
-        images[sensor] = np.asarray(o3d.io.read_image(path)).astype(np.float64) / scale
-    return images
+    depths, _ = read_spec_depth_pngs(Path(scene_dir) / "scene.json")
+    return {sensor: depth.astype(np.float64) for sensor, depth in depths.items()}
 
 
 # ---------------------------------------------------------------- building

@@ -28,9 +28,17 @@ import numpy as np
 from planner.errors import InputError
 from planner.objective import Weights
 from planner.projection import projection_origin
-from planner.projective import LIVE_FUSION, Cone, ProjectiveLabeller, back_project, depth_from_millimetres, render_depth
+from planner.projective import (
+    LIVE_FUSION,
+    Cone,
+    ProjectiveLabeller,
+    back_project,
+    check_depth_range,
+    depth_from_millimetres,
+    render_depth,
+)
 from planner.robot import ViewKinematics, solve_views
-from planner.scene import Cloud, Scene, read_spec_file
+from planner.scene import Cloud, Scene, Sensor, read_spec_file
 from planner.synth import FusionSettings, fuse
 from planner.tracking import Decision, Frame, dome_of, next_view, occluder_counts
 from planner.voxels import VoxelGrid, seen_voxel_indices
@@ -368,39 +376,90 @@ def scene_depth_files(scene: Scene) -> dict[str, Path]:
     return {sensor: folder / name for sensor, name in files.items()}
 
 
-def read_depth_png(path: Path, scale: float = 1000.0) -> np.ndarray:
-    """(H, W) float32 m from a 16-bit depth PNG of ``scale`` units per metre (mm: 1000)."""
+DepthRanges = Mapping[str, tuple[float, float]]  # sensor → (min_range, max_range) m
+
+
+def depth_scale_of(notes, where: str) -> float:
+    """A built scene's ``notes.depth_scale``: its depth PNGs' units per metre (default 1000: mm).
+    InputError naming ``where`` unless a finite number > 0."""
+    value = notes.get("depth_scale", 1000.0) if isinstance(notes, dict) else 1000.0
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise InputError(
+            f"{where}: field 'notes.depth_scale': expected the depth images' units per metre (a number > 0, "
+            f"1000 for mm), got {value!r}"
+        )
+    return float(value)
+
+
+def spec_depth_ranges(spec) -> dict[str, tuple[float, float]]:
+    """sensor → (min_range, max_range) m of a scene spec's sensors (`planner.scene.Sensor`'s
+    defaults where not given), for checking its depth images' units without loading the scene."""
+    sensors = spec.get("sensors", []) if isinstance(spec, dict) else []
+    out = {}
+    for entry in sensors if isinstance(sensors, list) else []:
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+            continue
+        lo, hi = entry.get("min_range", Sensor.min_range), entry.get("max_range", Sensor.max_range)
+        if all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in (lo, hi)):
+            out[entry["name"]] = (float(lo), float(hi))
+    return out
+
+
+def read_depth_png(path: Path, scale: float = 1000.0, depth_range: tuple[float, float] | None = None) -> np.ndarray:
+    """(H, W) float32 m from a 16-bit depth PNG of ``scale`` units per metre (mm: 1000).
+    ``depth_range``: the sensor's (min_range, max_range) m; most valid pixels outside it is an
+    InputError naming the file and ``depth_scale`` (`planner.projective.check_depth_range`)."""
     import open3d as o3d
+
+    from planner.files import check_png
 
     if not path.is_file():
         raise InputError(f"{path}: depth image not found")
+    check_png(path)
     image = np.asarray(o3d.io.read_image(path))
     if image.dtype != np.uint16 or image.ndim != 2:
         raise InputError(f"{path}: expected a single-channel 16-bit depth image, got {image.dtype} {image.shape}")
+    if depth_range is not None:
+        check_depth_range(image, scale, *depth_range, str(path), f"notes.depth_scale {scale:g} (units per metre)")
     return image.astype(np.float32) * np.float32(1.0 / scale)
 
 
 _DECODERS = ThreadPoolExecutor(max_workers=4, thread_name_prefix="dnbv-depth")  # PNG decoding releases the GIL
 
 
-def read_depth_pngs(files: Mapping[str, Path], scale: float = 1000.0) -> dict[str, np.ndarray]:
-    """sensor → (H, W) float32 m of each 16-bit depth PNG, decoded in parallel."""
+def read_depth_pngs(
+    files: Mapping[str, Path], scale: float = 1000.0, ranges: DepthRanges | None = None
+) -> dict[str, np.ndarray]:
+    """sensor → (H, W) float32 m of each 16-bit depth PNG, decoded in parallel; each checked
+    against its sensor's range in ``ranges`` (`read_depth_png`)."""
     names = list(files)
-    images = _DECODERS.map(lambda name: read_depth_png(Path(files[name]), scale), names)
+    ranges = ranges or {}
+    images = _DECODERS.map(lambda name: read_depth_png(Path(files[name]), scale, ranges.get(name)), names)
     return dict(zip(names, images, strict=True))
+
+
+def read_spec_depth_pngs(spec_file: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """(sensor → (H, W) float32 m, notes) of a built scene spec's depth images
+    (``notes.depth_images``, ``notes.depth_scale``), each checked against its sensor's range
+    ({} if it names none)."""
+    spec = read_spec_file(spec_file)
+    notes = spec.get("notes", {}) if isinstance(spec, dict) else {}
+    notes = notes if isinstance(notes, dict) else {}
+    files = notes.get("depth_images", {})
+    if not isinstance(files, dict):
+        raise InputError(f"{spec_file}: field 'notes.depth_images': expected sensor → depth image file")
+    scale = depth_scale_of(notes, str(spec_file)) if files else 1000.0
+    ranges = spec_depth_ranges(spec)
+    return read_depth_pngs({k: spec_file.parent / v for k, v in files.items()}, scale, ranges), notes
 
 
 def sensor_frame_of_spec(spec_file: Path, stamp: float = 0.0) -> SensorFrame:
     """A built frame's sensor data straight from its spec's depth images, without loading its
     clouds (what a recording gives a live cell: depth images and a stamp)."""
     spec_file = Path(spec_file)
-    spec = read_spec_file(spec_file)
-    notes = spec.get("notes", {}) if isinstance(spec, dict) else {}
-    files = notes.get("depth_images", {}) if isinstance(notes, dict) else {}
-    if not isinstance(files, dict) or not files:
+    depths, notes = read_spec_depth_pngs(spec_file)
+    if not depths:
         raise InputError(f"{spec_file}: notes.depth_images: expected the sensors' depth images (a built frame)")
-    scale = float(notes.get("depth_scale", 1000.0))
-    depths = read_depth_pngs({k: spec_file.parent / v for k, v in files.items()}, scale)
     return SensorFrame(stamp, depths, arm_joints=arm_joints_of(notes, str(spec_file)))
 
 
@@ -422,8 +481,9 @@ def arm_joints_of(notes, where: str) -> np.ndarray | None:
 def sensor_frame_of(scene: Scene, stamp: float = 0.0) -> SensorFrame:
     """The scene's sensor data as a frame: its depth images where the build wrote them, else its
     clouds tied to a sensor (rendered into depth images); clouds tied to none are ``extra``."""
-    scale = float(scene.notes.get("depth_scale", 1000.0)) if isinstance(scene.notes, dict) else 1000.0
-    depths = read_depth_pngs(scene_depth_files(scene), scale)
+    files = scene_depth_files(scene)
+    scale = depth_scale_of(scene.notes, scene.source) if files else 1000.0
+    depths = read_depth_pngs(files, scale, {s.name: (s.min_range, s.max_range) for s in scene.sensors})
     clouds = {c.sensor: c.points_in_world for c in scene.clouds if c.sensor and c.sensor not in depths}
     loose = [c.points_in_world for c in scene.clouds if not c.sensor]
     arm = arm_joints_of(scene.notes, scene.source)

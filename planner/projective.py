@@ -394,6 +394,71 @@ def depth_from_millimetres(depth_mm: np.ndarray) -> np.ndarray:
     return depth_mm.astype(np.float32) * np.float32(1e-3)
 
 
+DEPTH_CHECK_MIN_PIXELS = 500  # fewer valid (non-zero) pixels: too few to judge the units (an empty frame is fine)
+DEPTH_CHECK_MAX_OUTSIDE = 0.9  # a larger share of the valid pixels outside the sensor's range: wrong units
+COMMON_DEPTH_SCALES = (1000.0, 5000.0, 10000.0, 100.0, 1.0)  # units per metre: mm, TUM RGB-D, 0.1 mm, cm, m
+
+
+def _share_inside(depth: np.ndarray, units_per_metre: float, min_range: float, max_range: float) -> int:
+    """How many pixels of ``depth`` (raw units) lie in [min_range, max_range] m at ``units_per_metre``
+    (no return, 0, never does). Compared in the image's own dtype: no float copy of an integer image."""
+    lo, hi = min_range * units_per_metre, max_range * units_per_metre
+    if depth.dtype.kind in "ui":
+        top = np.iinfo(depth.dtype).max
+        low, high = max(math.ceil(lo - 1e-9), 1), min(math.floor(hi + 1e-9), top)
+        if low > high:
+            return 0
+        return int(np.count_nonzero((depth >= depth.dtype.type(low)) & (depth <= depth.dtype.type(high))))
+    low = depth.dtype.type(max(lo, np.finfo(depth.dtype).tiny))
+    return int(np.count_nonzero((depth >= low) & (depth <= depth.dtype.type(hi))))
+
+
+def check_depth_range(
+    depth: np.ndarray, units_per_metre: float, min_range: float, max_range: float, where: str, reading: str
+) -> bool:
+    """Whether ``depth`` (H, W) — raw units, ``units_per_metre`` of them a metre; 0, NaN or
+    negative = no return — had enough valid pixels to judge its units (at least
+    `DEPTH_CHECK_MIN_PIXELS`); InputError, one line, if more than `DEPTH_CHECK_MAX_OUTSIDE` of them
+    lie outside the sensor's ``min_range`` … ``max_range`` (m): an image in other units than it is
+    read in (TUM's 5000 units per metre read as mm puts a desk at 10 m), which would otherwise
+    read as a sensor seeing nothing. The line names ``where`` (the file or topic), ``reading``
+    (how it was read, e.g. "notes.depth_scale 1000 (units per metre)"), the depths seen (median, 5–95 %, m) and the
+    common scales (`COMMON_DEPTH_SCALES`) that would put them in range. O(pixels) compares in the
+    image's dtype; the statistics only when it fails."""
+    depth = np.asarray(depth)
+    valid = int(np.count_nonzero(depth > 0))
+    if valid < DEPTH_CHECK_MIN_PIXELS:
+        return False
+    inside = _share_inside(depth, units_per_metre, min_range, max_range)
+    outside = 1.0 - inside / valid
+    if outside <= DEPTH_CHECK_MAX_OUTSIDE:
+        return True
+    values = depth[depth > 0].astype(np.float64)
+    values = values[np.isfinite(values)]
+    p5, median, p95 = (np.percentile(values, [5, 50, 95]) / units_per_metre) if len(values) else (math.inf,) * 3
+    fits = [
+        (scale, float(np.median(values)) / scale)
+        for scale in COMMON_DEPTH_SCALES
+        if scale != units_per_metre
+        and len(values)
+        and _share_inside(depth, scale, min_range, max_range) >= (1.0 - DEPTH_CHECK_MAX_OUTSIDE) * valid
+    ]
+    hint = (
+        "; "
+        + " or ".join(f"{scale:g}" for scale, _ in fits)
+        + " units per metre would fit (median "
+        + ", ".join(f"{m:.2f}" for _, m in fits)
+        + " m)"
+        if fits
+        else ""
+    )
+    raise InputError(
+        f"{where}: read with {reading}, {outside:.0%} of its {valid} valid pixels lie outside "
+        f"the sensor's min_range {min_range:g} … max_range {max_range:g} m (depths seen: median {median:.2f} m, "
+        f"5–95 % {p5:.2f}–{p95:.2f} m){hint}"
+    )
+
+
 def back_project(sensor: Sensor, depth: np.ndarray) -> np.ndarray:
     """(M, 3) world points of the pixels of ``depth`` (m, 0 = no return) within the sensor's range."""
     flat = np.asarray(depth, dtype=np.float64).reshape(-1)

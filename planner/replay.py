@@ -44,6 +44,11 @@ class BagSequence:
         self._last: tuple[int, SensorFrame] | None = None
         self._reading = threading.Lock()  # one reader at a time: the app's workers share the bag
 
+    def held_sensors(self) -> list[list[str]]:
+        """Per frame the sensors without a fresh message, whose last data it holds (`planner.bags`:
+        a bag's frames are held, never skipped), for the JSON answers of ``dnbv track --bag``."""
+        return [list(report.held) for report in self.source.reports]
+
     def sensor_frame(self, k: int) -> SensorFrame:
         if isinstance(k, bool) or not 0 <= int(k) < self.n_frames:
             raise InputError(f"bag {self.name}: frame {k!r}: expected an index in 0..{self.n_frames - 1}")

@@ -277,3 +277,30 @@ class LiveTracker:
         """The joint trajectory of the whole run so far (`planner.policies.Run.trajectory`): the
         motion the steps' commands make."""
         return self.run().trajectory(self.planner.cell.kinematics.joints, self.settings.limits)
+
+
+def frame_timing(frame_ms: Sequence[float], trackers: Sequence[LiveTracker]) -> dict:
+    """A live run's cost per frame (ms) with the first frame apart: it is cold (numba's first
+    calls, the caches' first fill) and would skew a short run's figures. ``frame_ms``: each
+    frame's time from sensor frame to every tracker's arm state; ``trackers``: those that ran
+    (their recorded steps). frame_ms_median / frame_ms_p95 / sense_ms_median over frames 1…
+    (None with one frame), first_frame_ms and first_sense_ms the first frame's; sweep_checks:
+    the steps that read the space beyond the cone (every frame), beyond_ms_median over those of
+    frames 1… (0 if none); trackers: how many."""
+    frame_ms = [float(ms) for ms in frame_ms]
+    if not frame_ms or not trackers:
+        raise InputError("live timing: no frame tracked")
+    later = frame_ms[1:]
+    sense = [s.sense_ms for s in trackers[0].steps]
+    checks = [(s.k, s.beyond_ms) for live in trackers for s in live.steps if s.beyond_ms > 0]
+    beyond_later = [ms for k, ms in checks if k > 0]
+    return {
+        "frame_ms_median": float(np.median(later)) if later else None,
+        "frame_ms_p95": float(np.percentile(later, 95)) if later else None,
+        "sense_ms_median": float(np.median(sense[1:])) if len(sense) > 1 else None,
+        "first_frame_ms": frame_ms[0],
+        "first_sense_ms": float(sense[0]) if sense else None,
+        "sweep_checks": len(checks),
+        "beyond_ms_median": float(np.median(beyond_later)) if beyond_later else 0.0,
+        "trackers": len(trackers),
+    }

@@ -335,11 +335,17 @@ def test_dropped_and_stale_sensors_are_reported_per_frame(tmp_path):
         report = source.reports[3]
         assert report.dropped == ("b",) and report.stale == ()
         assert all(not r.dropped and not r.stale for i, r in enumerate(source.reports) if i != 3)
+        # held, not skipped: b's last data (frame 2's message, 0.1 s old) served again (issue 20)
+        assert report.held == ("b",) and report.offsets["b"] == pytest.approx(-0.1)
         frame, _ = source.frame(3)
-        assert set(frame.clouds) == {"a"}
-        assert source.summary()["dropped"] == 1
+        assert set(frame.clouds) == {"a", "b"}
+        assert source.summary()["dropped"] == 1 and source.summary()["held_frames"] == 1
+        assert any("1 of 10 frames lack a fresh message" in w and "(frames 3)" in w for w in source.warnings)
         frames = list(source)
-        assert set(frames[3][0].clouds) == {"a"} and set(frames[4][0].clouds) == {"a", "b"}
+        assert set(frames[3][0].clouds) == {"a", "b"} and set(frames[4][0].clouds) == {"a", "b"}
+        assert np.array_equal(frames[3][0].clouds["b"], frames[2][0].clouds["b"])
+        assert np.array_equal(frame.clouds["b"], frames[2][0].clouds["b"])
+        assert not np.array_equal(frames[4][0].clouds["b"], frames[2][0].clouds["b"])
     with BagSource(path, "world", rate_hz=10, tolerance_s=0.1) as source:
         # frames start with b's first message (3 ms): frame 3 at 0.303 s is 0.1 s from b's messages
         # at 0.203 and 0.403 s; the tie goes to the earlier one, frame 2's

@@ -1,6 +1,7 @@
 """A recording replayed through the live planner: `dnbv track --bag`, `dnbv serve --bag` and the app
 playing a bag (planner/replay.py). The bag holds frames 0-8 of the built dynamic sequence at 30 Hz
-(PointCloud2 per sensor, /tf_static), written with the bag tests' writer."""
+(PointCloud2 per sensor, /tf_static), written with the bag tests' writer; a second one only its
+frames 0 and 6 (depth images): frames without a fresh message, held."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -221,3 +223,94 @@ def test_dnbv_track_bag_live_tracks_as_the_whole_recording_read_first(recording)
                 row.pop("plan_ms_per_frame"), row.pop("plan_ms_mean")
                 rows.setdefault(how, []).append(row)
     assert rows["live"] == rows["offline"]
+
+
+# ---------------------------------------------------------------- a frame without fresh data (issue 20)
+
+GAP = (0, 6)  # two messages per sensor 0.2 s apart: at 30 Hz, frames 1-5 have no fresh message
+
+
+@pytest.fixture(scope="module")
+def two_messages(built_datasets, tmp_path_factory, monkeypatch_module):
+    """A bag of the dynamic sequence's frames 0 and 6 only (depth images, 16UC1), and frame 0's spec."""
+    import test_bags
+
+    sequence = built_datasets.load_sequence("dynamic")
+    scenes = {k: sequence.frame(k) for k in GAP}
+    monkeypatch_module.setattr(test_bags, "FRAMES", GAP)
+    path = write_sequence_bag(tmp_path_factory.mktemp("gap") / "gap", "sqlite3", scenes, "depth")
+    return path, scenes
+
+
+def _main(capsys, *argv) -> tuple[int, str, str]:
+    from planner import cli
+
+    capsys.readouterr()
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+HELD_NOTE = "5 of 7 frames lack a fresh message from every sensor (frames 1-5): held"
+
+
+def test_frames_without_fresh_data_hold_the_last_in_every_bag_reader(two_messages, capsys):
+    """`dnbv track --bag` read frames 1-5 (no message within the tolerance) as sensors seeing
+    nothing: no occluded view. They hold the sensors' last data (frame 0's), as `import-bag`
+    does, and say so on stderr and per frame in the JSON — offline, with --policy and --live."""
+    path, scenes = two_messages
+    held = [[], *[[s.name for s in scenes[0].sensors]] * 5, []]
+    common = ["track", "--bag", path, "--world-frame", "world", "--starts", "11", "--json"]
+    code, out, err = _main(capsys, *common)
+    assert code == 0, err
+    result = json.loads(out)
+    occluded = result["occluded_views_per_frame"]
+    assert len(occluded) == 7 and occluded[0], "frame 0 occludes views: the test needs them"
+    assert occluded[1:6] == [occluded[0]] * 5  # frame 0's data, held
+    assert occluded[6] != occluded[0]  # frame 6: the second messages
+    assert result["held_sensors_per_frame"] == held
+    assert HELD_NOTE in err and "the oldest 0.173 s old" in err, err
+    for extra in (["--policy", "predictive"], ["--policy", "predictive", "--live"]):
+        code, out, err = _main(capsys, *common, *extra)
+        assert code == 0, err
+        result = json.loads(out)
+        assert result["held_sensors_per_frame"] == held and HELD_NOTE in err, extra
+        assert result["runs"][0]["frames"] == 7
+    live = result["timing"]  # --live's: the cold first frame apart
+    assert live["first_frame_ms"] > 0 and live["frame_ms_median"] > 0 and live["first_sense_ms"] > 0
+    code, out, err = _main(capsys, *common[:-1], "--policy", "paper", "--live")  # the text answer
+    assert code == 0 and HELD_NOTE in err and "p95, 1 start(s)) after the first (cold) frame's " in out, (out, err)
+    # the frames every reader takes: frame 0's data in frames 1-5
+    sequence = open_bag(path, "world")
+    assert [r.held for r in sequence.source.reports] == [tuple(h) for h in held]
+    frames = bag_sequence_frames(sequence)
+    for k in range(1, 6):
+        assert np.array_equal(frames.frames[k].occluders, frames.frames[0].occluders)
+        shown = sequence.sensor_frame(k)  # what `dnbv serve --bag` and --live read: frame 0's images
+        assert all(np.array_equal(shown.depths[n], sequence.sensor_frame(0).depths[n]) for n in shown.depths)
+
+
+def test_import_bag_holds_the_same_frames_and_notes_the_cell_spec(two_messages, tmp_path, capsys):
+    """`dnbv import-bag` writes the same held frames (no longer skips them), says so, and its
+    frames' notes.cell names the --cell spec given (not the bag)."""
+    from planner.datasets import load_sequence_dir
+    from planner.tracking import prepare_frame
+
+    path, scenes = two_messages
+    spec = Path(scenes[0].source)
+    out = tmp_path / "imported"
+    code, stdout, err = _main(capsys, "import-bag", path, "--world-frame", "world", "--cell", spec, out)
+    assert code == 0, err
+    assert stdout.startswith(f"{out}: 7 frames at 30 Hz") and "5 frames held a sensor's last data" in stdout
+    assert HELD_NOTE in err
+    imported = load_sequence_dir(out)
+    report = imported.notes["notes"]["report"]
+    names = [s.name for s in scenes[0].sensors]
+    assert [r["held"] for r in report] == [[], *[names] * 5, []] and not any("skipped" in r for r in report)
+    first = prepare_frame(imported.frame(0)).occluders
+    for i in range(imported.n_frames):
+        scene = imported.frame(i)
+        assert scene.notes["cell"] == str(spec), scene.notes["cell"]
+        assert scene.notes["held"] == (names if 1 <= i <= 5 else [])
+        if 1 <= i <= 5:
+            assert np.array_equal(prepare_frame(scene).occluders, first)

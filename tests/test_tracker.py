@@ -15,7 +15,7 @@ from planner.errors import InputError
 from planner.live import planner_for, sequence_sensor_frame
 from planner.policies import Occupancy, PolicySettings, run_policy
 from planner.sequence_tracking import SequenceFrames
-from planner.tracker import LIVE_POLICIES, LiveTracker, RecentFrames
+from planner.tracker import LIVE_POLICIES, LiveTracker, RecentFrames, frame_timing
 
 STARTS = (10, 2, 21)  # 0-based: the paper's starts 11, 3, 22
 
@@ -53,6 +53,29 @@ def tracked(dynamic):
         for start, tracker in zip(STARTS, trackers, strict=True):
             out[policy, start] = tracker, run_policy(policy, frames, start, PolicySettings(), occupancy)
     return out
+
+
+def test_the_live_timing_reports_the_cold_first_frame_apart(tracked, dynamic):
+    """The figures per frame leave out the first frame (numba's first calls, the caches' first
+    fill: it skewed a short run's median and p95), which is reported as first_frame_ms (issue 20)."""
+    trackers = [tracker for (policy, _), (tracker, _) in tracked.items() if policy == "predictive"]
+    n = trackers[0].frames_seen
+    frame_ms = [500.0] + [10.0 + k % 3 for k in range(n - 1)]
+    timing = frame_timing(frame_ms, trackers)
+    assert timing["first_frame_ms"] == 500.0 and timing["trackers"] == len(STARTS)
+    assert timing["frame_ms_median"] == float(np.median(frame_ms[1:])) and timing["frame_ms_p95"] <= 12.0
+    sense = [s.sense_ms for s in trackers[0].steps]
+    assert timing["sense_ms_median"] == float(np.median(sense[1:])) and timing["first_sense_ms"] == sense[0]
+    checks = [s for tracker in trackers for s in tracker.steps if s.beyond_ms > 0]
+    assert timing["sweep_checks"] == len(checks) > 0
+    assert timing["beyond_ms_median"] == float(np.median([s.beyond_ms for s in checks if s.k > 0]))
+    sequence, _, _ = dynamic
+    once = LiveTracker(sequence.frame(0), "paper", STARTS[0], rate_hz=sequence.rate_hz)
+    once.step(sequence_sensor_frame(sequence, 0))
+    alone = frame_timing([80.0], [once])  # one frame: it is the cold one, no figure after it
+    assert alone["first_frame_ms"] == 80.0 and alone["frame_ms_median"] is None and alone["frame_ms_p95"] is None
+    with pytest.raises(InputError, match="no frame tracked"):
+        frame_timing([], [once])
 
 
 def test_a_live_tracker_makes_the_moves_the_simulation_makes(tracked):
@@ -189,6 +212,7 @@ def test_dnbv_track_live_prints_the_metrics_and_writes_the_arms_motion(dynamic, 
     assert row["moves"] == len(offline.moves) > 0 and row["frames"] == sequence.n_frames
     assert row["occluded_frames"] == int(offline.occluded.sum())
     assert result["timing"]["frame_ms_median"] > 0 and result["timing"]["sweep_checks"] >= row["moves"]
+    assert result["timing"]["first_frame_ms"] > 0  # the cold first frame, apart from the median and p95
     samples = np.loadtxt(out, delimiter=",", skiprows=2)
     joints = frames.frames[0].kinematics.joints
     target = offline.moves[-1][2]
