@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.metadata
 import json
 import math
@@ -521,9 +522,168 @@ def command_evaluate(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- dnbv track: its modes and options
+
+# What a `dnbv track` run is (`track_mode`): the paper's tracking, a --policy run, --live or the
+# --benchmark, through a built sequence or a --bag recording; the label is what a refusal says.
+TRACK_MODES = {
+    "tracking": "the paper's tracking of a sequence",
+    "tracking --bag": "the paper's tracking of a --bag recording",
+    "policy": "--policy through a sequence",
+    "policy --bag": "--policy through a --bag recording",
+    "live": "--live through a sequence",
+    "live --bag": "--live through a --bag recording",
+    "benchmark": "--benchmark",
+}
+_SEQUENCE_RUNS = ("tracking", "policy", "live")
+_BAG_RUNS = ("tracking --bag", "policy --bag", "live --bag")
+_FROM_STARTS = _SEQUENCE_RUNS + _BAG_RUNS  # one sequence or recording from start views (not the benchmark)
+_EVERY_MODE = tuple(TRACK_MODES)
+
+# Option values only some modes take: (dest, value) → (those modes, why the others do not).
+TRACK_CHOICES = {
+    ("mode", "keyframes"): (("tracking",), "it runs through every frame: --mode full"),
+    ("labeller", "raycast"): (
+        ("tracking", "policy"),
+        "it labels the frames as the live planner does: --labeller projective",
+    ),
+}
+
+
+@functools.cache
+def track_options() -> dict[str, tuple[str, ...]]:
+    """Every `dnbv track` option (its dest) → the modes (keys of `TRACK_MODES`) that use it; one
+    given to another mode is refused in one line before any work (`check_track_options`). A new
+    option must be entered here (tests/test_track_options.py fails on one that is not); the
+    options reading a bag (`add_bag_options`) go with --bag."""
+    probe = argparse.ArgumentParser(add_help=False)
+    add_bag_options(probe, world_required=False)
+    return {
+        "sequence": _SEQUENCE_RUNS,
+        "dataset_dir": _SEQUENCE_RUNS,
+        "mode": _EVERY_MODE,  # keyframes: the paper's tracking of a sequence only (TRACK_CHOICES)
+        "starts": _FROM_STARTS,  # the benchmark tracks each seed from its own three starts
+        "weights": _EVERY_MODE,
+        "m0": _EVERY_MODE,
+        "json": _EVERY_MODE,
+        "decisions": _FROM_STARTS,  # a policy's or live run's: one record per (policy, start, frame)
+        "trajectory": _FROM_STARTS,
+        "trajectory_bag": _FROM_STARTS,
+        "bag": _BAG_RUNS,
+        "benchmark": ("benchmark",),
+        "seeds": ("benchmark",),
+        "benchmark_dir": ("benchmark",),
+        "policy": ("policy", "policy --bag", "live", "live --bag", "benchmark"),
+        "live": ("live", "live --bag"),
+        "labeller": _EVERY_MODE,  # raycast: a built sequence's frames only (TRACK_CHOICES)
+        **{action.dest: _BAG_RUNS for action in probe._actions},
+    }
+
+
+def track_mode(args) -> str:
+    """The mode of a `dnbv track` run, a key of `TRACK_MODES`: --benchmark over everything, then
+    --live (with its --policy), --policy, the paper's tracking; each through --bag or a sequence."""
+    if args.benchmark:
+        return "benchmark"
+    run = "live" if args.live else "policy" if args.policy else "tracking"
+    return f"{run} --bag" if args.bag else run
+
+
+def _mode_flags(mode: str) -> set[str]:
+    """The flags that make a mode besides --policy (e.g. {'--live', '--bag'}): what a refused option goes with."""
+    run, _, source = mode.partition(" ")
+    return ({f"--{run}"} if run in ("live", "benchmark") else set()) | ({source} if source else set())
+
+
+def check_track_options(args) -> str:
+    """The run's mode (`track_mode`), once every given option is one the mode uses and takes with
+    the value given (InputError, one line, naming the option and the mode, before any work);
+    --mode, when not given, defaults to keyframes for the paper's tracking of a sequence and to
+    full (every frame) for the others."""
+    mode = track_mode(args)
+    label = TRACK_MODES[mode]
+    given: dict[str, str] = getattr(args, "given_options", {})
+    options = track_options()
+    for dest, flag in given.items():
+        if mode not in options[dest]:
+            goes_with = set.intersection(*(_mode_flags(m) for m in options[dest])) - {flag}
+            raise InputError(
+                f"{flag}: not used by {label}" + (f"; it goes with {' '.join(sorted(goes_with))}" if goes_with else "")
+            )
+    for (dest, value), (modes, why) in TRACK_CHOICES.items():
+        if dest in given and getattr(args, dest) == value and mode not in modes:
+            raise InputError(f"{given[dest]} {value}: not used by {label} ({why})")
+    if "mode" not in given:
+        args.mode = "keyframes" if mode == "tracking" else "full"
+    if mode.startswith("live"):
+        from planner.tracker import LIVE_POLICIES
+
+        if args.policy not in LIVE_POLICIES:
+            raise InputError(f"--live: --policy expected one of {', '.join(LIVE_POLICIES)}, got {args.policy!r}")
+    for dest in ("trajectory", "trajectory_bag"):
+        if dest in given and args.policy == "all":
+            raise InputError(f"{given[dest]} with --policy all: expected one policy (each writes its own)")
+    if "dataset_dir" in given and mode in _SEQUENCE_RUNS:
+        from planner import datasets
+
+        if datasets.sequence_folder(args.sequence, Path(args.dataset_dir)) is not None:
+            raise InputError(
+                f"--dataset-dir: not used with --sequence {args.sequence}, a sequence folder (read as it is)"
+            )
+    return mode
+
+
+def check_track_outputs(args) -> None:
+    """The output paths of `dnbv track` (--decisions, --trajectory: files; --trajectory-bag: a ROS 2
+    bag folder, replaced if it is one), before any work and before anything is written."""
+    for option, path in (("--decisions", args.decisions), ("--trajectory", args.trajectory)):
+        if path:
+            _check_output_file(path, option)
+    if args.trajectory_bag:
+        from planner.motion import check_bag_place
+
+        folder = Path(args.trajectory_bag).parent
+        if not folder.is_dir():
+            raise InputError(f"--trajectory-bag {args.trajectory_bag}: folder {folder} not found")
+        try:
+            check_bag_place(args.trajectory_bag, overwrite=True)
+        except InputError as error:
+            raise InputError(f"--trajectory-bag {error}") from None
+
+
+def _note_given(action: argparse.Action, namespace) -> None:
+    vars(namespace).setdefault("given_options", {})[action.dest] = action.option_strings[-1]
+
+
+class _NotedStore(argparse._StoreAction):
+    """argparse's ``store``, noting the option as given (`note_given_options`)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        _note_given(self, namespace)
+        super().__call__(parser, namespace, values, option_string)
+
+
+class _NotedStoreTrue(argparse._StoreTrueAction):
+    """argparse's ``store_true``, noting the option as given (`note_given_options`)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        _note_given(self, namespace)
+        super().__call__(parser, namespace, values, option_string)
+
+
+def note_given_options(parser: argparse.ArgumentParser) -> None:
+    """The options added to ``parser`` from now on note, when given, their dest → option string in
+    ``args.given_options`` (argv order): an option given with its default value (``--rate 30``)
+    is told from one left out."""
+    parser.register("action", None, _NotedStore)
+    parser.register("action", "store", _NotedStore)
+    parser.register("action", "store_true", _NotedStoreTrue)
+
+
 def command_track(args) -> int:
     from planner import report, sequence_tracking
 
+    mode = check_track_options(args)  # before anything else: the options the mode does not use
     dataset_dir = Path(args.dataset_dir) if args.dataset_dir else None
     if args.m0 < 1:
         raise InputError(f"--m0: expected an integer ≥ 1, got {args.m0}")
@@ -531,23 +691,15 @@ def command_track(args) -> int:
 
     weights = parse_weights(args.weights) if args.weights else Weights.paper()
     given = _int_list(args.starts, "--starts") if args.starts else None
-    if args.benchmark:
+    if mode == "benchmark":
         return _track_benchmark(args, weights)
-    for option, path in (("--decisions", args.decisions), ("--trajectory", args.trajectory)):
-        if path:
-            _check_output_file(path, option)  # before the work, not after
-    if args.trajectory_bag and not Path(args.trajectory_bag).parent.is_dir():
-        raise InputError(f"--trajectory-bag {args.trajectory_bag}: folder {Path(args.trajectory_bag).parent} not found")
-    if (args.trajectory or args.trajectory_bag) and args.policy == "all":
-        raise InputError("--trajectory with --policy all: expected one policy (each writes its own)")
+    check_track_outputs(args)  # before the work, not after
     if args.live:
         return _track_live(args, weights, given, dataset_dir)
     bag_occluders = None  # a bag's frames' occupied space, read with them (the policies' input)
     if args.bag:  # a recording through the live planner, every frame
         from planner.replay import bag_sequence_frames
 
-        if args.labeller != "projective":
-            raise InputError("--bag: replay goes through the live planner (--labeller projective)")
         sequence = open_bag_argument(args)
         bag_read: list | None = [] if args.policy else None
         with ProgressBar(f"planning {sequence.name}") as bar:
@@ -609,15 +761,9 @@ def _track_live(args, weights, starts, dataset_dir) -> int:
     the time per frame; --trajectory / --trajectory-bag: each start's joint trajectory."""
     import time
 
-    from planner import datasets, policies, tracker
+    from planner import datasets, policies, sequence_tracking, tracker
     from planner.live import sequence_sensor_frame
 
-    if args.policy not in tracker.LIVE_POLICIES:
-        raise InputError(f"--live: --policy expected one of {', '.join(tracker.LIVE_POLICIES)}, got {args.policy!r}")
-    if args.labeller != "projective":
-        raise InputError("--live: frames go through the live planner (--labeller projective)")
-    if args.decisions:
-        raise InputError("--decisions: not written by --live (the moves are in the trajectory)")
     sequence = open_bag_argument(args) if args.bag else datasets.load_sequence(args.sequence, dataset_dir)
     starts = starts if starts is not None else list(getattr(sequence, "starts", ()) or (None,))
     settings = policies.PolicySettings(weights=weights, m0=args.m0)
@@ -651,6 +797,11 @@ def _track_live(args, weights, starts, dataset_dir) -> int:
     for option, path in (("--trajectory", args.trajectory), ("--trajectory-bag", args.trajectory_bag)):
         if path:
             _write_run_trajectories(option, path, [(live.start, live.trajectory()) for live in trackers])
+    if args.decisions:
+        joints = trackers[0].planner.cell.kinematics.joints
+        sequence_tracking.write_jsonl(
+            args.decisions, [r for live in trackers for r in live.run().decision_records(joints)]
+        )
     if args.json:
         print(json.dumps({"sequence": sequence.name, "rate_hz": sequence.rate_hz, "runs": rows, "timing": timing}))
         return 0
@@ -699,6 +850,10 @@ def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None) 
         if path:  # one policy (checked before the work)
             trajectories = [(run.start, run.trajectory(joints, settings.limits)) for run in runs]
             _write_run_trajectories(option, path, trajectories)
+    if args.decisions:
+        from planner.sequence_tracking import write_jsonl
+
+        write_jsonl(args.decisions, [r for run in runs for r in run.decision_records(joints)])
     print(
         json.dumps({"sequence": frames.name, "rate_hz": frames.rate_hz, "runs": rows})
         if args.json
@@ -992,11 +1147,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluate.set_defaults(run=command_evaluate, directory=None)
 
-    track = sub.add_parser("track", help="the planner through the dynamic sequence from the three starts")
-    track.add_argument("--sequence", default="dynamic", help="sequence name (default 'dynamic')")
-    track.add_argument("--dataset-dir", help="dataset folder (default: the repository's datasets/)")
+    track = sub.add_parser(
+        "track",
+        help="the planner through the dynamic sequence from the three starts",
+        description="Modes: the paper's tracking (default), --policy, --live --policy, --benchmark; through a "
+        "sequence or a --bag recording. An option the mode does not use is refused (README: Training and "
+        "evaluation).",
+    )
+    note_given_options(track)  # the modes' option checks (check_track_options) tell given from default
+    track.add_argument("--sequence", default="dynamic", help="sequence name or folder (default 'dynamic')")
+    track.add_argument("--dataset-dir", help="dataset folder of a sequence name (default: the repository's datasets/)")
     track.add_argument(
-        "--mode", choices=("keyframes", "full"), default="keyframes", help="keyframes a-e or every frame"
+        "--mode",
+        choices=("keyframes", "full"),
+        default="keyframes",
+        help="keyframes a-e or every frame (default keyframes for the paper's tracking of a sequence; "
+        "--bag, --policy, --live and --benchmark run every frame: full only)",
     )
     track.add_argument("--starts", help="1-based start views, e.g. 11,3,22; default: the sequence's three starts")
     track.add_argument("--weights", help="NOCC,VIS,DIST,JT; default: the paper's")
@@ -1005,7 +1171,8 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument(
         "--decisions",
         metavar="FILE",
-        help="write the tracked decisions as JSON Lines (stamp, frame, view, joints, occluded, reason for a move)",
+        help="write the tracked decisions as JSON Lines (stamp, frame, view, joints, occluded, reason for a move); "
+        "with --policy or --live one line per (policy, start, frame), the moving arm's",
     )
     track.add_argument(
         "--trajectory",
@@ -1029,8 +1196,8 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument(
         "--policy",
         choices=(*POLICY_NAMES, "all"),
-        help="the arm moving in real time under a tracking policy (or all): occluded fraction, moves, path, "
-        "joints, transit frames, planning ms; use with --mode full",
+        help="the arm moving in real time under a tracking policy (or all) through every frame: occluded "
+        "fraction, moves, path, joints, transit frames, planning ms",
     )
     track.add_argument(
         "--live",

@@ -750,9 +750,9 @@ class Sequence:
 
 def load_sequence(name: str = "dynamic", dataset_dir: Path | None = None, progress: Progress | None = None) -> Sequence:
     """The dynamic sequence (built on first use), or a sequence folder path (`load_sequence_dir`)."""
-    candidate = Path(name)
-    if name not in _spec_files(dataset_dir) and (candidate.is_dir() or os.sep in name):
-        return load_sequence_dir(candidate)
+    folder = sequence_folder(name, dataset_dir)
+    if folder is not None:
+        return load_sequence_dir(folder)
     from planner.synth import SEQUENCE_SPEC_SCHEMA
 
     path = spec_path(name, dataset_dir)
@@ -762,6 +762,15 @@ def load_sequence(name: str = "dynamic", dataset_dir: Path | None = None, progre
         build_sequence(name, dataset_dir, progress)
     with _locked(dataset_dir, exclusive=False):
         return load_sequence_dir(generated_dir(dataset_dir) / name)
+
+
+def sequence_folder(name: str, dataset_dir: Path | None = None) -> Path | None:
+    """The folder ``name`` is read from as it is (`load_sequence_dir`: a folder, or a path, that
+    names no spec of ``dataset_dir``), or None for a dataset sequence of ``dataset_dir``."""
+    candidate = Path(name)
+    if name not in _spec_files(dataset_dir) and (candidate.is_dir() or os.sep in name):
+        return candidate
+    return None
 
 
 _FRAME_PATTERN = re.compile(r"^frame_(\d+)(\.json|\.toml)?$")

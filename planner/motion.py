@@ -514,6 +514,16 @@ def trajectory_message(trajectory: Trajectory, rate_hz: float = DEFAULT_RATE_HZ)
     return JointTrajectory(header=header, joint_names=list(JOINT_NAMES), points=points)
 
 
+def check_bag_place(path: Path | str, overwrite: bool = False) -> Path:
+    """`write_ros2_bag`'s checks of ``path``, for before any work: InputError naming it unless
+    nothing is there (or, with ``overwrite``, a ROS 2 bag folder) and its nearest existing
+    ancestor is a folder."""
+    path = Path(path)
+    _check_bag_target(path, overwrite)
+    _check_parent(path, "ROS 2 bag")
+    return path
+
+
 def _check_bag_target(path: Path, overwrite: bool) -> None:
     if not path.exists() and not path.is_symlink():
         return
@@ -583,8 +593,7 @@ def write_ros2_bag(
     path = Path(path)
     if not _ROS_NAME.match(topic):
         raise InputError(f"topic {topic!r}: expected a ROS name such as {DEFAULT_TOPIC}")
-    _check_bag_target(path, overwrite)
-    _check_parent(path, "ROS 2 bag")
+    check_bag_place(path, overwrite)
     typestore = _typestore()
     data = typestore.serialize_cdr(trajectory_message(trajectory, rate_hz), TRAJECTORY_MSGTYPE)
     stamp = time.time_ns() if timestamp_ns is None else int(timestamp_ns)

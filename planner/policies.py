@@ -50,7 +50,7 @@ from planner.fronts import FrontSettings
 from planner.hazard import HazardModel
 from planner.motion import UR10_LIMITS, JointLimits, Trajectory, move_delta, move_duration, time_path
 from planner.objective import Weights
-from planner.sequence_tracking import SequenceFrames, occluded_views
+from planner.sequence_tracking import SequenceFrames, move_reason, occluded_views
 from planner.tracking import next_view
 from planner.watch import WATCH_VOXEL
 
@@ -132,6 +132,37 @@ class Run:
         views = [self.start] + [to for _, _, to, _ in self.moves]
         decided = [k / self.rate_hz for k, _, _, _ in self.moves]
         return time_path(np.asarray(joints, dtype=np.float64)[views], limits, not_before=decided)
+
+    def decision_records(self, joints: np.ndarray) -> list[dict]:
+        """One record per frame for JSON Lines (`dnbv track --policy/--live --decisions`), as
+        `planner.sequence_tracking.decision_records` with the policy and the moving arm: the
+        policy, the start, the stamp (s, frame / rate), the frame, the view held at rest (1-based;
+        None in transit), the view the arm is on or heading to (the target of a move leaving at
+        this frame or under way; a detour's first view), the facet nearest the camera, that
+        view's six UR10 joints (``joints``: (N, 6) rad per view), whether the target is occluded
+        in the camera, and the reason: stay / held view occluded / better view / in transit."""
+        joints = np.asarray(joints, dtype=np.float64)
+        leaving = {k: to for k, _, to, _ in self.moves}
+        records, heading = [], self.start
+        for k in range(len(self.held)):
+            held = int(self.held[k])
+            if held >= 0:
+                heading = leaving.get(k, held)
+            records.append(
+                {
+                    "policy": self.policy,
+                    "start": self.start + 1,
+                    "stamp": k / self.rate_hz,
+                    "frame": k,
+                    "held": held + 1 if held >= 0 else None,
+                    "view": heading + 1,
+                    "camera_view": int(self.camera_view[k]) + 1,
+                    "joints": [float(q) for q in joints[heading]],
+                    "occluded": bool(self.occluded[k]),
+                    "reason": move_reason(held, heading, bool(self.occluded[k])) if held >= 0 else "in transit",
+                }
+            )
+        return records
 
     def metrics(self) -> dict:
         k = len(self.held)
