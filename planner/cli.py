@@ -613,8 +613,8 @@ def check_track_options(args) -> str:
     for (dest, value), (modes, why) in TRACK_CHOICES.items():
         if dest in given and getattr(args, dest) == value and mode not in modes:
             raise InputError(f"{given[dest]} {value}: not used by {label} ({why})")
-    if "mode" not in given:
-        args.mode = "keyframes" if mode == "tracking" else "full"
+    if "mode" not in given and mode != "tracking":
+        args.mode = "full"  # (the paper's tracking of a sequence keeps argparse's default, keyframes)
     if mode.startswith("live"):
         from planner.tracker import LIVE_POLICIES
 
