@@ -49,15 +49,14 @@ def progress_markdown(state: AppState, library: Library) -> str:
         own = lab.file.next_of(case) if lab.file is not None else None
         in_sequence = sum(x.sequence == case.name for x in lab.file.sequence_labels) if lab.file is not None else 0
         here = (
-            f"{case.describe()}: " + (f"**labelled** (next {own})" if own is not None else "**not labelled**")
+            f"{case.describe()}: "
+            + (f"**labelled** (next {own})" if own is not None else "**not labelled**")
             + f" · {in_sequence} label(s) in {case.name}"
         )
     else:
         here = f"{case.name if case is not None else '–'}: **{done} of {total}** starts labelled"
-    return (
-        f"file `{lab.path.name}`  \n{here}  \n"
-        f"all scenes: **{all_done} of {all_total}**"
-        + (f" ({loaded} of {scenes} scenes loaded)" if loaded < scenes else "")
+    return f"file `{lab.path.name}`  \n{here}  \nall scenes: **{all_done} of {all_total}**" + (
+        f" ({loaded} of {scenes} scenes loaded)" if loaded < scenes else ""
     )
 
 
