@@ -100,14 +100,15 @@ class WorkcellLayer:
         s = self.scene
         mount = scene.mount
         half_x, half_y = mount.table_half_extents_xy
-        cx, cy = mount.table_centre_xy
+        table = mount.transform_table_to_world  # the arm's table box, below the scene's table plane
         thickness = 0.05
         self.nodes.append(
             s.add_box(
                 "/workcell/table",
                 color=(205, 185, 150),
                 dimensions=(2 * half_x, 2 * half_y, thickness),
-                position=(cx, cy, mount.table_top_z - thickness / 2),
+                position=tuple(table[:3, 3] - 0.5 * thickness * table[:3, 2]),
+                wxyz=wxyz_of(table[:3, :3]),
                 cast_shadow=False,
                 receive_shadow=0.3,
             )

@@ -23,9 +23,12 @@ def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = _HEIGHT_S
     return (stops[i] * (1.0 - f) + stops[i + 1] * f).astype(np.uint8)
 
 
-def height_colours(points_in_world: np.ndarray, table_z: float = 0.0, top: float = 0.6) -> np.ndarray:
-    """Cloud colours by height above the table (m), as the paper's figures."""
-    return ramp(points_in_world[:, 2], table_z, table_z + top)
+def height_colours(points_in_world: np.ndarray, mount=None, top: float = 0.6) -> np.ndarray:
+    """Cloud colours by height (m) above the table plane of ``mount`` (a `planner.robot.RobotMount`;
+    default: the default mount's, z = 0), as the paper's figures."""
+    from planner.robot import default_mount
+
+    return ramp((default_mount() if mount is None else mount).height_above_table(points_in_world), 0.0, top)
 
 
 def subsample(n: int, limit: int, seed: int = 0) -> np.ndarray:
@@ -48,7 +51,7 @@ def thin_clouds(scene, max_points: int) -> Clouds:
         points = points[subsample(len(points), int(len(points) * share), seed=k)]
         out[cloud.sensor or f"cloud{k + 1}"] = (
             points.astype(np.float32),
-            height_colours(points, scene.mount.table_top_z),
+            height_colours(points, scene.mount),
         )
     return out
 

@@ -1241,12 +1241,10 @@ class BagSource:
         table normal, dome, workcell, voxel size, camera mount and forced occlusions from
         ``template`` (default: the demo workcell, `default_cell`); the robot base pose from the
         bag's tf/calibration where it has ``base_frame``, else the template's."""
-        from planner.robot import RobotMount
-
         template = default_cell() if template is None else template
         mount = template.mount
-        if self.base_pose is not None:
-            mount = RobotMount(self.base_pose, template.mount.transform_camera_to_tool)
+        if self.base_pose is not None:  # the template's camera mount and table plane stay
+            mount = replace(template.mount, transform_base_to_world=self.base_pose)
         notes = {
             "made_by": "planner.bags",
             "bag": str(self.path),

@@ -150,7 +150,7 @@ class Cell:
     @functools.cached_property
     def watch(self) -> WatchRegion:
         """The watch region (`planner.watch`), built on first use: only the predictive policy reads it."""
-        return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors)
+        return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors, self.scene.mount.table_centre)
 
     @functools.cached_property
     def sweep_region(self) -> WatchRegion:
@@ -163,7 +163,13 @@ class Cell:
         reach = sweep_reach(
             robot_for(self.scene.mount), self.kinematics, projection_origin(self.dome, self.scene.projection)
         )
-        return WatchRegion.build(self.dome, self.scene.projection, self.scene.sensors, margin=reach - self.dome.radius)
+        return WatchRegion.build(
+            self.dome,
+            self.scene.projection,
+            self.scene.sensors,
+            self.scene.mount.table_centre,
+            margin=reach - self.dome.radius,
+        )
 
     def beyond_cone(self, region_voxels: np.ndarray) -> np.ndarray:
         """(B, 3) world m: the sweep region's voxels (V, 3) (its `planner.watch` lattice, which the

@@ -10,7 +10,12 @@ classifies each view as reachable or not (joint limits, self-collision, table co
 
 Frames (all transforms are 4×4 homogeneous, metres):
 
-* ``world``: the scene frame; the table top is the plane z = ``table_top_z``, normal +z.
+* ``world``: the scene frame. The table top is the plane through ``RobotMount.table_centre``
+  with unit normal ``RobotMount.table_normal`` (z = 0, normal +z in the shipped scenes; a scene
+  spec gives them as ``table_centre`` and ``table_normal``, so a scene written in any frame, e.g.
+  a sensor's own, puts the table where its dome, target and mount are).
+* ``table``: the table box's frame: origin at ``table_centre``, +z = ``table_normal``, x and y
+  the dome frame's (`planner.dome.rotation_z_to` of the normal: world x, y when the normal is +z).
 * ``base_link``: the URDF root. ``RobotMount.transform_base_to_world`` maps base_link
   coordinates to world. The model itself stays in base_link coordinates; world quantities are
   mapped into base_link once per call (the look-at task is invariant to a rigid change of frame).
@@ -22,12 +27,15 @@ Method notes
 ------------
 * **Mount (sec. 7.1, "top-mounted above the center of the table").** Default base_link origin
   1.4 m above the table top, z axis pointing down (rotation R_x(π)), above the table centre.
-  The table is a box of half extents ``table_half_extents_xy`` (default 0.8 × 0.6 m) in world
-  x, y, 5 cm thick, top face at ``table_top_z``, centred at ``table_centre_xy`` (default (0, 0),
-  under the default base). Fully stretched straight down the flange stops 9 cm above the
-  default table, so with the default mount the table is a constraint only in principle. The
-  ceiling/mounting structure and the camera body are not modelled (no geometry given); only
-  the 1 cm ee_link box of the URDF sits at the flange.
+  **The arm's obstacle is the table plane of the scene, not world z = 0:** a box of half extents
+  ``table_half_extents_xy`` (default 0.8 × 0.6 m) along the table frame's x, y, 5 cm thick below
+  the plane, its top face centred at ``table_centre`` (default (0, 0, 0), under the default
+  base), its top face's normal ``table_normal`` (default +z). The box is placed in base_link
+  coordinates, so a rigid change of the whole scene's frame (mount, target, dome, table) leaves
+  every collision check, and so every reachable view, as it was. Fully stretched straight down
+  the flange stops 9 cm above the default table, so with the default mount the table is a
+  constraint only in principle. The ceiling/mounting structure and the camera body are not
+  modelled (no geometry given); only the 1 cm ee_link box of the URDF sits at the flange.
 * **Task.** 5 DOF: camera origin at the view position, optical axis (camera +z) through the
   target; the roll about the axis is free (the dome fixes where the camera is and what it looks
   at, nothing else).
@@ -61,7 +69,7 @@ Method notes
   pairs with contacts took 6 ms: the overlapping adjacent meshes dominate). Collisions are only
   checked for converged, in-limit solutions.
 * **One consistent branch.** Views are visited in a nearest-neighbour (Prim) sweep: first the
-  view highest above the target (smallest angle to the table normal), seeded from the fixed
+  view highest above the target (smallest angle to the mount's table normal), seeded from the fixed
   ``HOME_CONFIGURATION`` (pan 0, upper arm horizontal, elbow up i.e. towards the mount, wrist
   pointing the camera straight down; smallest singular value of the tool Jacobian 0.17 m, far
   from the elbow, wrist and shoulder singularities) with the pan turned towards the view; then
@@ -232,25 +240,43 @@ def _float_pair(value, name: str, positive: bool) -> tuple[float, float]:
     return pair
 
 
+def _read_only_vector(value, name: str, unit: bool) -> np.ndarray:
+    """(3,) float64 read-only copy of ``value``; ``unit``: non-zero, scaled to length 1. Else ValueError."""
+    try:
+        vector = np.array(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        vector = np.zeros(0)
+    length = float(np.linalg.norm(vector)) if vector.shape == (3,) else 0.0
+    if vector.shape != (3,) or not np.all(np.isfinite(vector)) or (unit and not length > 1e-9):
+        kind = "a non-zero finite 3-vector" if unit else "a finite 3-vector (m)"
+        raise ValueError(f"{name}: expected {kind}, got {value!r}")
+    if unit:
+        vector = vector / length
+    vector.setflags(write=False)
+    return vector
+
+
 @dataclass(frozen=True, eq=False)
 class RobotMount:
-    """Where the arm, the camera and the table are.
+    """Where the arm, the camera and the table are (world frame, m).
 
     transform_base_to_world: (4, 4) world ← base_link. Default: base 1.4 m above the table
         centre, z down (translation (0, 0, 1.4), rotation R_x(π)).
     transform_camera_to_tool: (4, 4) tool0 ← camera; optical axis = camera +z. Default identity
         (camera on the flange axis, looking out of the flange).
-    table_top_z: world z of the table top (m).
-    table_half_extents_xy: (m) half sizes in world x, y of the table box (5 cm thick, top face at
-        ``table_top_z``).
-    table_centre_xy: (m) world x, y of the table box centre (default under the default base).
+    table_centre: (3,) world m, the centre of the table top; the table plane passes through it.
+    table_normal: (3,) world, the table plane's normal (stored scaled to unit length), pointing
+        to the side the arm and the dome are on. The arm's table obstacle follows this plane (not
+        world z = 0): see `transform_table_to_world`.
+    table_half_extents_xy: (m) half sizes of the table box (5 cm thick, below the plane) along the
+        table frame's x, y (`transform_table_to_world`).
     """
 
     transform_base_to_world: np.ndarray = field(default_factory=_default_transform_base_to_world)
     transform_camera_to_tool: np.ndarray = field(default_factory=lambda: np.eye(4))
-    table_top_z: float = 0.0
+    table_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    table_normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     table_half_extents_xy: tuple[float, float] = (0.8, 0.6)
-    table_centre_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("transform_base_to_world", "transform_camera_to_tool"):
@@ -258,29 +284,41 @@ class RobotMount:
             matrix = np.array(getattr(self, name), dtype=np.float64)  # private read-only copy
             matrix.setflags(write=False)
             object.__setattr__(self, name, matrix)
-        try:
-            table_top_z = float(self.table_top_z)
-        except (TypeError, ValueError):
-            raise ValueError(f"table_top_z: expected a finite number (m), got {self.table_top_z!r}") from None
-        if not math.isfinite(table_top_z):
-            raise ValueError(f"table_top_z: expected a finite number (m), got {self.table_top_z!r}")
-        object.__setattr__(self, "table_top_z", table_top_z)
+        object.__setattr__(self, "table_centre", _read_only_vector(self.table_centre, "table_centre", unit=False))
+        object.__setattr__(self, "table_normal", _read_only_vector(self.table_normal, "table_normal", unit=True))
         object.__setattr__(
             self, "table_half_extents_xy", _float_pair(self.table_half_extents_xy, "table_half_extents_xy", True)
         )
-        object.__setattr__(self, "table_centre_xy", _float_pair(self.table_centre_xy, "table_centre_xy", False))
 
     def key(self) -> bytes:
         """Bytes identifying this mount exactly (cache key)."""
-        scalars = np.array([self.table_top_z, *self.table_half_extents_xy, *self.table_centre_xy])
-        return self.transform_base_to_world.tobytes() + self.transform_camera_to_tool.tobytes() + scalars.tobytes()
+        return b"".join(
+            (
+                self.transform_base_to_world.tobytes(),
+                self.transform_camera_to_tool.tobytes(),
+                self.table_centre.tobytes(),
+                self.table_normal.tobytes(),
+                np.array(self.table_half_extents_xy).tobytes(),
+            )
+        )
 
     @property
     def transform_table_to_world(self) -> np.ndarray:
-        """(4, 4) world ← table-box centre (axis aligned)."""
+        """(4, 4) world ← table: origin at ``table_centre`` (the top face's centre), +z along
+        ``table_normal``, x and y the dome frame's (`planner.dome.rotation_z_to`: the smallest
+        rotation taking +z onto the normal, so world x, y for a +z normal). The box spans
+        ±``table_half_extents_xy`` in x, y and z in [−`TABLE_THICKNESS`, 0] of this frame."""
+        from planner.dome import rotation_z_to
+
         transform = np.eye(4)
-        transform[:3, 3] = (*self.table_centre_xy, self.table_top_z - 0.5 * TABLE_THICKNESS)
+        transform[:3, :3] = rotation_z_to(self.table_normal)
+        transform[:3, 3] = self.table_centre
         return transform
+
+    def height_above_table(self, points_in_world) -> np.ndarray:
+        """(N,) m: signed distance of points (N, 3) world from the table plane, + on the normal's side."""
+        points = np.asarray(points_in_world, dtype=np.float64).reshape(-1, 3)
+        return (points - self.table_centre) @ self.table_normal
 
 
 def default_mount() -> RobotMount:
@@ -377,8 +415,15 @@ class UR10:
 
         half_x, half_y = self.mount.table_half_extents_xy
         box = coal.Box(2.0 * half_x, 2.0 * half_y, TABLE_THICKNESS)
-        # The model lives in base_link coordinates, so the table is placed there (universe joint).
-        placement = pin.SE3(np.linalg.inv(self.mount.transform_base_to_world) @ self.mount.transform_table_to_world)
+        # The model lives in base_link coordinates, so the table is placed there (universe joint):
+        # base_link ← table ← box centre (half the thickness below the top face).
+        box_centre_in_table = np.eye(4)
+        box_centre_in_table[2, 3] = -0.5 * TABLE_THICKNESS
+        placement = pin.SE3(
+            np.linalg.inv(self.mount.transform_base_to_world)
+            @ self.mount.transform_table_to_world
+            @ box_centre_in_table
+        )
         self.collision_model.addGeometryObject(pin.GeometryObject(TABLE_GEOMETRY, 0, 0, placement, box))
 
     def _geometry_id(self, link: str) -> int:
@@ -750,6 +795,23 @@ def solve_views(
     return result
 
 
+#: Elevations (cosines) equal to 12 decimals tie (then the lower index goes first), so the rounding
+#: of another rigid frame cannot reorder views that are level in this one.
+ELEVATION_DECIMALS = 12
+
+
+def highest_first(positions: np.ndarray, target: np.ndarray, table_normal: np.ndarray) -> np.ndarray:
+    """(N,) int64: the views (positions (N, 3) m) by decreasing elevation above ``target`` (3,)
+    along the unit ``table_normal`` (3,): the cosine of the angle between (view − target) and the
+    normal, rounded to `ELEVATION_DECIMALS`; ties by index. The table plane's normal, not world +z,
+    so a scene in any rigid frame starts its sweep at the same view."""
+    offsets = np.asarray(positions, dtype=np.float64) - np.asarray(target, dtype=np.float64)
+    elevation = (offsets @ np.asarray(table_normal, dtype=np.float64)) / np.maximum(
+        np.linalg.norm(offsets, axis=1), 1e-12
+    )
+    return np.lexsort((np.arange(len(offsets)), -np.round(elevation, ELEVATION_DECIMALS)))
+
+
 def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: np.ndarray | None) -> ViewKinematics:
     n_views = len(positions)
     joints = np.full((n_views, 6), np.nan)
@@ -757,10 +819,7 @@ def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: 
     reasons = [""] * n_views
     position_error = np.full(n_views, np.nan)
     axis_error = np.full(n_views, np.nan)
-    # Highest first: smallest angle between (view − target) and the table normal (+z).
-    offsets = positions - target
-    elevation = offsets[:, 2] / np.maximum(np.linalg.norm(offsets, axis=1), 1e-12)
-    by_height = np.lexsort((np.arange(n_views), -elevation))
+    by_height = highest_first(positions, target, robot.mount.table_normal)
 
     # Prim's sweep: nearest[j] = distance from view j to the closest reachable solved view.
     nearest = np.full(n_views, np.inf)

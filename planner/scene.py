@@ -2,12 +2,17 @@
 
 Schema ``dnbv-scene/1`` (every length in metres, every pose a 4×4 rigid transform as nested
 lists, row-major, mapping the named frame's coordinates into the world frame; the world frame has
-the table top at z = 0 with +z up in the shipped scenes). Fields marked * are required.
+the table top at z = 0 with +z up in the shipped scenes, but any rigid frame will do, e.g. a
+sensor's own: the table plane is the spec's). Fields marked * are required.
 
     schema*        "dnbv-scene/1"
     name*          string
     target*        [x, y, z]               the point the camera must keep in view, world
-    table_normal   [nx, ny, nz]            default [0, 0, 1]
+    table_normal   [nx, ny, nz]            default [0, 0, 1]: the table plane's normal (towards the dome)
+    table_centre   [x, y, z]               default [0, 0, 0]: the centre of the table top, world. With
+                                           table_normal the table plane: the arm's table box (1.6 ×
+                                           1.2 m, 5 cm thick, below the plane, `planner.robot`) and
+                                           the watch region's floor follow it, not world z = 0
     dome           {radius 0.7, theta_lim_deg 45, subdivisions 2,
                     origin_height 0.05, target_clearance 0.10, count_unseen false}
     workcell*      {min [x, y, z], max [x, y, z]}   the voxel map's bounds, world
@@ -107,6 +112,15 @@ class Scene:
     forced_occlusions: tuple[int, ...] = ()  # 1-based
     source: str = "<memory>"
     notes: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # One table plane: the dome's normal is the one the arm's table box and the watch region use.
+        normal = np.asarray(self.table_normal, dtype=np.float64)
+        if normal.shape != (3,) or not np.allclose(normal / np.linalg.norm(normal), self.mount.table_normal, atol=1e-9):
+            raise ValueError(
+                f"Scene: table_normal {normal.tolist()} differs from mount.table_normal "
+                f"{self.mount.table_normal.tolist()} (one table plane: build the mount with the scene's normal)"
+            )
 
     def sensor(self, name: str) -> Sensor:
         for s in self.sensors:
@@ -406,6 +420,7 @@ def scene_from_spec(
     if np.linalg.norm(normal) < 1e-9:
         raise top.fail("table_normal", "a non-zero vector", normal.tolist())
     normal = normal / np.linalg.norm(normal)
+    table_centre = top.vector("table_centre", [0.0, 0.0, 0.0])
 
     dome_fields = _Fields(top.get("dome", {}), "dome", origin)
     dome = DomeSettings(
@@ -468,6 +483,8 @@ def scene_from_spec(
     mount = RobotMount(
         transform_base_to_world=robot.transform("base_pose", mount_default.transform_base_to_world.tolist()),
         transform_camera_to_tool=robot.transform("camera_mount", mount_default.transform_camera_to_tool.tolist()),
+        table_centre=table_centre,
+        table_normal=normal,
     )
     robot.finish()
 
@@ -543,6 +560,7 @@ def scene_to_spec(scene: Scene, cloud_files: list[str]) -> dict:
         "name": scene.name,
         "target": scene.target_in_world.tolist(),
         "table_normal": scene.table_normal.tolist(),
+        "table_centre": scene.mount.table_centre.tolist(),
         "dome": {
             "radius": scene.dome.radius,
             "theta_lim_deg": math.degrees(scene.dome.theta_lim),

@@ -4,7 +4,8 @@ predictor sees an occluder before it enters the dome (issue 11).
 The cone (`planner.projective`) labels only the voxels inside the dome's hemisphere: a hand is
 invisible to it until it is already in the way (README, Method notes, "What limits predictive").
 The watch region is a ball of ``radius`` m about the hemisphere's origin, above the table by
-``floor_height`` m (a hand rising from the table is below the hemisphere's base), outside the
+``floor_height`` m (a hand rising from the table is below the hemisphere's base; the table is the
+scene's plane, through ``table_centre`` with the dome's normal, not world z = 0), outside the
 target's clearance. Each sensor's pixels (every ``stride``-th in both axes) whose ray meets the
 ball within the sensor's range are found once (`WatchRegion.build`); per frame their depths are
 back-projected (``p = o + d·R·[(u − cx)/fx, (v − cy)/fy, 1]``, d along the optical axis) and the
@@ -57,7 +58,8 @@ class SensorRays:
 class WatchRegion:
     """centre: (3,) m, the hemisphere's origin; radius: m; target: (3,) m and clearance: m, the
     target's ball, left out; voxel_size: m; sensors: name → `SensorRays` (which hold the floor:
-    points lower than ``floor_height`` m above the table plane n·p = 0 are left out)."""
+    points lower than ``floor_height`` m above the table plane n·(p − table_centre) = 0 are left
+    out, n the dome's normal)."""
 
     centre: np.ndarray
     radius: float
@@ -72,6 +74,7 @@ class WatchRegion:
         dome: Dome,
         projection: ProjectionSettings,
         sensors: Sequence[Sensor],
+        table_centre: np.ndarray,
         margin: float = WATCH_MARGIN,
         voxel_size: float = WATCH_VOXEL,
         stride: int = WATCH_STRIDE,
@@ -85,8 +88,11 @@ class WatchRegion:
             raise InputError(f"watch region stride: expected an integer ≥ 1, got {stride!r}")
         centre = projection_origin(dome, projection)
         radius = dome.radius + margin
-        normal = np.asarray(dome.normal_in_world, dtype=np.float64)
-        rays = {s.name: _sensor_rays(s, centre, radius, normal, floor_height, int(stride)) for s in sensors}
+        table = (
+            np.asarray(table_centre, dtype=np.float64).reshape(3),
+            np.asarray(dome.normal_in_world, dtype=np.float64),
+        )
+        rays = {s.name: _sensor_rays(s, centre, radius, table, floor_height, int(stride)) for s in sensors}
         return cls(
             centre,
             float(radius),
@@ -159,10 +165,16 @@ def isolated_voxels(centres, voxel_size: float) -> np.ndarray:
 
 
 def _sensor_rays(
-    sensor: Sensor, centre: np.ndarray, radius: float, normal: np.ndarray, floor: float, stride: int
+    sensor: Sensor,
+    centre: np.ndarray,
+    radius: float,
+    table: tuple[np.ndarray, np.ndarray],
+    floor: float,
+    stride: int,
 ) -> SensorRays:
     """The pixels of ``sensor`` (every ``stride``-th) whose ray meets the ball (centre, radius)
-    above the floor (n·p ≥ floor) within the sensor's range, and the depth interval of each."""
+    above the floor (n·(p − c) ≥ floor, ``table`` = (c, n): a point of the table plane and its unit
+    normal) within the sensor's range, and the depth interval of each."""
     v, u = np.mgrid[0 : sensor.height : stride, 0 : sensor.width : stride]
     pixel = (v * sensor.width + u).reshape(-1).astype(np.int64)
     rotation = np.asarray(sensor.transform_sensor_to_world, dtype=np.float64)[:3, :3]
@@ -178,8 +190,9 @@ def _sensor_rays(
     root = np.sqrt(np.maximum(b * b - a * c, 0.0))
     near, far = (-b - root) / a, (-b + root) / a
     meets = b * b - a * c >= 0
-    # … above the floor where n·origin + d·(n·ray) ≥ floor (a half-line in d) …
-    rise, height = rays @ normal, float(origin @ normal)
+    # … above the floor where n·(origin − c) + d·(n·ray) ≥ floor (a half-line in d) …
+    table_point, normal = table
+    rise, height = rays @ normal, float((origin - table_point) @ normal)
     with np.errstate(divide="ignore", invalid="ignore"):
         crossing = (floor - height) / rise
     above_all = np.abs(rise) < 1e-12

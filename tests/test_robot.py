@@ -210,7 +210,7 @@ def test_far_view_is_ik_failure_and_view_under_the_table_is_unreachable():
 
 def test_view_under_a_raised_table_is_in_collision():
     # Table top 1.0 m below the base: the camera 10 cm under it is within reach, through the table.
-    mount = R.RobotMount(table_top_z=0.4)
+    mount = R.RobotMount(table_centre=(0.0, 0.0, 0.4))
     views = R.solve_views(np.array([[0.4, 0.0, 0.3], [0.4, 0.0, 0.9]]), np.array([0.4, 0.0, 0.0]), mount)
     assert views.reasons == ("collision", "")
     assert views.position_error[0] < R.POSITION_TOLERANCE  # the IK itself converged
@@ -377,12 +377,14 @@ def test_results_are_cached_per_mount_and_read_only(demo):
     assert R.solve_views(positions.copy(), DEMO_TARGET.copy(), R.default_mount()) is views
     with pytest.raises(ValueError):
         views.joints[0, 0] = 1.0
-    other = R.RobotMount(table_top_z=-0.01)
+    other = R.RobotMount(table_centre=(0.0, 0.0, -0.01))
     assert other.key() != R.default_mount().key()
     assert R.default_mount().key() == R.default_mount().key()
     assert R.solve_views(positions, DEMO_TARGET, other) is not views
     with pytest.raises(AttributeError):
-        R.default_mount().table_top_z = 1.0  # frozen
+        R.default_mount().table_centre = np.ones(3)  # frozen
+    with pytest.raises(ValueError):
+        R.default_mount().table_normal[0] = 1.0  # read-only
 
 
 # -- bad input ------------------------------------------------------------------------------
@@ -407,8 +409,10 @@ def test_other_bad_input():
         R.RobotMount(transform_camera_to_tool=np.diag([1.0, 1.0, 1.0, 2.0]))
     with pytest.raises(ValueError, match="table_half_extents_xy"):
         R.RobotMount(table_half_extents_xy=(0.8, -0.6))
-    with pytest.raises(ValueError, match="table_top_z"):
-        R.RobotMount(table_top_z=float("nan"))
+    with pytest.raises(ValueError, match="table_centre"):
+        R.RobotMount(table_centre=(0.0, 0.0, float("nan")))
+    with pytest.raises(ValueError, match="table_normal"):
+        R.RobotMount(table_normal=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="positions_in_world"):
         R.solve_views(np.zeros((4, 2)), DEMO_TARGET)
     with pytest.raises(ValueError, match="target_in_world"):

@@ -22,6 +22,7 @@ from planner.watch import WatchRegion
 TARGET = np.array([0.1, -0.2, 0.03])
 DOME = build_dome(TARGET, (0.0, 0.0, 1.0), 0.7, radians(45), 2)
 PROJECTION = ProjectionSettings()
+TABLE_CENTRE = np.zeros(3)  # the table top z = 0
 RATE = 30.0
 EDGE = 0.02  # the watch region's lattice
 
@@ -37,7 +38,7 @@ def test_the_watch_region_keeps_what_back_projection_puts_in_it(scene):
 
     live = LivePlanner(scene)
     depths = live.depths_of(sensor_frame_of(scene))
-    region = WatchRegion.build(live.cell.dome, scene.projection, scene.sensors, stride=2)
+    region = WatchRegion.build(live.cell.dome, scene.projection, scene.sensors, scene.mount.table_centre, stride=2)
     expected = []
     for sensor in scene.sensors:
         every = np.zeros((sensor.height, sensor.width))
@@ -61,10 +62,10 @@ def test_the_watch_region_keeps_what_back_projection_puts_in_it(scene):
 
 def test_the_watch_region_refuses_bad_input(scene):
     with pytest.raises(InputError, match="margin"):
-        WatchRegion.build(DOME, PROJECTION, scene.sensors, margin=-0.1)
+        WatchRegion.build(DOME, PROJECTION, scene.sensors, TABLE_CENTRE, margin=-0.1)
     with pytest.raises(InputError, match="stride"):
-        WatchRegion.build(DOME, PROJECTION, scene.sensors, stride=0)
-    region = WatchRegion.build(DOME, PROJECTION, scene.sensors)
+        WatchRegion.build(DOME, PROJECTION, scene.sensors, TABLE_CENTRE, stride=0)
+    region = WatchRegion.build(DOME, PROJECTION, scene.sensors, TABLE_CENTRE)
     with pytest.raises(InputError, match="no such sensor"):
         region.points({"kinect_9": np.zeros((424, 512), dtype=np.float32)})
 

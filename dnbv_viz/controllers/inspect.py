@@ -36,7 +36,7 @@ def preview_image(prepared: Prepared, view0: int) -> np.ndarray:
     width, height = PREVIEW_SIZE
     return render_points(
         points,
-        height_colours(points, scene.mount.table_top_z),
+        height_colours(points, scene.mount),
         prepared.camera_poses[view0],
         width,
         height,
