@@ -1329,12 +1329,10 @@ class BagSource:
         ``template`` (default: the demo workcell, `default_cell`); the robot base pose from the
         bag's tf/calibration where it has ``base_frame``, else the template's. ``notes.cell`` names
         the template's spec file (or name); a template that is itself a bag's cell scene keeps its own."""
-        from planner.robot import RobotMount
-
         template = default_cell() if template is None else template
         mount = template.mount
-        if self.base_pose is not None:
-            mount = RobotMount(self.base_pose, template.mount.transform_camera_to_tool)
+        if self.base_pose is not None:  # the template's camera mount and table plane stay
+            mount = replace(template.mount, transform_base_to_world=self.base_pose)
         template_notes = template.notes if isinstance(template.notes, dict) else {}
         if template_notes.get("made_by") == "planner.bags" and "cell" in template_notes:
             cell = template_notes["cell"]  # a bag's cell scene again (dnbv import-bag's): its spec, not the bag
