@@ -9,7 +9,7 @@ browser gets the update, against the targets of the app issue.
 Run: ``.venv/bin/python benchmarks/bench_app.py`` or ``dnbv bench``. Prints (label, median ms);
 nothing is asserted. A server runs on a free local port with no browser connected (the
 messages are queued for clients exactly as with one). Uses the dataset's scenes and dynamic
-sequence when `planner.datasets` has them (building missing data first, as the app does), else
+sequence when `planner.io.datasets` has them (building missing data first, as the app does), else
 the built-in demo scene, a copy of it read from disk, and a stand-in sequence made from it.
 """
 
@@ -32,8 +32,8 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 from dnbv_viz import sources  # noqa: E402
 from dnbv_viz.app import Studio  # noqa: E402
 from dnbv_viz.controllers.planning import reachable_views  # noqa: E402
-from planner import datasets  # noqa: E402
-from planner.cli import load_benchmark  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.io import datasets  # noqa: E402
 
 _median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False)
 
@@ -78,7 +78,7 @@ def _make_studio() -> tuple[Studio, str, list[str], str]:
     if len(names) >= 2 and sequences:
         studio = Studio(port=0, animate=True, preload=False, per_client=False)
         return studio, "[datasets]", names[:2], sequences[0]
-    from planner.scene import load_scene, write_scene
+    from planner.cell.scene_spec import load_scene, write_scene
 
     demo = sources._load_demo()
     folder = pathlib.Path(tempfile.mkdtemp(prefix="dnbv-bench-app-"))

@@ -1,4 +1,4 @@
-"""Benchmark of reading recordings (planner.bags, issue 10): a 60 s, four-sensor, 30 Hz
+"""Benchmark of reading recordings (planner.io.ros.bag_source, issue 10): a 60 s, four-sensor, 30 Hz
 PointCloud2 bag → synchronised planner frames, in ROS 1, ROS 2 sqlite3 and ROS 2 mcap storage.
 
 * **first read**: `BagSource(...)` — open, discover the topics, read every message's header
@@ -31,8 +31,8 @@ import numpy as np
 if not __package__:  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.bags import POINTCLOUD2, STORAGES, BagSource, BagWriter  # noqa: E402
-from planner.cli import load_benchmark  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.io.ros.bag_source import POINTCLOUD2, STORAGES, BagSource, BagWriter  # noqa: E402
 
 SECONDS = 60
 RATE_HZ = 30.0

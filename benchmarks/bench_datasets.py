@@ -22,11 +22,10 @@ import numpy as np
 if not __package__:  # run as a script from a checkout: make `planner` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner import datasets  # noqa: E402
-from planner.cli import load_benchmark  # noqa: E402
-from planner.synth import (  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.io import datasets  # noqa: E402
+from planner.io.synth.kinect_simulator import (  # noqa: E402
     back_project,
-    fuse,
     make_raycaster,
     primitive_mesh,
     read_synth_spec,
@@ -34,6 +33,7 @@ from planner.synth import (  # noqa: E402
     simulate,
     workcell_primitives,
 )
+from planner.perception.fusion import fuse  # noqa: E402
 
 BUILD_TARGET_MS = 60_000.0
 
@@ -76,7 +76,7 @@ def run(repeats: int = 5) -> list[tuple[str, float]]:
     )
     rows.append(
         (
-            "one scene: 4 sensors + robot + fusion (planner.synth.simulate)",
+            "one scene: 4 sensors + robot + fusion (planner.io.synth.kinect_simulator.simulate)",
             _median_ms(lambda: simulate(spec), max(1, repeats // 2)),
         )
     )

@@ -1,4 +1,4 @@
-"""Benchmark of the live planner (planner.live, issue 9): four depth frames → next view, against
+"""Benchmark of the live planner (planner.perception.live_planner, issue 9): four depth frames → next view, against
 its peers on the same four frames at 1 cm, and how it grows.
 
 * **ours**: `LivePlanner.decide` from four 512×424 depth images in memory (float metres, and the
@@ -31,11 +31,16 @@ import numpy as np
 if not __package__:  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.cli import load_benchmark  # noqa: E402
-from planner.live import LivePlanner, SensorFrame, arm_joints_of, sensor_frame_of  # noqa: E402
-from planner.projective import back_project, render_depth  # noqa: E402
-from planner.tracking import dome_of, occluder_counts, prepare_frame  # noqa: E402
-from planner.voxels import VoxelGrid, warm_up  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.core.decision import dome_of
+from planner.core.voxel_grid import VoxelGrid
+from planner.perception.frame_preparation import prepare_frame  # noqa: E402
+from planner.perception.live_planner import LivePlanner, SensorFrame, arm_joints_of, sensor_frame_of  # noqa: E402
+from planner.perception.projective_labeller import back_project, render_depth  # noqa: E402
+from planner.perception.raycast_labeller import (
+    occluder_counts,
+    warm_up,  # noqa: E402
+)
 
 median_ms = load_benchmark("timing").median_ms
 M0 = 3
@@ -96,8 +101,8 @@ def _open3d_tsdf_ms(scene, depths, repeats: int) -> float:
 def agreement(limit: int | None = None) -> tuple[float, float, int]:
     """(fraction of (frame, view) pairs with the same occluded/free flag, fraction with counts
     within ±1, pairs) of the projective path against the fused-cloud path on the built datasets."""
-    from planner import datasets
-    from planner.live import planner_for
+    from planner.io import datasets
+    from planner.perception.live_planner import planner_for
 
     scenes = [datasets.load_dataset_scene(n) for n in datasets.list_scenes()]
     if "dynamic" in datasets.list_sequences():
@@ -225,16 +230,16 @@ def run(repeats: int = 5, with_agreement: bool = True) -> list[tuple[str, float]
 
 def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list[tuple[str, float]]:
     """What the predictive policy adds to a frame (issue 11): the watch region's voxels read from
-    the depth images (`planner.watch`), and its predictor kept up to date and asked (the moving
-    fronts, `planner.fronts`; the cluster tracks of `planner.foresight` too when
+    the depth images (`planner.perception.watch_region`), and its predictor kept up to date and asked (the moving
+    fronts, `planner.tracking.predict.fronts`; the cluster tracks of `planner.tracking.predict.cluster_tracks` too when
     `PolicySettings.tracks`), per frame over the built dynamic sequence's frames fed in order. The
     cone's SEEN centres, which every policy's sweep checks need, are shown apart; the decision
     itself is `dnbv track --benchmark`'s plan ms."""
-    from planner import datasets
-    from planner.foresight import OcclusionPredictor
-    from planner.fronts import FrontPredictor
-    from planner.live import planner_for, sequence_sensor_frame
-    from planner.policies import PolicySettings, prediction_times
+    from planner.io import datasets
+    from planner.perception.live_planner import planner_for, sequence_sensor_frame
+    from planner.tracking.policies import PolicySettings, prediction_times
+    from planner.tracking.predict.cluster_tracks import OcclusionPredictor
+    from planner.tracking.predict.fronts import FrontPredictor
 
     depths = live.depths_of(frame)
     counts_ms = median_ms(lambda: live.counts(frame), repeats * 4)
@@ -276,8 +281,8 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
     what = "fronts + tracks" if settings.tracks else "fronts"
     out.append((f"predictive: its predictor ({what}) observe + predict, per frame ({len(read)} frames)", per_frame))
     if settings.hazard is not None:
-        from planner.hazard import hazard_features, neighbour_matrix
-        from planner.sequence_tracking import occluded_views
+        from planner.core.decision import occluded_views
+        from planner.tracking.predict.hazard import hazard_features, neighbour_matrix
 
         fronts = FrontPredictor(dome, projection, settings.fronts)
         for k, occupied in enumerate(read[:31]):
@@ -340,16 +345,16 @@ if __name__ == "__main__":
 
 
 def tracker_rows(repeats: int) -> list[tuple[str, float]]:
-    """The live tracker end to end (`planner.tracker.LiveTracker.step`: read the frame, watch,
+    """The live tracker end to end (`planner.tracking.live_tracker.LiveTracker.step`: read the frame, watch,
     choose, check a move's sweep, advance the arm) over the built dynamic sequence's frames (their
     depth images decoded beforehand), from the paper's start 11: per run the median ms of the
     frames at rest (where the policies differ: predictive watches and predicts) and of the frames
     in transit (the arm's motion checked against each frame, the same for every policy), then the
     median over ``repeats`` runs; predictive's excess over paper at rest is the issue's "adds ≤ 5 ms
     of planning per frame on top of the frame pipeline"."""
-    from planner import datasets
-    from planner.live import sequence_sensor_frame
-    from planner.tracker import LiveTracker
+    from planner.io import datasets
+    from planner.perception.live_planner import sequence_sensor_frame
+    from planner.tracking.live_tracker import LiveTracker
 
     if "dynamic" not in datasets.list_sequences():
         return []

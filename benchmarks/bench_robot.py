@@ -1,4 +1,4 @@
-"""Benchmark of planner.robot: per-view IK for the dome, cached lookups, growth with the dome size.
+"""Benchmark of planner.cell.robot: per-view IK for the dome, cached lookups, growth with the dome size.
 
 Run: ``.venv/bin/python benchmarks/bench_robot.py``. Prints (label, median ms); nothing is
 asserted. Geometry: the recommended demo (UR10 top-mounted 1.4 m above the table, target on
@@ -16,9 +16,9 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from planner import robot as R  # noqa: E402
-from planner.cli import load_benchmark  # noqa: E402
-from planner.dome import build_dome  # noqa: E402
+from planner.cell import robot as R  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.core.dome import build_dome  # noqa: E402
 
 TARGET = np.array([0.25, 0.05, 0.0])
 RADIUS = 0.7

@@ -18,11 +18,12 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from planner import evaluation as E  # noqa: E402
-from planner import training as T  # noqa: E402
-from planner.cli import load_benchmark  # noqa: E402
-from planner.objective import Weights  # noqa: E402
-from planner.tracking import next_view, prepare_frame  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.core.decision import next_view
+from planner.core.objective import Weights  # noqa: E402
+from planner.learning import evaluation as E  # noqa: E402
+from planner.learning import weight_training as T  # noqa: E402
+from planner.perception.frame_preparation import prepare_frame  # noqa: E402
 
 _median_ms = load_benchmark("timing").median_ms
 
@@ -30,14 +31,14 @@ _median_ms = load_benchmark("timing").median_ms
 def scenes() -> tuple[str, list]:
     """('datasets' | 'demo variants', 8 prepared frames)."""
     try:
-        import planner.datasets as datasets
+        import planner.io.datasets as datasets
 
         names = datasets.list_scenes()
         if len(names) >= 8 and all(datasets.status(n) == "built" for n in names[:8]):
             return "datasets", [prepare_frame(datasets.load_dataset_scene(n)) for n in names[:8]]
     except ImportError:
         pass
-    from planner.synth import demo_scene
+    from planner.io.synth.kinect_simulator import demo_scene
 
     base = prepare_frame(demo_scene(stride=4))
     rng = np.random.default_rng(0)

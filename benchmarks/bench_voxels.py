@@ -1,4 +1,4 @@
-"""Benchmark of planner.voxels (paper Sec. 4.2-4.3): seen-voxel extraction and full labelling.
+"""Benchmark of planner.core.voxel_grid (paper Sec. 4.2-4.3): seen-voxel extraction and full labelling.
 
 Scene: a 1.6 x 1.2 x 1.0 m workcell at 1 cm (160 x 120 x 100 voxels), a table top at z = 0 with
 a few boxes on and above it and the floor at z = -0.75, seen by 4 Kinect-like sensors on the
@@ -22,8 +22,9 @@ import numpy as np
 if not __package__:  # run as a script from a checkout: make `planner` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.cli import load_benchmark  # noqa: E402
-from planner.voxels import VoxelGrid, label_voxels, seen_voxel_indices, warm_up  # noqa: E402
+from planner.cli.main import load_benchmark  # noqa: E402
+from planner.core.voxel_grid import VoxelGrid, seen_voxel_indices
+from planner.perception.raycast_labeller import label_voxels, warm_up  # noqa: E402
 
 # Workcell: x in [-0.8, 0.8], y in [-0.6, 0.6], z in [-0.05, 0.95] so the table (z = 0) is inside.
 WORKCELL_MIN = np.array([-0.8, -0.6, -0.05])

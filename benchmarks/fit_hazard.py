@@ -1,4 +1,4 @@
-"""Fit the predictive policy's hazard model (`planner.hazard`) on the benchmark's tuning seeds and
+"""Fit the predictive policy's hazard model (`planner.tracking.predict.hazard`) on the benchmark's tuning seeds and
 write it to datasets/models/hazard.json (the held-out seeds are never read).
 
     .venv/bin/python benchmarks/fit_hazard.py [--seeds 0-19] [--ahead 10] [--out PATH]
@@ -19,8 +19,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out  # noqa: E402
-from planner.hazard import SHIPPED_MODEL, fit_hazard, hazard_labels, sequence_features  # noqa: E402
+from planner.io.benchmark_scenes import SEEDS, benchmark_sequence, held_out  # noqa: E402
+from planner.tracking.predict.hazard import SHIPPED_MODEL, fit_hazard, hazard_labels, sequence_features  # noqa: E402
 
 FOLDER = Path(__file__).resolve().parent.parent / "datasets" / "benchmark"
 
@@ -83,7 +83,8 @@ def main() -> int:
         constant = log_loss(np.full(len(yt), yt.mean()), yt)
         print(f"  {name}: log loss {log_loss(p, yt):.4f} (constant rate {constant:.4f}), AUC {auc(p, yt):.3f}")
     provenance = {
-        "made_by": "benchmarks/fit_hazard.py (planner.hazard.fit_hazard: logistic regression, L2 1e-3)",
+        "made_by": "benchmarks/fit_hazard.py (planner.tracking.predict.hazard.fit_hazard: "
+        "logistic regression, L2 1e-3)",
         "data": f"dnbv track --benchmark sequences, tuning seeds {', '.join(map(str, seeds))} (held-out not read)",
         "samples": int(len(y)),
         "positive_fraction": round(float(y.mean()), 5),

@@ -3,14 +3,14 @@
     python benchmarks/prediction_lead.py [--seeds 0,1,…] [--leads 0,3,6,10,15] [--accel FACTOR]
                                          [--benchmark-dir DIR]
 
-For each lead L (frames), the *told* policy moves, in the simulation of `planner.policies`, only
+For each lead L (frames), the *told* policy moves, in the simulation of `planner.tracking.policies`, only
 when its held view will truly be occluded within the next L frames, and then to the view — of all
 the reachable ones — with the fewest truly occluded frames over the move's transit and a settle
 window after it (``--settle`` frames). Its occluded fraction against L is the most any predictor
 with that much warning could give a policy that moves only when threatened; L = 0 is the paper's
 reaction with a perfect choice of where to go. Tuning seeds only (the held-out are refused), with
 `paper`, `predictive` and `oracle` beside it. ``--accel`` scales the UR10's assumed joint
-accelerations (`planner.motion.JointLimits.scaled`): how the figures move with a faster arm.
+accelerations (`planner.cell.motion_timing.JointLimits.scaled`): how the figures move with a faster arm.
 Prints a table (medians are not needed: nothing is timed).
 """
 
@@ -25,10 +25,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out  # noqa: E402
-from planner.motion import UR10_LIMITS  # noqa: E402
-from planner.policies import PolicySettings, run_policy, simulate, transits_for  # noqa: E402
-from planner.sequence_tracking import occluded_views  # noqa: E402
+from planner.cell.motion_timing import UR10_LIMITS  # noqa: E402
+from planner.core.decision import occluded_views  # noqa: E402
+from planner.io.benchmark_scenes import SEEDS, benchmark_sequence, held_out  # noqa: E402
+from planner.tracking.policies import PolicySettings, run_policy, simulate, transits_for  # noqa: E402
 
 
 def told_chooser(frames, settings: PolicySettings, lead: int, settle: int):

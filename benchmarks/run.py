@@ -13,7 +13,7 @@ import numpy as np
 
 
 def median_ms(function, repeats: int) -> float:
-    from planner.cli import load_benchmark
+    from planner.cli.main import load_benchmark
 
     return load_benchmark("timing").median_ms(function, repeats)
 
@@ -24,12 +24,14 @@ def _row(label: str, value_ms: float, target_ms: float | None = None) -> str:
 
 
 def planner_rows(repeats: int) -> list[str]:
-    from planner.dome import build_dome
-    from planner.objective import Weights
-    from planner.robot import clear_caches, solve_views
-    from planner.synth import demo_scene
-    from planner.tracking import next_view, occluder_counts, prepare_frame
-    from planner.voxels import VoxelGrid, label_voxels, warm_up
+    from planner.cell.robot import clear_caches, solve_views
+    from planner.core.decision import next_view
+    from planner.core.dome import build_dome
+    from planner.core.objective import Weights
+    from planner.core.voxel_grid import VoxelGrid
+    from planner.io.synth.kinect_simulator import demo_scene
+    from planner.perception.frame_preparation import prepare_frame
+    from planner.perception.raycast_labeller import label_voxels, occluder_counts, warm_up
 
     warm_up()
     scene = demo_scene()
@@ -127,14 +129,14 @@ def main(quick: bool = False, as_json: bool = False) -> int:
     if as_json:  # the live planner's figures for scripts (benchmarks/bench_live.py)
         import json
 
-        from planner.cli import load_benchmark
+        from planner.cli.main import load_benchmark
 
         print(json.dumps(load_benchmark("bench_live").figures(repeats)))
         return 0
     print(f"dnbv bench: medians over {repeats} runs after one warm-up run (JIT excluded)")
     for row in planner_rows(repeats):
         print(row, flush=True)
-    from planner.cli import load_benchmark
+    from planner.cli.main import load_benchmark
 
     for name in (
         "bench_live",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 def frame_30():
     """(tag, scene) — frame 30 of the dataset's sequence, else the demo scene."""
-    from planner import datasets
+    from planner.io import datasets
 
     if "dynamic" in datasets.list_sequences():
         try:
@@ -14,6 +14,6 @@ def frame_30():
             return "dynamic frame 30", sequence.frame(min(30, sequence.n_frames - 1))
         except Exception:  # not built: fall back to the demo
             pass
-    from planner.synth import demo_scene
+    from planner.io.synth.kinect_simulator import demo_scene
 
     return "demo scene", demo_scene()

@@ -8,9 +8,9 @@ mean occluded fraction, moves, path, transit frames and collisions beside `paper
 `oracle`'s. The pick: the fewest occluded frames among the settings with no more moves than
 `paper` (ties: fewer moves); if none has (said so), the least of the oracle's own cost, occluded
 frames + ``move_penalty`` (3) × moves per run. The held-out seeds
-(`planner.dynamic_benchmark.HELD_OUT`) are refused: their figures come from
+(`planner.io.benchmark_scenes.HELD_OUT`) are refused: their figures come from
 `dnbv track --benchmark` with the defaults, never from here. The defaults of
-`planner.policies.PolicySettings` are among this script's best (README, Method notes).
+`planner.tracking.policies.PolicySettings` are among this script's best (README, Method notes).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planner.dynamic_benchmark import SEEDS, benchmark_sequence, held_out, summarise  # noqa: E402
-from planner.policies import PolicySettings, run_policy  # noqa: E402
+from planner.io.benchmark_scenes import SEEDS, benchmark_sequence, held_out, summarise  # noqa: E402
+from planner.tracking.policies import PolicySettings, run_policy  # noqa: E402
 
 HYSTERESIS_GRID = {"dwell_s": (0.5, 1.0), "margin": (0.05, 0.2)}
 # hazard_threshold 1.01: the hazard never fires (the fronts alone: `PolicySettings.hazard` None acts so)

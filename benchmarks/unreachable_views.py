@@ -2,7 +2,7 @@
 
 The paper's three unreachable views (6, 7, 8) are a group near the top of the dome; ours (8, 17,
 30, with the datasets' target 0.255 m off the base's axis) are spread over three rings. This
-script runs the real IK (`planner.robot.solve_views`, the default mount: base 1.4 m above the
+script runs the real IK (`planner.cell.robot.solve_views`, the default mount: base 1.4 m above the
 table centre, z down) for target placements on a grid around the base's axis and prints:
 
 * every placement with exactly three unreachable views, all in the top two rings (θ ≤ 21°) and
@@ -31,9 +31,9 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from planner import robot as R  # noqa: E402
-from planner.dome import build_dome  # noqa: E402
-from planner.synth import DEFAULT_TARGET  # noqa: E402
+from planner.cell import robot as R  # noqa: E402
+from planner.core.dome import build_dome  # noqa: E402
+from planner.io.synth.kinect_simulator import DEFAULT_TARGET  # noqa: E402
 
 TARGET_Z = DEFAULT_TARGET[2]
 DIAGONAL = (-0.10, -0.10, TARGET_Z)  # 0.14 m off the base's axis

@@ -22,7 +22,7 @@ from dnbv_viz.session import Session
 from dnbv_viz.sources import Catalog, Library, label_files, read_labels
 from dnbv_viz.state import Display
 from dnbv_viz.worker import Worker
-from planner.errors import InputError
+from planner.base.errors import InputError
 
 __all__ = ["Studio", "embed_html", "is_loopback", "serve"]
 

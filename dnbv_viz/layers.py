@@ -20,7 +20,7 @@ import viser
 import viser.transforms as vtf
 
 from dnbv_viz.render import Clouds, ramp, thin_clouds
-from planner.dome import Dome
+from planner.core.dome import Dome
 
 FREE = (250, 212, 45)
 OCCLUDED = (132, 52, 170)
@@ -573,16 +573,16 @@ class VoxelLayer:
 
 class RobotLayer:
     """The UR10 URDF (example-robot-data, through yourdfpy and viser.extras.ViserUrdf), posed at
-    joint configurations from planner.robot, and an animator that plays the joint-space move
+    joint configurations from planner.cell.robot, and an animator that plays the joint-space move
     from the current view's configuration to the planned one (linear in joint space, with the
-    ±2π joints taking the short way, as planner.robot.joint_distance measures the move)."""
+    ±2π joints taking the short way, as planner.cell.robot.joint_distance measures the move)."""
 
     HOLD_START, MOVE, HOLD_END = 0.5, 1.4, 0.8  # s
 
     MESHES = ("light", "detailed")  # collision STLs (≈6k triangles) or visual DAEs (≈116k)
 
     def __init__(self, target: viser.ViserServer | viser.ClientHandle, meshes: str = "light", animator: bool = True):
-        from planner.robot import WRAPPED_JOINTS
+        from planner.cell.robot import WRAPPED_JOINTS
 
         self.target = target  # ViserUrdf draws on a server (every browser) or one client
         self.root = target.scene.add_frame("/robot", show_axes=False)
@@ -619,7 +619,7 @@ class RobotLayer:
         ("detailed", ≈116k triangles). One set is loaded at a time (half the pose messages)."""
         from viser.extras import ViserUrdf
 
-        from planner.robot import ur10_urdf_path
+        from planner.cell.robot import ur10_urdf_path
 
         if meshes not in self.MESHES:
             raise ValueError(f"UR10 meshes {meshes!r}: expected one of {self.MESHES}")

@@ -24,9 +24,9 @@ def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = _HEIGHT_S
 
 
 def height_colours(points_in_world: np.ndarray, mount=None, top: float = 0.6) -> np.ndarray:
-    """Cloud colours by height (m) above the table plane of ``mount`` (a `planner.robot.RobotMount`;
+    """Cloud colours by height (m) above the table plane of ``mount`` (a `planner.cell.robot.RobotMount`;
     default: the default mount's, z = 0), as the paper's figures."""
-    from planner.robot import default_mount
+    from planner.cell.robot import default_mount
 
     return ramp((default_mount() if mount is None else mount).height_above_table(points_in_world), 0.0, top)
 
@@ -73,7 +73,7 @@ def render_points(
 
     Each point covers a ``splat`` × ``splat`` pixel block; the nearest point wins per pixel
     (a z-buffer: np.minimum.at of the depths per pixel). Camera axes are OpenCV's (+z optical
-    axis, +x right, +y down), as `planner.scene.Sensor` and the UR10's camera frame.
+    axis, +x right, +y down), as `planner.cell.scene_spec.Sensor` and the UR10's camera frame.
     """
     cx = (width - 1) / 2 if cx is None else cx
     cy = (height - 1) / 2 if cy is None else cy

@@ -7,8 +7,8 @@ prepared frames, one lock around the parts of the planner that are not thread-sa
 Pinocchio data, the robot and IK caches), and path checks for the files the GUI writes.
 
 A new data source is a planner reader plus one `Entry` in `Catalog` (``kind`` "scene": a loader
-returning a `planner.scene.Scene`; "sequence": one returning an object with ``n_frames``,
-``rate_hz``, ``keyframes``, ``starts`` and ``frame(k)``, as `planner.datasets.Sequence`).
+returning a `planner.cell.scene_spec.Scene`; "sequence": one returning an object with ``n_frames``,
+``rate_hz``, ``keyframes``, ``starts`` and ``frame(k)``, as `planner.io.datasets.Sequence`).
 """
 
 from __future__ import annotations
@@ -24,16 +24,23 @@ from typing import Any
 
 import numpy as np
 
-import planner.datasets as datasets
-import planner.labels as labels
-import planner.training as training
+import planner.io.datasets as datasets
+import planner.learning.labels as labels
+import planner.learning.weight_training as training
 from dnbv_viz.render import Clouds, thin_clouds
-from planner.errors import InputError
-from planner.files import write_atomic  # noqa: F401  (re-exported for the controllers)
-from planner.live import LivePlanner, SensorFrame, planner_for, sequence_frame_name, sequence_sensor_frame
-from planner.robot import robot_for
-from planner.synth import look_at
-from planner.tracking import Frame, prepare_frame
+from planner.base.checked_files import write_atomic  # noqa: F401  (re-exported for the controllers)
+from planner.base.errors import InputError
+from planner.cell.robot import robot_for
+from planner.core.decision import Frame
+from planner.io.synth.kinect_simulator import look_at
+from planner.perception.frame_preparation import prepare_frame
+from planner.perception.live_planner import (
+    LivePlanner,
+    SensorFrame,
+    planner_for,
+    sequence_frame_name,
+    sequence_sensor_frame,
+)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASET_DIR = REPO_ROOT / "datasets"
@@ -66,10 +73,10 @@ def describe_error(error: BaseException) -> str:
 class Prepared:
     """One planner frame plus what the drawing needs and the planner does not return.
 
-    frame: `planner.tracking.Frame`.
+    frame: `planner.core.decision.Frame`.
     camera_poses: (N, 4, 4) world ← camera per view: the UR10's camera pose at the view's IK
-        configuration where reachable (planner.robot.UR10.camera_pose), else the look-at pose
-        (planner.synth.look_at) of the dome position towards the target.
+        configuration where reachable (planner.cell.robot.UR10.camera_pose), else the look-at pose
+        (planner.io.synth.kinect_simulator.look_at) of the dome position towards the target.
     """
 
     frame: Frame
@@ -92,7 +99,7 @@ def camera_poses(frame: Frame) -> np.ndarray:
 
 
 def prepare(scene) -> Prepared:
-    """planner.tracking.prepare_frame(scene) and the per-view camera poses."""
+    """planner.perception.frame_preparation.prepare_frame(scene) and the per-view camera poses."""
     with PLANNER_LOCK:
         frame = prepare_frame(scene)
     return Prepared(frame, camera_poses(frame))
@@ -142,7 +149,7 @@ class Entry:
 
 
 class Catalog:
-    """What the scene dropdown offers: the dataset's scenes and sequences (`planner.datasets`)
+    """What the scene dropdown offers: the dataset's scenes and sequences (`planner.io.datasets`)
     and the built-in demo scene.
 
     status: one line for the GUI when something is missing ("datasets not built ...").
@@ -203,10 +210,10 @@ _DEMO_SCENE = None
 
 
 def _load_demo(progress: Progress | None = None):
-    """planner.synth.demo_scene(), built once per process (ray casting takes ~2 s)."""
+    """planner.io.synth.kinect_simulator.demo_scene(), built once per process (ray casting takes ~2 s)."""
     global _DEMO_SCENE
     if _DEMO_SCENE is None:
-        from planner.synth import demo_scene
+        from planner.io.synth.kinect_simulator import demo_scene
 
         if progress:
             progress("capturing the demo scene (4 simulated sensors)", 0.1)
@@ -299,7 +306,7 @@ class Library:
         return found
 
     def raw_frame(self, sequence, k: int) -> SensorFrame:
-        """Frame k as its sensors gave it (`planner.live.sequence_sensor_frame`)."""
+        """Frame k as its sensors gave it (`planner.perception.live_planner.sequence_sensor_frame`)."""
         return sequence_sensor_frame(sequence, k)
 
     def plan_raw(self, name: str, sequence, k: int) -> tuple[Prepared, float]:
@@ -364,7 +371,7 @@ def labels_dir(dataset_dir: Path | None) -> Path:
 
 
 def person_labels_path(labeller: str, dataset_dir: Path | None) -> Path:
-    """The labeller's own file, from planner.labels (which checks the name), checked to lie
+    """The labeller's own file, from planner.learning.labels (which checks the name), checked to lie
     inside the dataset's labels folder. InputError on a bad name."""
     path = Path(labels.person_labels_path(labeller, dataset_dir))
     root = labels_dir(dataset_dir).resolve()
@@ -384,7 +391,7 @@ def label_files(dataset_dir: Path | None) -> list[Path]:
 
 
 def read_labels(path: Path):
-    """planner.labels.read_labels(path), or None if the file does not exist. InputError (kept
+    """planner.learning.labels.read_labels(path), or None if the file does not exist. InputError (kept
     as is) for a corrupt file: the caller reports it and never writes over it."""
     if not Path(path).exists():
         return None
@@ -397,7 +404,7 @@ def read_labels(path: Path):
 def fit_weights(
     frames, alphas, m0: int, progress: Progress | None = None, reading: training.Reading = training.DEFAULT_READING
 ):
-    """planner.training.fit_weights(frames, alphas, m0, method="exact", progress, reading)."""
+    """planner.learning.weight_training.fit_weights(frames, alphas, m0, method="exact", progress, reading)."""
     with PLANNER_LOCK:
         return training.fit_weights(
             list(frames), alphas=tuple(alphas), m0=int(m0), method="exact", progress=progress, reading=reading
@@ -405,7 +412,7 @@ def fit_weights(
 
 
 def prescribed_column(frame, alphas, m0: int, start0: int, theta: str = training.DEFAULT_READING.theta) -> np.ndarray:
-    """P̃[:, start] of planner.training.prescribed_score (eq. 13, θ read as ``theta``); NaN at
+    """P̃[:, start] of planner.learning.weight_training.prescribed_score (eq. 13, θ read as ``theta``); NaN at
     unreachable views."""
     return np.asarray(training.prescribed_score(frame, tuple(alphas), int(m0), theta))[:, start0]
 

@@ -30,10 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from planner.labels import Case
-from planner.objective import Weights
-from planner.tracking import Frame
-from planner.training import DEFAULT_READING, PAPER_ALPHAS, Reading
+from planner.core.decision import Frame
+from planner.core.objective import Weights
+from planner.learning.labels import Case
+from planner.learning.weight_training import DEFAULT_READING, PAPER_ALPHAS, Reading
 
 PAPER_M0 = 3
 TOPICS = ("inputs", "shown", "playback", "labelling", "selection", "display", "fit", "status")
@@ -69,7 +69,7 @@ class Shown:
     prepared: `dnbv_viz.sources.Prepared` (a planner Frame plus camera poses), or None while
         loading. sequence: the sequence shown (its frame ``frame_index``), or None for a scene.
     view: the view the camera holds in this frame (the start in a scene; the tracked view in a
-        sequence). decision: `planner.tracking.Decision` from ``view``, or None (``plan_error``).
+        sequence). decision: `planner.core.decision.Decision` from ``view``, or None (``plan_error``).
     display_clouds: the frame's clouds already thinned for drawing (playback), or None: drawn
         from ``prepared``'s scene.
     """
@@ -94,9 +94,9 @@ class Shown:
 class Playback:
     """The sequence's playback. path: the views held at frames 0, 1, … when tracking from the
     sequence's start at the current w and m0 (grows while playing); tracks: start (0-based) →
-    `planner.sequence_tracking.Track` from each of the sequence's starts (the paths drawn).
-    policy: the tracking policy whose camera path is drawn (`planner.policies.POLICIES`);
-    policy_runs: policy → `planner.policies.Run` from the input start, the arm in real time
+    `planner.tracking.sequence_tracking.Track` from each of the sequence's starts (the paths drawn).
+    policy: the tracking policy whose camera path is drawn (`planner.tracking.policies.POLICIES`);
+    policy_runs: policy → `planner.tracking.policies.Run` from the input start, the arm in real time
     (the timelines), for ``policy_key`` (start, w, m0); policy_note: why there are none."""
 
     playing: bool = False
@@ -120,11 +120,11 @@ class Labelling:
     or the compared file's labels — the red arrow, the planned frustum, the status's next view,
     the chart's P curves and P_total colours, the tracked and policy paths and their timelines,
     the green arrow, the disagreements — so neither biases the supervisor.
-    undo: (file, the `planner.labels.Case`, the next1 it replaced or None), newest last.
+    undo: (file, the `planner.learning.labels.Case`, the next1 it replaced or None), newest last.
     files: the label files of the dataset's labels folder (names), refreshed when any session
     creates one (the "compare with" choices).
     agreement: planner vs ``truth`` — (agree here, compared here, agree, compared) or None.
-    between: this labeller's file vs ``truth`` (`planner.evaluation.LabelAgreement`) or None.
+    between: this labeller's file vs ``truth`` (`planner.learning.evaluation.LabelAgreement`) or None.
     """
 
     labeller: str = ""
@@ -179,7 +179,7 @@ class Display:
 @dataclass(frozen=True, eq=False)
 class Fit:
     """ "Fit w from α": the result waits as a preview until applied. reading: how eqs. 13-14 are
-    read by the fit (`planner.training.Reading`, the default affine/current; the result carries
+    read by the fit (`planner.learning.weight_training.Reading`, the default affine/current; the result carries
     the reading it was fitted with)."""
 
     running: bool = False

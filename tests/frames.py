@@ -16,7 +16,7 @@ def variant(frame, name, seed):
 
 @dataclass
 class StandInSequence:
-    """Duck-typed planner.datasets.Sequence: the demo scene with its arm cloud moved per frame."""
+    """Duck-typed planner.io.datasets.Sequence: the demo scene with its arm cloud moved per frame."""
 
     name: str
     scenes: list

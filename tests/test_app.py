@@ -22,16 +22,16 @@ import pytest
 import zstandard
 from frames import stand_in_sequence
 
-import planner.labels as labels_api
-import planner.sequence_tracking as tracking
-import planner.training as training
+import planner.learning.labels as labels_api
+import planner.learning.weight_training as training
+import planner.tracking.sequence_tracking as tracking
 from dnbv_viz import layers, render, sources
 from dnbv_viz.app import Studio, embed_html, is_loopback
 from dnbv_viz.controllers.planning import reachable_views
-from planner.errors import InputError
-from planner.objective import Weights
-from planner.scene import load_scene, write_scene
-from planner.tracking import next_view
+from planner.base.errors import InputError
+from planner.cell.scene_spec import load_scene, write_scene
+from planner.core.decision import next_view
+from planner.core.objective import Weights
 
 
 @pytest.fixture(scope="module")
@@ -194,7 +194,7 @@ def test_start_view_dropdown_buttons_and_robot_pose(demo):
     tool_in_world = frame.scene.mount.transform_base_to_world @ tool_in_base
     camera = demo.state.shown.prepared.camera_poses[
         target
-    ]  # planner.robot.UR10.camera_pose(q); camera = tool0 in the demo
+    ]  # planner.cell.robot.UR10.camera_pose(q); camera = tool0 in the demo
     assert np.allclose(tool_in_world, camera, atol=1e-6)
     assert np.allclose(camera[:3, 3], frame.dome.positions_in_world[target], atol=1e-5)
     # the current view's frustum sits at that pose; the planned one at the next view (or hidden: stay)
@@ -305,7 +305,7 @@ def test_voxel_layers(demo):
 
 
 def test_scene_switching_and_a_broken_scene(demo):
-    assert "broken" in demo.library.catalog.names  # listed by planner.datasets.list_scenes, fails to load
+    assert "broken" in demo.library.catalog.names  # listed by planner.io.datasets.list_scenes, fails to load
     dropdown = demo.panels.scene.scene
     dropdown.value = "broken"
     assert demo.state.inputs.scene == "demo" and dropdown.value == "demo"  # reverted, the shown scene kept
@@ -350,7 +350,7 @@ def test_label_click_saves_advances_and_undoes(demo, labeller):
     assert demo.state.labelling.path == labeller
     start = demo.state.inputs.start
     click(demo, 20)
-    saved = labels_api.read_labels(labeller)  # saved at once, through planner.labels
+    saved = labels_api.read_labels(labeller)  # saved at once, through planner.learning.labels
     assert saved.kind == "person" and saved.labeller == "tester"
     assert saved.lookup() == {("demo", start + 1): 21}
     reachable = [int(v) for v in reachable_views(demo.state.shown.prepared)]
@@ -516,14 +516,14 @@ def test_fit_w_from_alpha_uses_planner_training(demo):
 
 
 def test_the_dynamic_folder_shows_every_policys_timeline_and_draws_the_chosen_path(studio):
-    from planner.policies import POLICIES, PolicySettings, occluding_voxels, run_policy
-    from planner.sequence_tracking import SequenceFrames
+    from planner.tracking.policies import POLICIES, PolicySettings, occluding_voxels, run_policy
+    from planner.tracking.sequence_tracking import SequenceFrames
 
     assert studio.planning.select_scene("stand-in")
     sequence, start = studio.state.shown.sequence, studio.state.inputs.start
     assert wait_for(lambda: len(studio.state.playback.policy_runs) == len(POLICIES), timeout=120)
     runs = studio.state.playback.policy_runs
-    # the same planner.policies.run_policy as `dnbv track --policy`, on the same frames
+    # the same planner.tracking.policies.run_policy as `dnbv track --policy`, on the same frames
     frames = [studio.library.light_frame("stand-in", sequence, k).frame for k in range(sequence.n_frames)]
     seq = SequenceFrames("stand-in", "full", sequence.rate_hz, np.arange(len(frames)), tuple(frames), {})
     occluders = studio.policies._occluders[1]  # the app's, read once (what the policies saw)
@@ -577,7 +577,7 @@ def test_dynamic_sequence_tracking_playback_and_paths(studio):
     assert (
         studio.state.shown.frame_index == 3 and "<b>stand-in · frame 3 of 3</b>" in studio.panels.scene.status.content
     )
-    # tracked paths from the three starts: planner.sequence_tracking.track on the same frames
+    # tracked paths from the three starts: planner.tracking.sequence_tracking.track on the same frames
     assert wait_for(lambda: len(studio.state.playback.tracks) == 3, timeout=60)
     frames = [studio.library.light_frame("stand-in", sequence, k).frame for k in range(sequence.n_frames)]
     for start1 in sequence.starts:
@@ -759,7 +759,7 @@ def test_dnbv_serve_starts_with_a_corrupt_label_file_and_warns_off_loopback(tmp_
 
 def test_export_the_ur10_trajectory_as_csv_and_ros2_bag(studio):
     """Export → UR10 trajectory: the planned move of a scene, the tracked path of a sequence."""
-    from planner import motion
+    from planner.cell import motion_timing as motion
 
     assert studio.planning.select_scene("demo")
     studio.planning.set_start(0)

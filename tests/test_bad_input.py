@@ -1,6 +1,6 @@
 """The bad-input corpus (issue 13): every bad spec, cloud, CLI argument, label file, sequence,
 output path and failed write is one line on stderr, exit 2, no traceback, naming the culprit; valid
-edge inputs exit 0. Cases run in-process through `planner.cli.main` (fast); only the failed writes
+edge inputs exit 0. Cases run in-process through `planner.cli.main.main` (fast); only the failed writes
 (RLIMIT_FSIZE, which needs its own process) and the interrupted build run as subprocesses."""
 
 from __future__ import annotations
@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner import cli, files
-from planner.errors import InputError
-from planner.files import ply_bytes
+from planner.base import checked_files as files
+from planner.base.checked_files import ply_bytes
+from planner.base.errors import InputError
+from planner.cli import main as cli
 
 REPO = Path(__file__).resolve().parents[1]
 DNBV = [sys.executable, "-m", "planner.cli"]
@@ -42,7 +43,7 @@ def run(capsys, *argv) -> tuple[int, str, str]:
     return code, out, err
 
 
-PROGRESS = re.compile(r"^.+ \[[#-]+\] +\d+\.\d%")  # planner.progress's bar, a line per 10 % off a terminal
+PROGRESS = re.compile(r"^.+ \[[#-]+\] +\d+\.\d%")  # planner.base.progress's bar, a line per 10 % off a terminal
 
 
 def assert_one_line_error(result, *culprits: str) -> str:
@@ -64,7 +65,7 @@ def assert_one_line_error(result, *culprits: str) -> str:
 def cell(tmp_path_factory, scene):
     """The demo scene at a quarter resolution written as a spec folder; (folder, spec dict with
     absolute cloud paths)."""
-    from planner.scene import write_scene
+    from planner.cell.scene_spec import write_scene
 
     folder = tmp_path_factory.mktemp("cell")
     write_scene(scene, folder)
@@ -268,7 +269,7 @@ def test_a_truncated_cloud_is_refused_even_with_clean(capsys, tmp_path, cell, ca
 
 
 def test_a_truncated_depth_image_is_reported(tmp_path):
-    from planner.datasets import load_depth_images
+    from planner.io.datasets import load_depth_images
 
     (tmp_path / "scene.json").write_text(json.dumps({"notes": {"depth_images": {"k": "depth_k.png"}}}))
     import open3d as o3d
@@ -449,9 +450,9 @@ def test_sequence_folder_problems(capsys, tmp_path):
 @pytest.fixture
 def quick_demo(monkeypatch, scene):
     """`dnbv demo-scene` with the quarter-resolution demo scene (the full one takes seconds)."""
-    import planner.synth
+    import planner.io.synth.kinect_simulator
 
-    monkeypatch.setattr(planner.synth, "demo_scene", lambda *a, **k: scene)
+    monkeypatch.setattr(planner.io.synth.kinect_simulator, "demo_scene", lambda *a, **k: scene)
 
 
 def test_demo_scene_output_places(capsys, tmp_path, quick_demo):
@@ -500,7 +501,7 @@ def test_track_output_places(capsys, tmp_path):
 
 
 def _enospc(monkeypatch, after: int = 0):
-    """os.write in planner.files fails with ENOSPC after ``after`` calls (a full disk)."""
+    """os.write in planner.base.checked_files fails with ENOSPC after ``after`` calls (a full disk)."""
     real, calls = os.write, [0]
 
     def write(fd, data):
@@ -525,7 +526,7 @@ def test_a_full_disk_keeps_the_old_demo_scene(capsys, tmp_path, quick_demo, monk
 
 
 def test_a_full_disk_keeps_the_old_label_file(tmp_path, monkeypatch):
-    from planner import labels
+    from planner.learning import labels
 
     path = tmp_path / "person-ann.json"
     labels.add_label(path, "scene1", 1, 2, "ann")
@@ -547,7 +548,7 @@ def test_a_failed_read_back_keeps_the_old_file(tmp_path, monkeypatch):
 
 
 def _limited(limit: int):
-    def preexec():  # the child's file-size limit; SIGXFSZ is dnbv's to ignore (planner.files)
+    def preexec():  # the child's file-size limit; SIGXFSZ is dnbv's to ignore (planner.base.checked_files)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     return preexec
@@ -564,8 +565,8 @@ def assert_subprocess_error(result, *culprits):
 
 
 QUICK_DEMO = (
-    "import sys, planner.synth as s; full = s.demo_scene; s.demo_scene = lambda: full(stride=4); "
-    "from planner.cli import main; raise SystemExit(main(sys.argv[1:]))"
+    "import sys, planner.io.synth.kinect_simulator as s; full = s.demo_scene; s.demo_scene = lambda: full(stride=4); "
+    "from planner.cli.main import main; raise SystemExit(main(sys.argv[1:]))"
 )
 
 
@@ -588,7 +589,7 @@ def test_a_file_size_limit_keeps_the_old_demo_scene(capsys, tmp_path, quick_demo
 def test_a_file_size_limit_keeps_the_old_dataset(tmp_path):
     from test_datasets import small_spec
 
-    from planner import datasets
+    from planner.io import datasets
 
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "one.toml").write_text(small_spec("one"))
@@ -626,7 +627,7 @@ def test_a_file_size_limit_keeps_the_old_rule_labels(tmp_path):
 
 
 def test_stale_label_temporaries_are_removed_by_the_next_write(tmp_path):
-    from planner import labels
+    from planner.learning import labels
 
     path = tmp_path / "person-ann.json"
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -644,7 +645,7 @@ def test_stale_label_temporaries_are_removed_by_the_next_write(tmp_path):
 def test_an_interrupted_build_is_cleaned_up_by_the_next(tmp_path):
     from test_datasets import small_spec
 
-    from planner import datasets
+    from planner.io import datasets
 
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "one.toml").write_text(small_spec("one"))
@@ -749,7 +750,7 @@ def only_input_errors(call, *args, **kwargs):
 @API
 @given(start=JUNK, m0=JUNK, occlude=JUNK)
 def test_next_view_raises_only_input_errors(base_frame, start, m0, occlude):
-    from planner.tracking import next_view
+    from planner.core.decision import next_view
 
     only_input_errors(next_view, base_frame, start, m0=m0, occlude=occlude)
 
@@ -757,14 +758,14 @@ def test_next_view_raises_only_input_errors(base_frame, start, m0, occlude):
 @API
 @given(frame=JUNK, weights=JUNK)
 def test_next_view_checks_the_frame_and_weights(base_frame, frame, weights):
-    from planner.tracking import next_view
+    from planner.core.decision import next_view
 
     only_input_errors(next_view, frame, 0)
     only_input_errors(next_view, base_frame, 0, weights)
 
 
 def test_next_view_messages_match_the_cli(base_frame):
-    from planner.tracking import next_view
+    from planner.core.decision import next_view
 
     for kwargs, message in (
         ({"start": 19.0}, "start: expected an integer view index"),
@@ -781,7 +782,7 @@ def test_next_view_messages_match_the_cli(base_frame):
 @API
 @given(values=st.lists(JUNK, max_size=5), four=st.tuples(JUNK, JUNK, JUNK, JUNK))
 def test_weights_raise_only_input_errors(values, four):
-    from planner.objective import Weights
+    from planner.core.objective import Weights
 
     only_input_errors(lambda: Weights.from_array(values).validated())
     only_input_errors(lambda: Weights(*four).validated())
@@ -796,7 +797,7 @@ def test_weights_raise_only_input_errors(values, four):
     subdivisions=JUNK.filter(lambda v: not (isinstance(v, int) and 5 < v < 8)),  # valid but slow
 )
 def test_build_dome_raises_only_input_errors(target, normal, radius, theta_lim, subdivisions):
-    from planner.dome import build_dome
+    from planner.core.dome import build_dome
 
     only_input_errors(build_dome, target, normal, radius, theta_lim, subdivisions)
     only_input_errors(build_dome, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.7, theta_lim, 2)
@@ -805,7 +806,7 @@ def test_build_dome_raises_only_input_errors(target, normal, radius, theta_lim, 
 @API
 @given(theta=JUNK, occluders=JUNK, m0=JUNK, sigma=JUNK, lim=JUNK, candidates=JUNK)
 def test_score_raises_only_input_errors(base_frame, theta, occluders, m0, sigma, lim, candidates):
-    from planner.objective import Weights, score
+    from planner.core.objective import Weights, score
 
     n = base_frame.dome.n_views
     good = {
@@ -849,7 +850,7 @@ SPEC_KEYS = [
 @API
 @given(spec=st.one_of(JUNK, st.dictionaries(st.sampled_from(SPEC_KEYS), JUNK, max_size=6)), path=JUNK)
 def test_scene_loading_raises_only_input_errors(cell, spec, path):
-    from planner.scene import load_scene, scene_from_spec
+    from planner.cell.scene_spec import load_scene, scene_from_spec
 
     only_input_errors(scene_from_spec, spec, clouds=())
     if isinstance(spec, dict):
@@ -860,7 +861,7 @@ def test_scene_loading_raises_only_input_errors(cell, spec, path):
 @API
 @given(scene=JUNK, labeller=JUNK)
 def test_prepare_frame_raises_only_input_errors(scene, labeller):
-    from planner.tracking import prepare_frame
+    from planner.perception.frame_preparation import prepare_frame
 
     only_input_errors(prepare_frame, scene, labeller)
 
@@ -868,7 +869,7 @@ def test_prepare_frame_raises_only_input_errors(scene, labeller):
 @API
 @given(labeller=st.one_of(JUNK, st.text(max_size=70)), scene=JUNK, start=JUNK, next_=JUNK)
 def test_labels_raise_only_input_errors(tmp_path_factory, labeller, scene, start, next_):
-    from planner import labels
+    from planner.learning import labels
 
     checked = only_input_errors(labels.validate_labeller, labeller)
     assert checked is None or re.fullmatch(r"[A-Za-z0-9_-]{1,64}", checked)
@@ -876,7 +877,7 @@ def test_labels_raise_only_input_errors(tmp_path_factory, labeller, scene, start
 
 
 def test_a_labeller_id_with_a_trailing_newline_is_refused():
-    from planner import labels
+    from planner.learning import labels
 
     with pytest.raises(InputError, match="labeller 'ann\\\\n'"):
         labels.validate_labeller("ann\n")
@@ -885,7 +886,7 @@ def test_a_labeller_id_with_a_trailing_newline_is_refused():
 @API
 @given(labels_=st.one_of(JUNK, st.dictionaries(st.tuples(st.text(max_size=3), HASHABLE), JUNK, max_size=3)), m0=JUNK)
 def test_evaluate_raises_only_input_errors(base_frame, labels_, m0):
-    from planner import evaluation
+    from planner.learning import evaluation
 
     only_input_errors(evaluation.evaluate, [base_frame], labels_, m0=3)
     only_input_errors(evaluation.evaluate, [base_frame], None, m0=m0)

@@ -1,12 +1,12 @@
-"""Bags in (planner.bags, issue 10): ROS 1 and ROS 2 (sqlite3, mcap) recordings of the four-Kinect
+"""Bags in (planner.io.ros.bag_source, issue 10): ROS 1 and ROS 2 (sqlite3, mcap) recordings of the four-Kinect
 cell read back as the live planner's frames.
 
-The recordings are written with rosbags (`planner.bags.BagWriter`) from frames 0, 15 and 30 of
+The recordings are written with rosbags (`planner.io.ros.bag_source.BagWriter`) from frames 0, 15 and 30 of
 the built dynamic sequence (0.5 s apart, so read at 2 Hz): per sensor either a PointCloud2 of the
 frame's cloud in the sensor's optical frame (header.frame_id = sensor name) or its depth PNG as a
 depth Image + CameraInfo, plus /tf_static world → sensor and world → base_link; each sensor's
 stamps 2 ms after the previous one's. The decisions from the bag must be the dataset path's
-(`planner.tracking.prepare_frame(sequence.frame(k))`):
+(`planner.perception.frame_preparation.prepare_frame(sequence.frame(k))`):
 
 * depth images: exactly — the same uint16 mm images (or the float32 metres they convert to) and
   poses through a quaternion equal to ~1e-16;
@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner import bags
-from planner.bags import BagSource, BagWriter
-from planner.errors import InputError
-from planner.objective import Weights
+from planner.base.errors import InputError
+from planner.core.objective import Weights
+from planner.io.ros import bag_source as bags
+from planner.io.ros.bag_source import BagSource, BagWriter
 
 FRAMES = (0, 15, 30)
 RATE = 2.0  # the three frames are 15 / 30 s apart
@@ -86,7 +86,7 @@ def write_sequence_bag(path: Path, storage: str, scenes: dict, payload: str) -> 
         bag.write("/tf_static", bag.tf_message(static, EPOCH), EPOCH)
         arm = first.notes.get("arm_joints")
         if arm is not None:  # the parked arm the simulated sensors see, as a driver publishes it: at 50 Hz
-            from planner.motion import JOINT_NAMES
+            from planner.cell.motion_timing import JOINT_NAMES
 
             for stamp in range(stamp_ns(FRAMES[0], 0), stamp_ns(FRAMES[-1], 0) + 20_000_000, 20_000_000):
                 bag.write("/joint_states", bag.joint_state(JOINT_NAMES, arm, stamp))
@@ -131,7 +131,7 @@ def dynamic(built_datasets):
 
 
 def decisions(frame, starts) -> list[int]:
-    from planner.tracking import next_view
+    from planner.core.decision import next_view
 
     return [next_view(frame, start - 1, Weights.paper(), 3).next for start in starts]
 
@@ -139,7 +139,7 @@ def decisions(frame, starts) -> list[int]:
 @pytest.fixture(scope="module")
 def reference(dynamic):
     """{k: (counts, next views from the sequence's starts)} of the dataset path."""
-    from planner.tracking import prepare_frame
+    from planner.perception.frame_preparation import prepare_frame
 
     sequence, scenes = dynamic
     out = {}
@@ -165,7 +165,7 @@ def bag_dir(tmp_path_factory, dynamic):
 
 def bag_counts(source: BagSource, template, starts):
     """[(counts, next views)] of the bag's frames through the live planner, streamed."""
-    from planner.live import planner_for
+    from planner.perception.live_planner import planner_for
 
     cell = source.cell_scene(template)
     live = planner_for(cell)
@@ -225,8 +225,8 @@ def test_import_bag_round_trips_through_load_sequence_dir(bag_dir, dynamic, refe
     """`dnbv import-bag` (a subprocess: progress bar, summary line) of the depth-image bag and
     `import_bag` of the cloud bag: the sequence folders load with `load_sequence_dir` and plan
     exactly as the bags do (same PNGs; clouds float32 in the bag and in the PLY)."""
-    from planner.datasets import load_sequence_dir
-    from planner.tracking import prepare_frame
+    from planner.io.datasets import load_sequence_dir
+    from planner.perception.frame_preparation import prepare_frame
 
     sequence, scenes = dynamic
     spec = Path(scenes[0].source)
@@ -363,7 +363,7 @@ def test_the_arm_joints_come_from_joint_states_at_each_frame(tmp_path, storage):
     """/joint_states at 50 Hz (a prefixed UR10 and a gripper joint, in another order) give each
     frame the arm's configuration in URDF order, linear between messages; a frame beyond the
     messages has none, a bag without the topic none at all; bad messages are named."""
-    from planner.motion import JOINT_NAMES
+    from planner.cell.motion_timing import JOINT_NAMES
 
     suffix = ".bag" if storage == "ros1" else ""
     with BagSource(write_small_bag(tmp_path / f"plain{suffix}", storage), "world", rate_hz=10) as plain:
@@ -509,7 +509,7 @@ def test_depth_image_encodings_decode_to_what_the_planner_takes():
 def test_discovery_prefers_depth_images_and_names_sensors_by_frame(tmp_path):
     """A frame with a depth image, an IR image (16UC1 too) and a cloud: the topic named depth is
     the sensor; a cloud in the world frame is no sensor; --topics names sensors and CameraInfos."""
-    from planner.scene import Sensor
+    from planner.cell.scene_spec import Sensor
 
     sensor = Sensor("cam", pose(0, 0, 1.5), width=4, height=3, fx=3.0, fy=3.0, cx=1.5, cy=1.0)
     mm = np.full((3, 4), 1500, dtype=np.uint16)

@@ -45,13 +45,13 @@ sync_api = pytest.importorskip(
 
 from frames import stand_in_sequence  # noqa: E402
 
-import planner.labels as labels_api  # noqa: E402
+import planner.learning.labels as labels_api  # noqa: E402
 from dnbv_viz import sources  # noqa: E402
 from dnbv_viz.app import Studio  # noqa: E402
 from dnbv_viz.state import Display  # noqa: E402
-from planner.objective import Weights  # noqa: E402
-from planner.scene import load_scene, write_scene  # noqa: E402
-from planner.tracking import next_view  # noqa: E402
+from planner.cell.scene_spec import load_scene, write_scene  # noqa: E402
+from planner.core.decision import next_view  # noqa: E402
+from planner.core.objective import Weights  # noqa: E402
 
 
 def wait_for(predicate, timeout=30.0, what="condition"):

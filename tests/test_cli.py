@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.cli import main
-from planner.scene import load_scene, read_spec_file
-from planner.synth import demo_scene
+from planner.cell.scene_spec import load_scene, read_spec_file
+from planner.cli.main import main
+from planner.io.synth.kinect_simulator import demo_scene
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def demo_plan(demo_dir) -> dict:
 
 
 def first_reachable(demo_dir) -> int:
-    from planner.tracking import prepare_frame
+    from planner.perception.frame_preparation import prepare_frame
 
     frame = prepare_frame(load_scene(demo_dir / "scene.json"))
     return int(np.flatnonzero(frame.kinematics.reachable)[0]) + 1
@@ -190,7 +190,7 @@ def test_bad_options(demo_dir, args, fragments):
 
 
 def test_unreachable_start(demo_dir):
-    from planner.tracking import prepare_frame
+    from planner.perception.frame_preparation import prepare_frame
 
     frame = prepare_frame(load_scene(demo_dir / "scene.json"))
     unreachable = np.flatnonzero(~frame.kinematics.reachable)

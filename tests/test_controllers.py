@@ -17,7 +17,7 @@ from frames import moved_arm, stand_in_sequence
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import planner.labels as labels_api
+import planner.learning.labels as labels_api
 from dnbv_viz.controllers import inspect as inspect_module
 from dnbv_viz.controllers import playback as playback_module
 from dnbv_viz.controllers.context import Context
@@ -34,12 +34,12 @@ from dnbv_viz.scene_view import paths_shown
 from dnbv_viz.sources import Catalog, Library, Prepared
 from dnbv_viz.state import PAPER_M0, TOPICS, AppState, Display, PlanInputs, Store
 from dnbv_viz.worker import Worker
-from planner.errors import InputError
-from planner.evaluation import label_agreement
-from planner.objective import WEIGHT_NAMES, Weights
-from planner.sequence_tracking import track
-from planner.tracking import next_view
-from planner.training import DEFAULT_READING, PAPER_ALPHAS, Reading, weight_distance
+from planner.base.errors import InputError
+from planner.core.decision import next_view
+from planner.core.objective import WEIGHT_NAMES, Weights
+from planner.learning.evaluation import label_agreement
+from planner.learning.weight_training import DEFAULT_READING, PAPER_ALPHAS, Reading, weight_distance
+from planner.tracking.sequence_tracking import track
 
 # ---------------------------------------------------------------- scenes, sequence, helpers
 
@@ -116,7 +116,7 @@ def app(shared, tmp_path):
 
 
 def decision_for(state: AppState, start: int | None = None):
-    """planner.tracking.next_view on the shown frame with the sliders' weights normalised."""
+    """planner.core.decision.next_view on the shown frame with the sliders' weights normalised."""
     w = np.asarray(state.inputs.weights_raw, dtype=float)
     return next_view(
         state.shown.frame,
@@ -794,7 +794,7 @@ def test_click_saves_advances_and_undo_goes_back(app, labelling):
     first = app.state.inputs.start
     i = reachable.index(first)
     assert labelling.click(20)
-    saved = labels_api.read_labels(path)  # saved at once, through planner.labels
+    saved = labels_api.read_labels(path)  # saved at once, through planner.learning.labels
     assert saved.kind == "person" and saved.labeller == "tester"
     assert saved.lookup() == {("demo", first + 1): 21}
     assert app.state.labelling.file.lookup() == saved.lookup()

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner import datasets
-from planner.errors import InputError
-from planner.scene import load_scene
-from planner.tracking import prepare_frame
+from planner.base.errors import InputError
+from planner.cell.scene_spec import load_scene
+from planner.io import datasets
+from planner.perception.frame_preparation import prepare_frame
 
 REPO = Path(__file__).resolve().parents[1]
 DNBV = [sys.executable, "-m", "planner.cli"]
@@ -67,7 +67,7 @@ def test_scene_names_and_kinds(built):
 
 @pytest.mark.parametrize("name", datasets.SCENE_NAMES)
 def test_each_scene_matches_its_specs_intent(frames, name):
-    from planner.synth import read_synth_spec
+    from planner.io.synth.kinect_simulator import read_synth_spec
 
     spec = read_synth_spec(datasets.spec_path(name))
     assert spec.intent, f"{name} declares no intent"
@@ -178,7 +178,7 @@ def test_generated_scenes_use_the_scene_spec_and_per_sensor_clouds(built):
         image = depth[cloud.sensor]
         assert image.shape == (424, 512) and (image > 0).mean() > 0.5
     manifest = datasets.read_manifest(folder)
-    assert manifest["generator"].startswith("planner.synth@") and len(manifest["spec_sha256"]) == 64
+    assert manifest["generator"].startswith("planner.io.synth.kinect_simulator@") and len(manifest["spec_sha256"]) == 64
 
 
 def test_simulated_scenes_force_their_views_through_the_spec(built):
@@ -221,7 +221,7 @@ def test_sequence_is_30hz_with_marked_keyframes(sequence):
 
 
 def test_sequence_moves_continuously():
-    from planner.synth import read_synth_spec
+    from planner.io.synth.kinect_simulator import read_synth_spec
 
     spec = read_synth_spec(datasets.spec_path("dynamic"))
 
@@ -440,7 +440,7 @@ def test_cli_list_and_label_rule_on_a_small_dataset(small):
     assert [r["name"] for r in rows] == ["one", "two"] and all(r["status"] == "built" for r in rows)
     labelled = subprocess.run(DNBV + ["label", "rule", "--dir", str(small)], capture_output=True, text=True, cwd=REPO)
     assert labelled.returncode == 0, labelled.stderr
-    from planner.labels import read_labels
+    from planner.learning.labels import read_labels
 
     labels = read_labels(small / "labels" / "rule.json")
     assert len(labels.labels) == 82 and labels.kind == "rule"  # 41 reachable starts × 2 scenes

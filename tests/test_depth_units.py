@@ -2,7 +2,8 @@
 (TUM's 5000 units per metre read as mm puts a desk at 10 m, beyond every sensor's range, and the
 answer was 0 occluded views, exit 0) or a bag's depth image not in its encoding's unit is one
 line naming the file or topic, the scale used and the depths seen — while an image legitimately
-short of returns (an empty frame, a few pixels) is no error. `planner.projective.check_depth_range`."""
+short of returns (an empty frame, a few pixels) is no error.
+`planner.perception.projective_labeller.check_depth_range`."""
 
 from __future__ import annotations
 
@@ -12,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner import cli
-from planner.bags import BagSource, BagWriter
-from planner.errors import InputError
-from planner.files import ply_bytes
-from planner.projective import DEPTH_CHECK_MIN_PIXELS, check_depth_range
-from planner.scene import Sensor
+from planner.base.checked_files import ply_bytes
+from planner.base.errors import InputError
+from planner.cell.scene_spec import Sensor
+from planner.cli import main as cli
+from planner.io.ros.bag_source import BagSource, BagWriter
+from planner.perception.projective_labeller import DEPTH_CHECK_MIN_PIXELS, check_depth_range
 
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "data"
 DOWN = [[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 2.4], [0.0, 0.0, 0.0, 1.0]]  # 2.4 m up

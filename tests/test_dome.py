@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from planner.dome import (
+from planner.core.dome import (
     GOLDEN_RATIO,
     build_dome,
     geodesic_sphere,

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import dynamic_benchmark as bench
-from planner.synth import parse_sequence_spec
+from planner.io import benchmark_scenes as bench
+from planner.io.synth.kinect_simulator import parse_sequence_spec
 
 
 def test_the_benchmark_is_at_least_twenty_valid_sequences_of_ninety_frames():
@@ -43,14 +43,14 @@ def test_hands_move_at_the_stated_speeds_and_enter_and_leave_the_dome(seed):
 
 
 def test_a_benchmark_frame_builds_like_the_datasets(tmp_path):
-    from planner.synth import simulate
+    from planner.io.synth.kinect_simulator import simulate
 
     spec = parse_sequence_spec(bench.benchmark_spec(0), "bench00")
     capture = simulate(spec.frame_spec(45))
     assert {c.sensor for c in capture.scene.clouds} == {"kinect_1", "kinect_2", "kinect_3", "kinect_4"}
     paths = bench.write_benchmark(tmp_path, seeds=(0, 1))
     assert [p.name for p in paths] == ["bench00.json", "bench01.json"]
-    from planner import datasets
+    from planner.io import datasets
 
     assert datasets.list_sequences(tmp_path) == ["bench00", "bench01"]
 

@@ -16,13 +16,14 @@ from frames import variant
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner import evaluation as E
-from planner import training as T
-from planner.cli import main
-from planner.errors import InputError
-from planner.labels import Label, LabelFile, utc_now, write_labels
-from planner.objective import Weights
-from planner.tracking import next_view, prepare_frame
+from planner.base.errors import InputError
+from planner.cli.main import main
+from planner.core.decision import next_view
+from planner.core.objective import Weights
+from planner.learning import evaluation as E
+from planner.learning import weight_training as T
+from planner.learning.labels import Label, LabelFile, utc_now, write_labels
+from planner.perception.frame_preparation import prepare_frame
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -178,8 +179,8 @@ def test_mean_move_is_over_the_jumps(frames):
 def test_report_writes_markdown_figures_and_json(frames, tmp_path):
     from PIL import Image
 
-    from planner import report
-    from planner.sequence_tracking import SequenceFrames
+    from planner.report import markdown_report as report
+    from planner.tracking.sequence_tracking import SequenceFrames
 
     labels = nearest_free_labels(frames)
     seq = SequenceFrames(
@@ -235,7 +236,7 @@ def test_report_writes_markdown_figures_and_json(frames, tmp_path):
 
 @pytest.fixture(scope="module")
 def spec_files(scene, tmp_path_factory):
-    from planner.scene import write_scene
+    from planner.cell.scene_spec import write_scene
 
     root = tmp_path_factory.mktemp("specs")
     paths = []
@@ -265,7 +266,7 @@ def test_cli_train_json_matches_the_api(spec_files, capsys):
     code, out, err = run_cli(capsys, "train", "--scenes", scenes, "--alphas", "1,1.5,0.5", "--cv", "--json")
     assert code == 0, err
     result = json.loads(out)
-    from planner.scene import load_scene
+    from planner.cell.scene_spec import load_scene
 
     frames = [prepare_frame(load_scene(p)) for p in spec_files]
     fit = T.fit_weights(frames, (1.0, 1.5, 0.5))
@@ -286,7 +287,7 @@ def test_cli_train_json_carries_the_reading_distance_and_same_decisions(spec_fil
     code, out, err = run_cli(capsys, "train", "--scenes", scenes, *options, "--json")
     assert code == 0, err
     result = json.loads(out)
-    from planner.scene import load_scene
+    from planner.cell.scene_spec import load_scene
 
     frames = [prepare_frame(load_scene(p)) for p in spec_files[:2]]
     fit = T.fit_weights(frames, T.PAPER_ALPHAS, reading=reading)
@@ -325,8 +326,8 @@ def test_cli_train_bad_input_is_one_line_exit_2(spec_files, capsys, argv, messag
 
 
 def test_cli_scene_with_fewer_than_two_reachable_views(scene, tmp_path, capsys):
-    from planner.robot import RobotMount
-    from planner.scene import write_scene
+    from planner.cell.robot import RobotMount
+    from planner.cell.scene_spec import write_scene
 
     far = np.array(scene.mount.transform_base_to_world, copy=True)
     far[:3, 3] += [5.0, 0.0, 0.0]
@@ -352,7 +353,7 @@ def test_cli_bad_input_has_no_traceback_in_a_real_process(spec_files):
 
 
 def _write_label_file(path, labels):
-    from planner import labels as labels_module
+    from planner.learning import labels as labels_module
 
     entries = tuple(
         labels_module.Label(scene, start, nxt, "test", "2026-01-01T00:00:00Z")
@@ -365,7 +366,7 @@ def _write_label_file(path, labels):
 
 
 def test_cli_evaluate_and_report_with_a_label_file(spec_files, tmp_path, capsys):
-    from planner.scene import load_scene
+    from planner.cell.scene_spec import load_scene
 
     frames = [prepare_frame(load_scene(p)) for p in spec_files]
     labels = nearest_free_labels([replace(f, occluders=T.frame_counts(f, 3)) for f in frames])
@@ -408,7 +409,7 @@ def test_cli_report_without_labels(spec_files, tmp_path, capsys):
         "--labels",
         str(tmp_path / "missing.json"),
     )
-    assert code == 2 and ("not found" in err or "planner.labels" in err) and one_error_line(err)
+    assert code == 2 and ("not found" in err or "planner.learning.labels" in err) and one_error_line(err)
     code, out, err = run_cli(
         capsys,
         "report",
@@ -428,7 +429,7 @@ def test_cli_report_without_labels(spec_files, tmp_path, capsys):
 
 
 def test_rule_labels_on_the_datasets(dataset_frames):
-    from planner import labels
+    from planner.learning import labels
 
     label_file = labels.read_labels(labels.RULE_LABELS_PATH)
     frames = dataset_frames
@@ -598,7 +599,7 @@ def test_sequence_labels_are_compared_frame_by_frame(frames):
     """evaluate_sequence_labels: at each labelled frame, eq. 15 from the labelled start against the
     label; a disagreement is a Table-1 row naming the sequence and frame; an unreachable start is
     ignored; a view outside 1..N is one line naming the file and the case."""
-    from planner.labels import SequenceLabel
+    from planner.learning.labels import SequenceLabel
 
     w = Weights.paper()
     reachable = [np.flatnonzero(f.kinematics.reachable) for f in frames]
@@ -639,7 +640,7 @@ def test_sequence_labels_are_compared_frame_by_frame(frames):
 
 
 def test_cli_evaluate_reads_sequence_labels_as_a_separate_row(built_datasets, tmp_path, capsys):
-    from planner.labels import SequenceLabel
+    from planner.learning.labels import SequenceLabel
 
     sequence = built_datasets.load_sequence("dynamic")
     frame = prepare_frame(sequence.frame(46))

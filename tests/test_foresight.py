@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.dome import build_dome
-from planner.foresight import (
+from planner.core.dome import build_dome
+from planner.core.occluder_projection import ProjectionSettings, count_occluders
+from planner.tracking.predict.cluster_tracks import (
     OcclusionPredictor,
     PredictorSettings,
     brute_force_path,
@@ -23,7 +24,6 @@ from planner.foresight import (
     stay_path,
     transit_frames_of,
 )
-from planner.projection import ProjectionSettings, count_occluders
 
 TARGET = np.array([0.1, -0.2, 0.03])
 DOME = build_dome(TARGET, (0.0, 0.0, 1.0), 0.7, radians(45), 2)
@@ -185,7 +185,7 @@ def test_entering_occluder_is_at_rest_and_leaving_one_is_dropped_after_coasting(
 
 
 def predict_alone(predictor: OcclusionPredictor, track_id: int, tau: float) -> np.ndarray:
-    from planner.foresight import predict_counts
+    from planner.tracking.predict.cluster_tracks import predict_counts
 
     (track,) = [t for t in predictor.tracks if t.track_id == track_id]
     assert predictor.stamp is not None

@@ -10,10 +10,11 @@ from math import radians
 import numpy as np
 import pytest
 
-from planner.dome import build_dome
-from planner.errors import InputError
-from planner.fronts import Fronts
-from planner.hazard import (
+from planner.base.errors import InputError
+from planner.core.dome import build_dome
+from planner.core.occluder_projection import ProjectionSettings
+from planner.tracking.predict.fronts import Fronts
+from planner.tracking.predict.hazard import (
     FEATURES,
     HazardModel,
     fit_hazard,
@@ -22,7 +23,6 @@ from planner.hazard import (
     lines_of_sight,
     load_hazard_model,
 )
-from planner.projection import ProjectionSettings
 
 DOME = build_dome(np.array([0.1, -0.2, 0.03]), (0.0, 0.0, 1.0), 0.7, radians(45), 2)
 PROJECTION = ProjectionSettings()
@@ -113,8 +113,8 @@ def test_predictive_leaves_a_view_a_still_hand_lies_beside(base_frame):
     with a hazard that reads voxels near a line of sight, it leaves at once."""
     from test_policies import frames_with, reachable
 
-    from planner.policies import Occupancy, PolicySettings, run_policy
-    from planner.projection import count_occluders
+    from planner.core.occluder_projection import count_occluders
+    from planner.tracking.policies import Occupancy, PolicySettings, run_policy
 
     dome, projection = base_frame.dome, base_frame.scene.projection
     a = max(reachable(base_frame), key=lambda v: dome.directions[v] @ dome.normal_in_world)  # near the pole

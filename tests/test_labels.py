@@ -12,10 +12,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner import files, labels
-from planner.dome import build_dome
-from planner.errors import InputError
-from planner.labels import (
+from planner.base import checked_files as files
+from planner.base.errors import InputError
+from planner.core.dome import build_dome
+from planner.learning import labels
+from planner.learning.labels import (
     LABEL_SCHEMA,
     RULE_LABELS_PATH,
     Case,
@@ -223,7 +224,7 @@ def test_write_is_atomic(tmp_path, monkeypatch):
     def fail(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(files.os, "replace", fail)  # planner.files.write_atomic: every writer's one helper
+    monkeypatch.setattr(files.os, "replace", fail)  # planner.base.checked_files.write_atomic: every writer's one helper
     with pytest.raises(files.WriteError, match=r"l\.json: write failed: disk full"):
         write_labels(path, LabelFile("ann", "person", None, T, ()))
     assert path.read_bytes() == before
@@ -296,7 +297,7 @@ def test_concurrent_threads_lose_nothing(tmp_path):
 def test_concurrent_processes_lose_nothing(tmp_path):
     path = tmp_path / "person-ann.json"
     code = (
-        "import sys; from planner.labels import add_label\n"
+        "import sys; from planner.learning.labels import add_label\n"
         "for s in range(1, 16): add_label(sys.argv[1], 'scene' + sys.argv[2], s, s, 'p' + sys.argv[2])\n"
     )
     processes = [subprocess.Popen([sys.executable, "-c", code, str(path), str(k)], cwd=REPO) for k in range(4)]
@@ -376,24 +377,24 @@ def test_shipped_rule_labels_have_provenance_and_one_label_per_case():
 
 @pytest.fixture(scope="module")
 def rule_frames():
-    from planner import datasets
-    from planner.tracking import prepare_frame
+    from planner.io import datasets
+    from planner.perception.frame_preparation import prepare_frame
 
     datasets.build_all()
     return {name: prepare_frame(datasets.load_dataset_scene(name)) for name in datasets.SCENE_NAMES}
 
 
 def test_shipped_labels_are_the_rule_on_the_current_data_without_the_planner(rule_frames, monkeypatch):
-    import planner.objective
-    import planner.tracking
+    import planner.core.decision
+    import planner.core.objective
 
     def forbidden(*args, **kwargs):
         raise AssertionError("the rule labeller must not call the planner")
 
     for module, name in (
-        (planner.tracking, "next_view"),
-        (planner.objective, "score"),
-        (planner.objective, "argmax_view"),
+        (planner.core.decision, "next_view"),
+        (planner.core.objective, "score"),
+        (planner.core.objective, "argmax_view"),
     ):
         monkeypatch.setattr(module, name, forbidden)
     made = labels.rule_labels_for_frames(rule_frames)
@@ -401,7 +402,7 @@ def test_shipped_labels_are_the_rule_on_the_current_data_without_the_planner(rul
 
 
 def test_rule_labels_obey_the_rule(rule_frames):
-    from planner.datasets import occluded_views
+    from planner.core.decision import occluded_views
 
     lookup = read_labels(RULE_LABELS_PATH).lookup()
     stays = moves = 0

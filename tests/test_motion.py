@@ -1,4 +1,5 @@
-"""Tests of planner.motion: UR10 limits, synchronised trapezoidal timing, sampling, CSV and ROS 2 bag export."""
+"""Tests of planner.cell.motion_timing: UR10 limits, synchronised trapezoidal timing, sampling,
+CSV and ROS 2 bag export."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys.stores.ros2_humble import trajectory_msgs__msg__JointTrajectory as JointTrajectory
 
-from planner import motion as M
-from planner.errors import InputError
-from planner.robot import WRAPPED_JOINTS, joint_distance, robot_for
+from planner.base.errors import InputError
+from planner.cell import motion_timing as M
+from planner.cell.robot import WRAPPED_JOINTS, joint_distance, robot_for
 
 LIMITS = M.UR10_LIMITS
 TWO_PI = 2.0 * np.pi

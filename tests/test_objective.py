@@ -8,17 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from planner.objective import (
-    Weights,
-    argmax_view,
-    normalise_over,
-    occluded,
-    p_dist,
-    p_jt,
-    p_nocc,
-    p_vis,
-    score,
-)
+from planner.core.objective import Weights, argmax_view, normalise_over, occluded, p_dist, p_jt, p_nocc, p_vis, score
 
 THETA_LIM = math.radians(45)
 
@@ -107,7 +97,7 @@ def test_argmax_tie_break_prefers_staying_then_lowest_index():
 def test_free_current_view_is_kept_and_occluded_one_left():
     """With the paper's weights on the real 44-view dome, a free current view stays; when it is
     occluded the plan moves to a free neighbour rather than a far one."""
-    from planner.dome import build_dome
+    from planner.core.dome import build_dome
 
     dome = build_dome()
     theta, angles = dome.theta, dome.geodesic_angles()

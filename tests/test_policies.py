@@ -9,10 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planner.errors import InputError
-from planner.motion import move_duration
-from planner.policies import POLICIES, PolicySettings, nearest_facet, run_policy, simulate
-from planner.sequence_tracking import SequenceFrames
+from planner.base.errors import InputError
+from planner.cell.motion_timing import move_duration
+from planner.tracking.policies import POLICIES, PolicySettings, nearest_facet, run_policy, simulate
+from planner.tracking.sequence_tracking import SequenceFrames
 
 RATE = 30.0
 
@@ -89,9 +89,9 @@ def test_the_oracle_is_a_lower_bound_in_the_simulation(base_frame):
     """The DP plans with the simulation's own model of the moving camera (transit frames judged on
     the nearest facet): replayed, it has the occluded frames it planned, and no policy has a lower
     occluded frames + λ · moves."""
-    from planner.foresight import evaluate_path, move_count_cost
-    from planner.policies import transits_for
-    from planner.sequence_tracking import occluded_views
+    from planner.core.decision import occluded_views
+    from planner.tracking.policies import transits_for
+    from planner.tracking.predict.cluster_tracks import evaluate_path, move_count_cost
 
     views = reachable(base_frame)
     rng = np.random.default_rng(7)
@@ -134,7 +134,7 @@ def test_policies_refuse_bad_input(base_frame):
     with pytest.raises(InputError, match="occluding voxels"):
         run_policy("predictive", frames, reachable(base_frame)[0])
     assert POLICIES == ("paper", "hysteresis", "predictive", "oracle")
-    from planner.cli import POLICY_NAMES
+    from planner.cli.main import POLICY_NAMES
 
     assert POLICY_NAMES == POLICIES
 
@@ -161,7 +161,7 @@ def test_dnbv_track_policy_prints_the_metrics(built_datasets):
 def test_moves_through_an_occupied_voxel_are_counted_for_paper_and_avoided_by_the_others(base_frame):
     """A blob of SEEN voxels where the camera passes half-way from a to b, while a is occluded:
     paper makes the move and counts the collision; hysteresis detours or waits: 0 collisions."""
-    from planner.robot import robot_for
+    from planner.cell.robot import robot_for
 
     views = reachable(base_frame)
     a = views[0]
@@ -171,7 +171,7 @@ def test_moves_through_an_occupied_voxel_are_counted_for_paper_and_avoided_by_th
     b = paper_free.moves[0][2]
     robot = robot_for(base_frame.scene.mount)
     q_a, q_b = base_frame.kinematics.joints[a], base_frame.kinematics.joints[b]
-    from planner.motion import move_delta
+    from planner.cell.motion_timing import move_delta
 
     middle = robot.camera_pose(q_a + 0.5 * move_delta(q_a, q_b))[:3, 3]
     offsets = np.stack(np.meshgrid(*[np.arange(-3, 4) * 0.01] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -190,8 +190,8 @@ def test_predictive_leaves_before_an_occluder_arrives_when_it_watches_around_the
     region sees it coming. Paper and the tracks alone leave when the view is lost; predictive
     with the watch region leaves before (a block heading for the target shadows a growing patch
     around the view, which the slow start of the move does not clear: no fewer frames lost here)."""
-    from planner.policies import Occupancy
-    from planner.projection import count_occluders, projection_origin
+    from planner.core.occluder_projection import count_occluders, projection_origin
+    from planner.tracking.policies import Occupancy
 
     dome, projection = base_frame.dome, base_frame.scene.projection
     a = max(reachable(base_frame), key=lambda v: dome.directions[v] @ dome.normal_in_world)  # near the pole
@@ -219,10 +219,10 @@ def test_moves_through_occupied_space_beyond_the_cone_are_counted_and_avoided(ba
     half-way through a move, where the cone sees nothing: with the space beyond the cone read
     (`Occupancy.beyond`), paper counts the collision and hysteresis avoids it; with the cone alone
     nobody sees it."""
-    from planner.motion import move_delta
-    from planner.policies import Occupancy
-    from planner.robot import robot_for
-    from planner.sweep import capsule_segments, swept_arm
+    from planner.cell.motion_timing import move_delta
+    from planner.cell.robot import robot_for
+    from planner.cell.swept_volume import capsule_segments, swept_arm
+    from planner.tracking.policies import Occupancy
 
     views = reachable(base_frame)
     a = views[0]
@@ -254,9 +254,9 @@ def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_g
     along it and stays: the arm meets it in transit (contacts, one collision for the move), which
     the oracle, knowing the future, avoids. The same blob for one frame only (a speck) is no
     contact: a transit contact needs the voxels in the frame before too."""
-    from planner.motion import move_delta
-    from planner.policies import transits_for
-    from planner.robot import robot_for
+    from planner.cell.motion_timing import move_delta
+    from planner.cell.robot import robot_for
+    from planner.tracking.policies import transits_for
 
     views = reachable(base_frame)
     a = views[0]

@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from planner.dome import build_dome
-from planner.projection import (
+from planner.core.dome import build_dome
+from planner.core.occluder_projection import (
     ProjectionSettings,
     count_occluders,
     inside_dome,

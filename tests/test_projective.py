@@ -1,5 +1,5 @@
-"""Projective labelling of the dome's cone (planner.projective) and the live planner
-(planner.live): the labels' meaning on made-up geometry, agreement with the reference path on the
+"""Projective labelling of the dome's cone (planner.perception.projective_labeller) and the live planner
+(planner.perception.live_planner): the labels' meaning on made-up geometry, agreement with the reference path on the
 built datasets, bad input, and buffer reuse."""
 
 from __future__ import annotations
@@ -14,13 +14,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.errors import InputError
-from planner.live import LivePlanner, SensorFrame, planner_for, sensor_frame_of
-from planner.projection import ProjectionSettings
-from planner.projective import Cone, ProjectiveLabeller, _pixel_rays, render_depth
-from planner.scene import Sensor
-from planner.tracking import dome_of, next_view, occluder_counts, prepare_frame
-from planner.voxels import VoxelGrid, VoxelLabel, label_voxels
+from planner.base.errors import InputError
+from planner.cell.scene_spec import Sensor
+from planner.core.decision import dome_of, next_view
+from planner.core.occluder_projection import ProjectionSettings
+from planner.core.voxel_grid import VoxelGrid, VoxelLabel
+from planner.perception.frame_preparation import prepare_frame
+from planner.perception.live_planner import LivePlanner, SensorFrame, planner_for, sensor_frame_of
+from planner.perception.projective_labeller import Cone, ProjectiveLabeller, _pixel_rays, render_depth
+from planner.perception.raycast_labeller import label_voxels, occluder_counts
 
 M0 = 3
 
@@ -36,7 +38,7 @@ def looking_down(name: str, height: float = 1.5, width: int = 128, rows: int = 9
 @pytest.fixture(scope="module")
 def toy():
     """A dome of radius 0.5 m over the origin, 2 cm voxels, one sensor looking down on it."""
-    from planner.dome import build_dome
+    from planner.core.dome import build_dome
 
     dome = build_dome(np.zeros(3), np.array([0.0, 0.0, 1.0]), 0.5, math.radians(45.0), 2)
     grid = VoxelGrid.from_bounds(np.array([-0.7, -0.7, -0.1]), np.array([0.7, 0.7, 0.8]), 0.02)
@@ -90,7 +92,7 @@ def test_no_return_and_out_of_range_carry_no_evidence(toy):
 
 def test_labels_agree_with_the_ray_caster_on_the_same_pixel_rays(toy):
     """Each pixel's ray is a ray of the ray caster: on a bumpy surface, the cone's labels from the
-    depth image equal planner.voxels.label_voxels on the back-projected pixels, but for the few
+    depth image equal planner.perception.raycast_labeller.label_voxels on the back-projected pixels, but for the few
     voxels at shadow edges that the centre pixel's ray misses."""
     dome, grid, sensor, cone = toy
     rows, cols = np.mgrid[0 : sensor.height, 0 : sensor.width]
@@ -244,7 +246,7 @@ def test_agreement_with_the_fused_cloud_path_over_every_scene_and_frame(built_da
 
 
 def test_the_raycast_labeller_of_the_live_planner_is_the_reference_path(scene):
-    """LivePlanner(labeller="raycast") counts through planner.tracking.occluder_counts, on the
+    """LivePlanner(labeller="raycast") counts through planner.perception.raycast_labeller.occluder_counts, on the
     frame's clouds as given (here: the fused clouds)."""
     live = LivePlanner(scene, labeller="raycast")
     reference = prepare_frame(scene, "raycast")
@@ -267,7 +269,7 @@ def _plan(spec, *extra):
 
 @pytest.fixture(scope="module")
 def demo_on_disk(tmp_path_factory, scene):
-    from planner.scene import write_scene
+    from planner.cell.scene_spec import write_scene
 
     folder = tmp_path_factory.mktemp("demo-on-disk")
     write_scene(scene, folder)
@@ -323,7 +325,7 @@ def test_bad_intrinsics_in_a_spec_are_one_line_and_exit_2(demo_on_disk, tmp_path
 def test_an_intrinsics_table_equals_the_flat_fields(demo_on_disk, tmp_path):
     import json
 
-    from planner.scene import load_scene
+    from planner.cell.scene_spec import load_scene
 
     spec = json.loads((demo_on_disk / "scene.json").read_text())
     entry = spec["sensors"][0]

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from test_bags import write_sequence_bag
 
-from planner.live import planner_for
-from planner.objective import Weights
-from planner.replay import BagSequence, bag_sequence_frames, open_bag
-from planner.sequence_tracking import track
-from planner.tracking import prepare_frame
+from planner.core.objective import Weights
+from planner.io.ros.replay import BagSequence, bag_sequence_frames, open_bag
+from planner.perception.frame_preparation import prepare_frame
+from planner.perception.live_planner import planner_for
+from planner.tracking.sequence_tracking import track
 
 FRAMES = tuple(range(9))
 
@@ -55,7 +55,7 @@ def test_a_bag_is_a_sequence_of_the_recorded_cell(recording):
 
 
 def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recording, built_datasets):
-    from planner.policies import Occupancy, PolicySettings, occluding_voxels, run_policy
+    from planner.tracking.policies import Occupancy, PolicySettings, occluding_voxels, run_policy
 
     path, _ = recording
     read: list = []
@@ -72,8 +72,8 @@ def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recor
     assert all(np.array_equal(a, b.watch) for a, b in zip(occupied.watch, own, strict=True))
     assert all(np.array_equal(a, b.beyond) for a, b in zip(occupied.beyond, own, strict=True))
     # the bag's /joint_states: the parked arm the built frames note, filtered out of its watch region
-    from planner.robot import robot_for
-    from planner.sweep import near_arm
+    from planner.cell.robot import robot_for
+    from planner.cell.swept_volume import near_arm
 
     parked = np.asarray(built_datasets.load_sequence("dynamic").frame(0).notes["arm_joints"])
     np.testing.assert_allclose(bag.sensor_frame(4).arm_joints, parked, atol=1e-12)
@@ -243,7 +243,7 @@ def two_messages(built_datasets, tmp_path_factory, monkeypatch_module):
 
 
 def _main(capsys, *argv) -> tuple[int, str, str]:
-    from planner import cli
+    from planner.cli import main as cli
 
     capsys.readouterr()
     code = cli.main([str(a) for a in argv])
@@ -293,8 +293,8 @@ def test_frames_without_fresh_data_hold_the_last_in_every_bag_reader(two_message
 def test_import_bag_holds_the_same_frames_and_notes_the_cell_spec(two_messages, tmp_path, capsys):
     """`dnbv import-bag` writes the same held frames (no longer skips them), says so, and its
     frames' notes.cell names the --cell spec given (not the bag)."""
-    from planner.datasets import load_sequence_dir
-    from planner.tracking import prepare_frame
+    from planner.io.datasets import load_sequence_dir
+    from planner.perception.frame_preparation import prepare_frame
 
     path, scenes = two_messages
     spec = Path(scenes[0].source)

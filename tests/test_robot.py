@@ -1,4 +1,4 @@
-"""Tests of planner.robot: UR10 model, mount, per-view IK, reachability, joint distances, σ_jt."""
+"""Tests of planner.cell.robot: UR10 model, mount, per-view IK, reachability, joint distances, σ_jt."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import ur_analytic_ik
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner import robot as R
-from planner.dome import build_dome
+from planner.cell import robot as R
+from planner.core.dome import build_dome
 
 DOME_RADIUS = 0.7
 #: Recommended demo: target on the table 0.255 m off the base axis (see the module report).

@@ -10,12 +10,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from planner import sequence_tracking as S
-from planner.cli import main
-from planner.errors import InputError
-from planner.objective import Weights
-from planner.synth import demo_scene
-from planner.tracking import next_view, prepare_frame
+from planner.base.errors import InputError
+from planner.cli.main import main
+from planner.core.decision import next_view
+from planner.core.objective import Weights
+from planner.io.synth.kinect_simulator import demo_scene
+from planner.perception.frame_preparation import prepare_frame
+from planner.tracking import sequence_tracking as S
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +108,7 @@ def test_track_frames_starts_are_one_based_and_checked(moving_occlusion):
 
 @dataclass
 class FakeSequence:
-    """The `planner.datasets.Sequence` interface over demo scenes with forced occlusions."""
+    """The `planner.io.datasets.Sequence` interface over demo scenes with forced occlusions."""
 
     base: object
     occlusions: list
@@ -214,9 +215,9 @@ def test_tracked_trajectory_parses_back_puts_the_camera_on_the_views_and_keeps_t
     import subprocess
     import sys
 
-    from planner import motion
-    from planner.robot import robot_for
-    from planner.sequence_tracking import sequence_frames, track, track_trajectory
+    from planner.cell import motion_timing as motion
+    from planner.cell.robot import robot_for
+    from planner.tracking.sequence_tracking import sequence_frames, track, track_trajectory
 
     sequence = built_datasets.load_sequence("dynamic")
     frames = sequence_frames(sequence, "full")

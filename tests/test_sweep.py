@@ -1,4 +1,4 @@
-"""Tests of planner.sweep: UR10 link capsules, swept moves against SEEN voxels, detours (issue 11)."""
+"""Tests of planner.cell.swept_volume: UR10 link capsules, swept moves against SEEN voxels, detours (issue 11)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner import motion as M
-from planner import sweep as S
-from planner.projection import project_to_views
-from planner.robot import robot_for
-from planner.voxels import seen_voxel_indices
+from planner.cell import motion_timing as M
+from planner.cell import swept_volume as S
+from planner.cell.robot import robot_for
+from planner.core.occluder_projection import project_to_views
+from planner.core.voxel_grid import seen_voxel_indices
 
 #: Demo views (0-based) whose direct move the wall tests block: the camera travels ≈ 0.5 m.
 WALL_START, WALL_GOAL = 0, 20
@@ -28,6 +28,13 @@ def robot(scene):
     return robot_for(scene.mount)
 
 
+def _bench_sweep():
+    """benchmarks/bench_sweep.py (the clutter and the speed figures live with the benchmarks)."""
+    from planner.cli.main import load_benchmark
+
+    return load_benchmark("bench_sweep")
+
+
 @pytest.fixture(scope="module")
 def arm(robot):
     return S.swept_arm(robot)
@@ -36,7 +43,7 @@ def arm(robot):
 @pytest.fixture(scope="module")
 def clutter(scene):
     """(M, 3) ≈ 5000 voxel centres of random "arms" inside the demo dome (the benchmark's)."""
-    return S.benchmark_obstacles(scene.target_in_world, 5000)
+    return _bench_sweep().benchmark_obstacles(scene.target_in_world, 5000)
 
 
 def wall_voxels(grid, centre, normal, half: float) -> np.ndarray:
@@ -389,9 +396,9 @@ def test_the_arm_itself_is_no_obstacle(base_frame, robot, arm):
 
 def test_the_camera_body_is_in_its_capsule_at_any_configuration(robot, arm):
     """The camera body's capsule (on the wrist, through the mount's camera placement) holds the
-    box `planner.synth` renders, wherever the arm is (its corners by pinocchio FK: a capsule is
+    box `planner.io.synth.kinect_simulator` renders, wherever the arm is (its corners by pinocchio FK: a capsule is
     convex)."""
-    from planner.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA
+    from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA
 
     c = arm.capsules.links.index(S.CAMERA_BODY_LINK)
     low, high = np.array(CAMERA_BODY_MIN_IN_CAMERA), np.array(CAMERA_BODY_MAX_IN_CAMERA)
@@ -500,7 +507,7 @@ def test_bad_inputs_are_rejected(base_frame, robot):
 
 def test_benchmark(capsys):
     """Prints the speed (no timed assert): one move against ≈ 5k voxels of clutter."""
-    numbers = S.benchmark(repeats=3, n_obstacles=5000, n_moves=12)
+    numbers = _bench_sweep().benchmark(repeats=3, n_obstacles=5000, n_moves=12)
     with capsys.disabled():
         print("\nplanner.sweep benchmark: " + ", ".join(f"{k} {v:.2f}" for k, v in numbers.items()))
     assert numbers["obstacles"] > 4000 and numbers["random_moves"] == 12

@@ -10,21 +10,18 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.stats import norm
 
-from planner.errors import InputError
-from planner.scene import Sensor
-from planner.synth import (
+from planner.base.errors import InputError
+from planner.cell.scene_spec import Sensor
+from planner.core.voxel_grid import VoxelGrid, seen_voxel_indices
+from planner.io.synth.kinect_simulator import (
     Box,
     Capsule,
-    FusionSettings,
     KinectNoise,
     Sphere,
     axial_sigma,
     back_project,
     box_mesh,
     demo_scene,
-    fuse,
-    grid_downsample,
-    grid_neighbour_counts,
     look_at,
     make_raycaster,
     obstacle_primitives,
@@ -35,7 +32,7 @@ from planner.synth import (
     render_depth,
     simulate,
 )
-from planner.voxels import VoxelGrid, seen_voxel_indices
+from planner.perception.fusion import FusionSettings, fuse, grid_downsample, grid_neighbour_counts
 
 FX = 365.0
 DOWN = np.diag([1.0, -1.0, -1.0])  # camera x = world x, camera z = world -z: looking straight down

@@ -22,14 +22,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from planner import robot as R
-from planner.dome import build_dome, rotation_z_to
-from planner.errors import InputError
-from planner.files import ply_bytes, write_atomic
-from planner.live import planner_for, sensor_frame_of
-from planner.scene import load_scene, read_cloud_file, scene_from_spec
-from planner.tracking import next_view, prepare_frame
-from planner.watch import WatchRegion
+from planner.base.checked_files import ply_bytes, write_atomic
+from planner.base.errors import InputError
+from planner.cell import robot as R
+from planner.cell.scene_spec import load_scene, read_cloud_file, scene_from_spec
+from planner.core.decision import next_view
+from planner.core.dome import build_dome, rotation_z_to
+from planner.perception.frame_preparation import prepare_frame
+from planner.perception.live_planner import planner_for, sensor_frame_of
+from planner.perception.watch_region import WatchRegion
 
 #: A level camera 0.8 m above the table, 0.45 m on the −y side of the demo target, looking along
 #: world +y: its optical frame (x right = world x, y down = world −z, z forward = world +y) as
@@ -187,7 +188,7 @@ translations = st.tuples(*[st.floats(-3.0, 3.0, allow_nan=False)] * 3).map(np.ar
 def frame_of(normal: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """(4, 4) new ← world: the smallest rotation taking +z onto ``normal``, then ``translation``.
     These are the frames in which the dome (whose azimuth origin is the dome frame's x,
-    `planner.dome.rotation_z_to`) and the table box's in-plane axes move with the scene."""
+    `planner.core.dome.rotation_z_to`) and the table box's in-plane axes move with the scene."""
     transform = np.eye(4)
     transform[:3, :3] = rotation_z_to(normal)
     transform[:3, 3] = translation

@@ -2,7 +2,7 @@
 any work (issue 20, item 4: `--policy P --mode full --decisions FILE` exited 0 and wrote nothing).
 
 The options are enumerated from the argparse parser itself, so an option added without being
-classified (`planner.cli.track_options`) or without a sample here fails
+classified (`planner.cli.main.track_options`) or without a sample here fails
 `test_every_track_option_is_classified_and_has_a_sample`. The walk runs in-process on a tiny
 built sequence (three frames of the dynamic sequence in a dataset folder of its own) and a
 three-frame recording of the same frames; the benchmark is never run (its runner is replaced by
@@ -24,7 +24,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from planner import cli, datasets, dynamic_benchmark, policies, replay, report, sequence_tracking, synth, tracker
+from planner.cli import main as cli
+from planner.io import benchmark_scenes as dynamic_benchmark
+from planner.io import datasets
+from planner.io.ros import replay
+from planner.io.synth import kinect_simulator as synth
+from planner.report import markdown_report as report
+from planner.tracking import live_tracker as tracker
+from planner.tracking import policies, sequence_tracking
 
 FRAMES = (0, 1, 2)  # of the built dynamic sequence
 OWN_STARTS = [22]  # the tiny sequence's; --starts 3 is told from them
@@ -184,7 +191,7 @@ def no_work(monkeypatch):
 def test_every_track_option_is_classified_and_has_a_sample(world, tmp_path):
     actions = track_actions()
     options = cli.track_options()
-    assert set(actions) == set(options), "classify every option in planner.cli.track_options"
+    assert set(actions) == set(options), "classify every option in planner.cli.main.track_options"
     for dest in actions:
         assert set(options[dest]) <= set(cli.TRACK_MODES), dest
         assert sample(dest, world, tmp_path)[0] in actions[dest].option_strings  # a sample for each

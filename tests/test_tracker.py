@@ -11,11 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.errors import InputError
-from planner.live import planner_for, sequence_sensor_frame
-from planner.policies import Occupancy, PolicySettings, run_policy
-from planner.sequence_tracking import SequenceFrames
-from planner.tracker import LIVE_POLICIES, LiveTracker, RecentFrames, frame_timing
+from planner.base.errors import InputError
+from planner.perception.live_planner import planner_for, sequence_sensor_frame
+from planner.tracking.live_tracker import LIVE_POLICIES, LiveTracker, RecentFrames, frame_timing
+from planner.tracking.policies import Occupancy, PolicySettings, run_policy
+from planner.tracking.sequence_tracking import SequenceFrames
 
 STARTS = (10, 2, 21)  # 0-based: the paper's starts 11, 3, 22
 
@@ -23,7 +23,7 @@ STARTS = (10, 2, 21)  # 0-based: the paper's starts 11, 3, 22
 @pytest.fixture(scope="module")
 def dynamic(built_datasets):
     """The sequence, and its frames and occupancy as the live planner reads its depth images (the
-    offline runs' input; `planner.sequence_tracking.sequence_frames` labels the fused clouds)."""
+    offline runs' input; `planner.tracking.sequence_tracking.sequence_frames` labels the fused clouds)."""
     sequence = built_datasets.load_sequence("dynamic")
     planner = planner_for(sequence.frame(0))
     read = [planner.occupancy(sequence_sensor_frame(sequence, k)) for k in range(sequence.n_frames)]
@@ -92,7 +92,7 @@ def test_a_live_tracker_makes_the_moves_the_simulation_makes(tracked):
 
 
 def test_a_move_leaves_with_its_joint_trajectory_and_the_steps_follow_it(tracked, dynamic):
-    from planner.robot import robot_for
+    from planner.cell.robot import robot_for
 
     sequence, frames, _ = dynamic
     kinematics = frames.frames[0].kinematics

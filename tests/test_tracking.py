@@ -8,10 +8,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from planner.errors import InputError
-from planner.objective import Weights
-from planner.scene import Cloud
-from planner.tracking import forced_counts, next_view
+from planner.base.errors import InputError
+from planner.cell.scene_spec import Cloud
+from planner.core.decision import forced_counts, next_view
+from planner.core.objective import Weights
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +68,7 @@ def test_random_clouds_and_masks_never_crash(scene, frame, n_points, seed, mask,
     points = rng.uniform(scene.workcell_min, scene.workcell_max, size=(n_points, 3))
     clouds = (Cloud(points, "kinect_1"),)
     random_scene = replace(scene, clouds=clouds)
-    from planner.tracking import occluder_counts
+    from planner.perception.raycast_labeller import occluder_counts
 
     counts, _ = occluder_counts(random_scene, frame.dome, frame.grid)
     assert counts.shape == (44,) and counts.min() >= 0
@@ -82,7 +82,7 @@ def test_random_clouds_and_masks_never_crash(scene, frame, n_points, seed, mask,
 
 
 def test_count_unseen_counts_at_least_the_seen(scene, frame):
-    from planner.tracking import occluder_counts
+    from planner.perception.raycast_labeller import occluder_counts
 
     seen_only, _ = occluder_counts(scene, frame.dome, frame.grid)
     with_unseen, labels = occluder_counts(

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from test_policies import frames_with, reachable
 
-from planner import tracking_report
-from planner.errors import InputError
-from planner.policies import POLICIES
+from planner.base.errors import InputError
+from planner.report import tracking_report
+from planner.tracking.policies import POLICIES
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_read_benchmark_names_the_file(tmp_path):
 
 
 def test_dnbv_report_plots_the_policies_and_a_benchmark_file(built_datasets, tmp_path, capsys):
-    from planner.cli import main
+    from planner.cli.main import main
 
     results = tmp_path / "bench.json"
     summary = [

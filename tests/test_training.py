@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.optimize import nnls
 
-from planner import training as T
-from planner.errors import InputError
-from planner.objective import Weights
-from planner.tracking import next_view, prepare_frame
+from planner.base.errors import InputError
+from planner.core.decision import next_view
+from planner.core.objective import Weights
+from planner.learning import weight_training as T
+from planner.perception.frame_preparation import prepare_frame
 
 
 @pytest.fixture(scope="module")

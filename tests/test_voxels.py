@@ -1,4 +1,4 @@
-"""Tests of planner.voxels: the per-frame empty / seen / unseen voxel map (paper Sec. 4.2, 4.3).
+"""Tests of planner.core.voxel_grid: the per-frame empty / seen / unseen voxel map (paper Sec. 4.2, 4.3).
 
 References used here:
 * ``_sampled_voxels``: fine sampling of a segment (unit tests, on rays chosen without near-ties).
@@ -18,7 +18,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from planner.voxels import VoxelGrid, VoxelLabel, label_counts, label_voxels, seen_voxel_indices, warm_up
+from planner.core.voxel_grid import VoxelGrid, VoxelLabel, seen_voxel_indices
+from planner.perception.raycast_labeller import label_counts, label_voxels, warm_up
 
 UNSEEN, EMPTY, SEEN = int(VoxelLabel.UNSEEN), int(VoxelLabel.EMPTY), int(VoxelLabel.SEEN)
 TOL = 1e-9  # metres; far above the DDA's float drift, far below any real crossing
@@ -520,7 +521,7 @@ def test_agrees_with_octomap():
 def test_discretized_rays_label_nearly_the_same():
     """One ray per endpoint voxel (OctoMap's discretize) keeps every SEEN voxel and almost every
     EMPTY one on a real capture (the demo scene, four sensors)."""
-    from planner.synth import demo_scene
+    from planner.io.synth.kinect_simulator import demo_scene
 
     scene = demo_scene(stride=2)
     grid = VoxelGrid.from_bounds(scene.workcell_min, scene.workcell_max, 0.02)

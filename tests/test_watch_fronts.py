@@ -11,13 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.dome import build_dome
-from planner.errors import InputError
-from planner.fronts import FrontPredictor, FrontSettings, lattice_keys, moving_fronts
-from planner.policies import Occupancy
-from planner.projection import ProjectionSettings, count_occluders, projection_origin
-from planner.projective import back_project
-from planner.watch import WatchRegion
+from planner.base.errors import InputError
+from planner.core.dome import build_dome
+from planner.core.occluder_projection import ProjectionSettings, count_occluders, projection_origin
+from planner.perception.projective_labeller import back_project
+from planner.perception.watch_region import WatchRegion
+from planner.tracking.policies import Occupancy
+from planner.tracking.predict.fronts import FrontPredictor, FrontSettings, lattice_keys, moving_fronts
 
 TARGET = np.array([0.1, -0.2, 0.03])
 DOME = build_dome(TARGET, (0.0, 0.0, 1.0), 0.7, radians(45), 2)
@@ -34,7 +34,7 @@ def test_the_watch_region_keeps_what_back_projection_puts_in_it(scene):
     """Every sensor's depth image of the demo scene, rendered from its cloud: the region's points
     are exactly the back-projected pixels (every stride-th) inside the ball, above the floor and
     outside the target's clearance."""
-    from planner.live import LivePlanner, sensor_frame_of
+    from planner.perception.live_planner import LivePlanner, sensor_frame_of
 
     live = LivePlanner(scene)
     depths = live.depths_of(sensor_frame_of(scene))
@@ -170,13 +170,13 @@ def test_front_settings_and_the_occupancy_refuse_bad_values():
 
 
 def test_the_parked_arm_the_sensors_see_is_filtered_out_of_the_watch_region(built_datasets):
-    """A built frame notes the parked arm's joints (`planner.synth.parked_joints`); the frame's
+    """A built frame notes the parked arm's joints (`planner.io.synth.kinect_simulator.parked_joints`); the frame's
     watch region loses the voxels on that arm's capsules (its camera body, 0.8 m over the target,
     is in the region) and keeps everything else."""
-    from planner.live import planner_for, sequence_sensor_frame
-    from planner.robot import robot_for
-    from planner.sweep import near_arm
-    from planner.synth import parked_joints
+    from planner.cell.robot import robot_for
+    from planner.cell.swept_volume import near_arm
+    from planner.io.synth.kinect_simulator import parked_joints
+    from planner.perception.live_planner import planner_for, sequence_sensor_frame
 
     sequence = built_datasets.load_sequence("dynamic")
     cell = sequence.frame(0)
@@ -203,8 +203,8 @@ def test_the_parked_arm_the_sensors_see_is_filtered_out_of_the_watch_region(buil
 def test_the_space_beyond_the_cone_is_every_watch_voxel_not_wholly_in_it(built_datasets):
     """`Cell.beyond_cone` against brute force: a watch voxel is dropped iff each of its 8 children
     of the cone's voxel size has its centre in a cone voxel."""
-    from planner.live import planner_for
-    from planner.voxels import subdivide_voxels
+    from planner.core.voxel_grid import subdivide_voxels
+    from planner.perception.live_planner import planner_for
 
     cell = planner_for(built_datasets.load_sequence("dynamic").frame(0)).cell
     rng = np.random.default_rng(5)
@@ -224,7 +224,7 @@ def test_the_space_beyond_the_cone_is_every_watch_voxel_not_wholly_in_it(built_d
 @settings(max_examples=30, deadline=None)
 @given(st.integers(1, 4), st.floats(0.005, 0.1), st.integers(0, 1000))
 def test_subdivided_voxels_tile_their_parent(parts, size, seed):
-    from planner.voxels import subdivide_voxels
+    from planner.core.voxel_grid import subdivide_voxels
 
     centres = np.random.default_rng(seed).uniform(-1, 1, (5, 3))
     children = subdivide_voxels(centres, size, parts).reshape(5, parts**3, 3)
@@ -238,7 +238,7 @@ def test_subdivided_voxels_tile_their_parent(parts, size, seed):
 
 
 def test_a_malformed_arm_joints_note_is_named(tmp_path):
-    from planner.live import arm_joints_of
+    from planner.perception.live_planner import arm_joints_of
 
     assert arm_joints_of({}, "x") is None
     np.testing.assert_array_equal(arm_joints_of({"arm_joints": [0, 1, 2, 3, 4, 5]}, "x"), np.arange(6.0))
@@ -250,9 +250,9 @@ def test_a_malformed_arm_joints_note_is_named(tmp_path):
 def test_the_sweep_region_holds_the_arm_at_every_view(base_frame, scene):
     """The ball the sweeps' obstacles beyond the cone come from holds every capsule of the arm at
     every reachable view with the slack to spare, and is larger than the watch region."""
-    from planner.live import SWEEP_SLACK, Cell
-    from planner.robot import robot_for
-    from planner.sweep import capsule_segments, swept_arm
+    from planner.cell.robot import robot_for
+    from planner.cell.swept_volume import capsule_segments, swept_arm
+    from planner.perception.live_planner import SWEEP_SLACK, Cell
 
     cell = Cell(scene)
     region = cell.sweep_region
@@ -269,7 +269,7 @@ def test_the_sweep_region_holds_the_arm_at_every_view(base_frame, scene):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.integers(1, 60))
 def test_isolated_voxels_have_no_occupied_neighbour(seed, count):
-    from planner.watch import isolated_voxels
+    from planner.perception.watch_region import isolated_voxels
 
     rng = np.random.default_rng(seed)
     cells = np.unique(rng.integers(-4, 5, (count, 3)), axis=0)
@@ -292,7 +292,7 @@ def test_isolated_voxels_have_no_occupied_neighbour(seed, count):
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 10_000), st.integers(0, 50), st.integers(0, 50), st.booleans())
 def test_fresh_voxels_are_those_no_voxel_before_had_nor_touched(seed, n_now, n_before, faces):
-    from planner.fronts import fresh_voxels
+    from planner.tracking.predict.fronts import fresh_voxels
 
     rng = np.random.default_rng(seed)
     offset = rng.integers(-40, 40, 3)  # anywhere on the lattice, negative cells too

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dnbv_viz.controllers.context import Context
-from planner.errors import InputError
+from planner.base.errors import InputError
 
 COLOUR_MODES = ("state", "p_total", "occluders")
 ROBOT_MESHES = ("light", "detailed")

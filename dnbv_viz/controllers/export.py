@@ -15,9 +15,9 @@ from dnbv_viz.controllers.planning import PlanningController, plan
 from dnbv_viz.controllers.playback import PlaybackController
 from dnbv_viz.sources import export_path, write_atomic
 from dnbv_viz.state import AppState
-from planner.errors import InputError
-from planner.motion import time_path, write_csv, write_ros2_bag
-from planner.sequence_tracking import SequenceFrames, track, track_trajectory
+from planner.base.errors import InputError
+from planner.cell.motion_timing import time_path, write_csv, write_ros2_bag
+from planner.tracking.sequence_tracking import SequenceFrames, track, track_trajectory
 
 
 class ExportController:
@@ -87,7 +87,7 @@ class ExportController:
         return [html_path, viser_path]
 
     def trajectory(self, state: AppState):
-        """The UR10 trajectory of what is shown (`planner.motion.Trajectory`): in a sequence, the
+        """The UR10 trajectory of what is shown (`planner.cell.motion_timing.Trajectory`): in a sequence, the
         track from the start at the current w and m0 over every frame, moves leaving when decided;
         in a scene, the planned move start → next."""
         inputs, shown = state.inputs, state.shown

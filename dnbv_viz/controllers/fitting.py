@@ -1,4 +1,4 @@
-""" "Fit w from α" (`planner.training.fit_weights`, eq. 14) as a preview with an explicit apply,
+""" "Fit w from α" (`planner.learning.weight_training.fit_weights`, eq. 14) as a preview with an explicit apply,
 and named weight presets saved to the dataset's ``presets/weights.json``."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.sources import DEFAULT_DATASET_DIR, DEMO, EXPORT_NAME, describe_error, fit_weights, write_atomic
-from planner.errors import InputError
-from planner.training import DEFAULT_READING, Reading, paper_ordering, weight_distance
+from planner.base.errors import InputError
+from planner.learning.weight_training import DEFAULT_READING, Reading, paper_ordering, weight_distance
 
 PRESETS_SCHEMA = "dnbv-weight-presets/1"
 READINGS = Reading.all()  # the choices of "fit w from α", the default (affine/current) first

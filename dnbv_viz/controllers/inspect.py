@@ -14,10 +14,10 @@ from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.render import height_colours, render_points, subsample
 from dnbv_viz.sources import PLANNER_LOCK, Prepared
-from planner.errors import InputError
-from planner.projection import project_to_views
-from planner.tracking import occluder_counts
-from planner.voxels import VoxelLabel, seen_voxel_indices
+from planner.base.errors import InputError
+from planner.core.occluder_projection import project_to_views
+from planner.core.voxel_grid import VoxelLabel, seen_voxel_indices
+from planner.perception.raycast_labeller import occluder_counts
 
 PREVIEW_SIZE = (256, 212)  # px: a Kinect V2 depth image at half resolution
 PREVIEW_F = 365.0 / 2  # px
@@ -47,9 +47,9 @@ def preview_image(prepared: Prepared, view0: int) -> np.ndarray:
 
 def voxel_groups(prepared: Prepared, mode: str, occluders: bool) -> dict[str, np.ndarray]:
     """Voxel centres (K, 3), world, to draw: the map's voxels of label ``mode`` inside the dome's
-    box (planner.tracking.occluder_counts with count_unseen: planner.voxels.label_voxels plus the
-    seen fix-up) and, with ``occluders``, the voxels the planner counted onto the dome
-    (planner.projection.project_to_views ≥ 0)."""
+    box (planner.perception.raycast_labeller.occluder_counts with count_unseen:
+    planner.perception.raycast_labeller.label_voxels plus the seen fix-up) and, with ``occluders``,
+    the voxels the planner counted onto the dome (planner.core.occluder_projection.project_to_views ≥ 0)."""
     frame = prepared.frame
     scene, grid, dome = frame.scene, frame.grid, frame.dome
     groups: dict[str, np.ndarray] = {}

@@ -1,6 +1,6 @@
 """Labelling: the supervisor's next view per case — a static scene's start view, or the view
-held in a frame of a sequence (`planner.labels.Case`) — saved at once to the labeller's own file
-(`planner.labels.add_case_label`: locked, atomic), undo, the file to compare with, and the
+held in a frame of a sequence (`planner.learning.labels.Case`) — saved at once to the labeller's own file
+(`planner.learning.labels.add_case_label`: locked, atomic), undo, the file to compare with, and the
 agreements — planner vs that file, and this labeller vs that file (Cohen's κ)."""
 
 from __future__ import annotations
@@ -8,15 +8,15 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import planner.labels as labels
+import planner.learning.labels as labels
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController, reachable_views
 from dnbv_viz.sources import describe_error, label_files, person_labels_path, read_labels
 from dnbv_viz.state import AppState
-from planner.errors import InputError
-from planner.evaluation import label_agreement
-from planner.labels import Case
-from planner.tracking import next_view
+from planner.base.errors import InputError
+from planner.core.decision import next_view
+from planner.learning.evaluation import label_agreement
+from planner.learning.labels import Case
 
 NO_TRUTH = "(none)"
 
@@ -119,7 +119,7 @@ class LabellingController:
 
     # ------------------------------------------------------------------ the labeller
     def set_labeller(self, name: str) -> bool:
-        """Use ``name``'s own file (planner.labels.person_labels_path checks the name; the file
+        """Use ``name``'s own file (planner.learning.labels.person_labels_path checks the name; the file
         must lie in the dataset's labels folder). The compared file stays as chosen."""
         name = name.strip()
         if not name:

@@ -1,8 +1,8 @@
 """Planning: which scene or sequence frame is shown, the start view, w, α, m0, and the plan.
 
-Every decision is `planner.tracking.next_view` (eq. 15) on the shown frame, the same call the CLI
+Every decision is `planner.core.decision.next_view` (eq. 15) on the shown frame, the same call the CLI
 makes; in a sequence the camera holds the view tracked from the start through the frames before
-(`planner.sequence_tracking.track`), and the start itself stays as the user set it.
+(`planner.tracking.sequence_tracking.track`), and the start itself stays as the user set it.
 """
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ import numpy as np
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.sources import Prepared, describe_error
 from dnbv_viz.state import PAPER_M0, AppState, PlanInputs, Shown
-from planner.errors import InputError
-from planner.objective import WEIGHT_NAMES, Weights
-from planner.sequence_tracking import track
-from planner.tracking import Decision, next_view
-from planner.training import PAPER_ALPHAS
+from planner.base.errors import InputError
+from planner.core.decision import Decision, next_view
+from planner.core.objective import WEIGHT_NAMES, Weights
+from planner.learning.weight_training import PAPER_ALPHAS
+from planner.tracking.sequence_tracking import track
 
 
 def plan(prepared: Prepared | None, view: int | None, inputs: PlanInputs) -> tuple[Decision | None, str | None]:

@@ -1,5 +1,5 @@
 """Playback of a sequence: frames, keyframes, play / pause at the sequence's rate, and the paths
-tracked from each of its starts (`planner.sequence_tracking.track`, as Fig. 7f).
+tracked from each of its starts (`planner.tracking.sequence_tracking.track`, as Fig. 7f).
 
 The start view stays what the user chose: frame k shows the view held there when tracking from
 it, so pausing, seeking or jumping to a keyframe never changes the start."""
@@ -14,8 +14,8 @@ from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.sources import Prepared, describe_error
 from dnbv_viz.state import AppState
-from planner.errors import InputError
-from planner.sequence_tracking import track
+from planner.base.errors import InputError
+from planner.tracking.sequence_tracking import track
 
 PLAYBACK_POINTS = 60_000  # cloud points sent per frame while the sequence plays (and in recordings)
 

@@ -1,6 +1,6 @@
-"""The tracking policies in the app (issue 11): every policy of `planner.policies` through the shown
+"""The tracking policies in the app (issue 11): every policy of `planner.tracking.policies` through the shown
 sequence from the input start, the arm moving in real time — the timelines of the Dynamic folder
-and the chosen policy's camera path over the dome. The same `planner.policies.run_policy` as
+and the chosen policy's camera path over the dome. The same `planner.tracking.policies.run_policy` as
 `dnbv track --policy`; nothing is decided here."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import numpy as np
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.sources import describe_error
 from dnbv_viz.state import AppState
-from planner.errors import InputError
-from planner.policies import POLICIES, Occupancy, PolicySettings, occluding_voxels, run_policy
-from planner.sequence_tracking import SequenceFrames
+from planner.base.errors import InputError
+from planner.tracking.policies import POLICIES, Occupancy, PolicySettings, occluding_voxels, run_policy
+from planner.tracking.sequence_tracking import SequenceFrames
 
 
 class PoliciesController:

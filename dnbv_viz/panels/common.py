@@ -12,7 +12,7 @@ import viser
 
 from dnbv_viz.sources import describe_error
 from dnbv_viz.state import AppState
-from planner.errors import InputError
+from planner.base.errors import InputError
 
 Notify = Callable[[str, str, str], None]
 

@@ -11,7 +11,7 @@ from dnbv_viz.controllers.policies import PoliciesController
 from dnbv_viz.layers import PATH_COLOURS
 from dnbv_viz.panels.common import Binder, ProgressBar, set_prop
 from dnbv_viz.state import AppState, Store
-from planner.policies import POLICIES
+from planner.tracking.policies import POLICIES
 
 KEYFRAMES = ("a", "b", "c", "d", "e")
 

@@ -11,7 +11,7 @@ from dnbv_viz.controllers.labelling import shown_case
 from dnbv_viz.controllers.planning import PlanningController
 from dnbv_viz.panels.common import Binder, ProgressBar, pct, set_prop
 from dnbv_viz.state import AppState, Store
-from planner.objective import WEIGHT_NAMES
+from planner.core.objective import WEIGHT_NAMES
 
 WEIGHT_LABELS = {"nocc": "w_nocc", "vis": "w_vis", "dist": "w_dist", "jt": "w_jt"}
 ALPHA_LABELS = ("α_s", "α_d", "α_θ")
@@ -112,7 +112,7 @@ class WeightsPanel:
             self.fit = binder.on_click(
                 gui.add_button(
                     "fit w from α",
-                    hint="planner.training.fit_weights (eq. 14) on the "
+                    hint="planner.learning.weight_training.fit_weights (eq. 14) on the "
                     "dataset's scenes; the result is a preview until applied",
                 ),
                 lambda e: fitting.fit(),

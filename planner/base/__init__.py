@@ -1,0 +1,1 @@
+"""Foundations every room uses: user errors, argument checks, progress bars, checked file writes."""

@@ -1,0 +1,1 @@
+"""The `dnbv` command line."""

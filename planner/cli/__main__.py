@@ -1,0 +1,7 @@
+"""`python -m planner.cli.main`: the `dnbv` command."""
+
+import sys
+
+from planner.cli.main.main import main
+
+sys.exit(main())

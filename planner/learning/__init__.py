@@ -1,0 +1,2 @@
+"""The weights and the supervisor: the prescribed score, training and cross-validation, the
+readings of eqs. 13-14, labels, evaluation."""

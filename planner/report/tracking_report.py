@@ -1,0 +1,184 @@
+"""The tracking policies in `dnbv report` (issue 11): per-policy runs through the dynamic sequence
+with the arm moving in real time, their timelines, and the benchmark's summary.
+
+Pure pieces `planner.report.markdown_report` assembles: `policy_runs` (every policy from every start, the same
+`planner.tracking.policies.run_policy` as `dnbv track --policy`), `figure_timelines` (per start, one strip
+per policy: the target occluded in the camera, the arm in transit, each move's departure),
+`figure_benchmark` (a `dnbv track --benchmark --json` summary: occluded fraction and moves per
+policy, tuning and held-out seeds apart), `read_benchmark` (that file, checked) and `markdown`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from planner.base.errors import InputError
+from planner.tracking.policies import POLICIES, PolicySettings, Run, format_metrics, run_policy
+from planner.tracking.sequence_tracking import SequenceFrames
+
+POLICY_COLOURS = {"paper": "#7f7f7f", "hysteresis": "#1f77b4", "predictive": "#2ca02c", "oracle": "#9467bd"}
+
+
+def policy_runs(
+    frames: SequenceFrames,
+    occluders: Sequence[np.ndarray],
+    starts: Sequence[int],
+    policies: Sequence[str] = POLICIES,
+    settings: PolicySettings | None = None,
+) -> dict[int, dict[str, Run]]:
+    """{0-based start: {policy: Run}} — every policy from every reachable 1-based start."""
+    settings = settings or PolicySettings()
+    reachable = frames.frames[0].kinematics.reachable
+    runs: dict[int, dict[str, Run]] = {}
+    for start1 in starts:
+        if not (1 <= start1 <= len(reachable) and reachable[start1 - 1]):
+            continue
+        runs[start1 - 1] = {p: run_policy(p, frames, start1 - 1, settings, occluders) for p in policies}
+    return runs
+
+
+def timeline_rows(run: Run) -> np.ndarray:
+    """(2, K) uint8 of one run: row 0 the target occluded in the camera, row 1 the arm moving
+    (in transit, or leaving: the frame a move is decided)."""
+    moving = run.held < 0
+    for decided, *_ in run.moves:
+        moving[decided] = True
+    return np.stack([run.occluded, moving]).astype(np.uint8)
+
+
+def figure_timelines(runs: dict[int, dict[str, Run]], rate_hz: float, path: Path) -> str:
+    """Per start a panel, per policy two strips over time (s): occluded (red) and moving (blue)."""
+    from planner.report.markdown_report import _plt, _save
+
+    plt = _plt()
+    starts = list(runs)
+    policies = list(next(iter(runs.values()))) if runs else []
+    fig, axes = plt.subplots(len(starts) or 1, 1, figsize=(9, 0.55 * len(policies) * max(len(starts), 1) + 1.2))
+    axes = np.atleast_1d(axes)
+    for ax, start in zip(axes, starts, strict=False):
+        for row, policy in enumerate(policies):
+            run = runs[start][policy]
+            strips = timeline_rows(run)
+            t = np.arange(strips.shape[1] + 1) / rate_hz
+            y = len(policies) - 1 - row
+            for lane, colour in ((0, "#d62728"), (1, "#1f77b4")):
+                on = strips[lane].astype(bool)
+                edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+                for a, b in zip(edges[::2], edges[1::2], strict=True):
+                    ax.broken_barh([(t[a], t[b] - t[a])], (y + 0.5 - 0.42 * lane, 0.38), facecolors=colour)
+            ax.text(
+                t[-1] * 1.01,
+                y + 0.3,
+                f"{100 * run.occluded.mean():.0f} % occl., {len(run.moves)} moves",
+                fontsize=7,
+                va="center",
+            )
+        ax.set_yticks([len(policies) - 1 - r + 0.3 for r in range(len(policies))], policies, fontsize=8)
+        ax.set_ylim(-0.1, len(policies) + 0.1)
+        ax.set_xlim(0, (len(next(iter(runs[start].values())).held)) / rate_hz * 1.25)
+        ax.set_title(f"from view {start + 1}: occluded in the camera (red), arm moving (blue)", fontsize=9)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def figure_benchmark(summary: Sequence[dict], path: Path) -> str:
+    """Occluded fraction and moves per policy, tuning and held-out seeds side by side."""
+    from planner.report.markdown_report import _plt, _save
+
+    plt = _plt()
+    policies = list(dict.fromkeys(r["policy"] for r in summary))
+    splits = [s for s in ("tuning", "held-out") if any(r["split"] == s for r in summary)]
+    fig, (occ_ax, moves_ax) = plt.subplots(1, 2, figsize=(9, 3.2))
+    width = 0.8 / max(len(splits), 1)
+    for i, split in enumerate(splits):
+        rows = {r["policy"]: r for r in summary if r["split"] == split}
+        x = np.arange(len(policies)) + (i - (len(splits) - 1) / 2) * width
+        occ = [100 * rows[p]["occluded_fraction"] if p in rows else np.nan for p in policies]
+        moves = [rows[p]["moves"] if p in rows else np.nan for p in policies]
+        hatch = "//" if split == "held-out" else None
+        colours = [POLICY_COLOURS.get(p, "#333333") for p in policies]
+        occ_ax.bar(x, occ, width, color=colours, hatch=hatch, edgecolor="black", label=split)
+        moves_ax.bar(x, moves, width, color=colours, hatch=hatch, edgecolor="black", label=split)
+    for ax, title in ((occ_ax, "frames occluded in the camera (%)"), (moves_ax, "moves per run")):
+        ax.set_xticks(np.arange(len(policies)), policies, fontsize=8)
+        ax.set_title(title, fontsize=9)
+    occ_ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def read_benchmark(path: Path | str) -> list[dict]:
+    """The summary rows of a `dnbv track --benchmark --json` file (InputError naming it if not one)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: benchmark results not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
+        raise InputError(f"{path}: not a JSON file of `dnbv track --benchmark --json` ({error})") from None
+    summary = data.get("summary") if isinstance(data, dict) else None
+    needed = {"split", "policy", "occluded_fraction", "moves"}
+    if (
+        not isinstance(summary, list)
+        or not summary
+        or not all(isinstance(r, dict) and needed <= set(r) for r in summary)
+    ):
+        raise InputError(f"{path}: expected the output of `dnbv track --benchmark --json` (a summary list)")
+    return summary
+
+
+def markdown(
+    runs: dict[int, dict[str, Run]], figures: dict, benchmark: Sequence[dict] | None, sequence: str
+) -> list[str]:
+    """The report's section on the tracking policies."""
+    lines = ["## Tracking with the arm in real time (sec. 8's future work)", ""]
+    if not runs:
+        lines += ["No sequence was tracked with the policies.", ""]
+    else:
+        lines += [
+            f"Every frame of `{sequence}`, the UR10 moving at its joint limits (`planner.cell.motion_timing`), the "
+            "target judged occluded from the camera's actual pose (`planner.tracking.policies`), the swept volume "
+            "checked against each frame's seen voxels (`planner.cell.swept_volume`). "
+            "As `dnbv track --policy all --mode full`.",
+            "",
+            "```",
+            format_metrics([run.metrics() for by in runs.values() for run in by.values()]),
+            "```",
+            "",
+            f"![policy timelines]({figures['timelines']})",
+            "",
+        ]
+    if benchmark:
+        lines += [
+            "### The benchmark of dynamic scenes",
+            "",
+            "From `dnbv track --benchmark --json` (`planner.io.benchmark_scenes`: seeded sequences; the "
+            "held-out seeds were never tuned on).",
+            "",
+            "```",
+        ]
+        for split in ("tuning", "held-out"):
+            part = [r for r in benchmark if r["split"] == split]
+            if part:
+                lines += [f"{split} ({part[0].get('runs', '?')} runs per policy)"]
+                lines += format_metrics([{**_complete(r), "start": "all"} for r in part]).splitlines()
+        lines += ["```", "", f"![benchmark]({figures['benchmark']})", ""]
+    return lines
+
+
+def _complete(row: dict) -> dict:
+    """A summary row with every column `format_metrics` prints (older files may lack some)."""
+    defaults = {"path_m": 0.0, "joint_rad": 0.0, "transit_frames": 0, "plan_ms_per_frame": 0.0, "collisions": None}
+    return {**defaults, **row}
+
+
+def results_json(runs: dict[int, dict[str, Run]], benchmark: Sequence[dict] | None) -> dict:
+    return {
+        "runs": [run.metrics() for by in runs.values() for run in by.values()],
+        "benchmark": list(benchmark or []),
+    }
