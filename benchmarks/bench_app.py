@@ -32,7 +32,7 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 from dnbv_viz import sources  # noqa: E402
 from dnbv_viz.app import Studio  # noqa: E402
 from dnbv_viz.controllers.planning import reachable_views  # noqa: E402
-from planner.cli.main import load_benchmark  # noqa: E402
+from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.io import datasets  # noqa: E402
 
 _median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False)

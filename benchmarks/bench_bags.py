@@ -31,7 +31,7 @@ import numpy as np
 if not __package__:  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.cli.main import load_benchmark  # noqa: E402
+from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.io.ros.bag_source import POINTCLOUD2, STORAGES, BagSource, BagWriter  # noqa: E402
 
 SECONDS = 60

@@ -22,7 +22,7 @@ import numpy as np
 if not __package__:  # run as a script from a checkout: make `planner` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.cli.main import load_benchmark  # noqa: E402
+from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.io import datasets  # noqa: E402
 from planner.io.synth.kinect_simulator import (  # noqa: E402
     back_project,

@@ -16,8 +16,8 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
+from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.cell import robot as R  # noqa: E402
-from planner.cli.main import load_benchmark  # noqa: E402
 from planner.core.dome import build_dome  # noqa: E402
 
 TARGET = np.array([0.25, 0.05, 0.0])

@@ -18,7 +18,7 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from planner.cli.main import load_benchmark  # noqa: E402
+from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.core.decision import next_view
 from planner.core.objective import Weights  # noqa: E402
 from planner.learning import evaluation as E  # noqa: E402

@@ -22,7 +22,7 @@ import numpy as np
 if not __package__:  # run as a script from a checkout: make `planner` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.cli.main import load_benchmark  # noqa: E402
+from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.core.voxel_grid import VoxelGrid, seen_voxel_indices
 from planner.perception.raycast_labeller import label_voxels, warm_up  # noqa: E402
 

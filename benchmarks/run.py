@@ -13,7 +13,7 @@ import numpy as np
 
 
 def median_ms(function, repeats: int) -> float:
-    from planner.cli.main import load_benchmark
+    from planner.base.checkout import load_benchmark
 
     return load_benchmark("timing").median_ms(function, repeats)
 
@@ -129,14 +129,14 @@ def main(quick: bool = False, as_json: bool = False) -> int:
     if as_json:  # the live planner's figures for scripts (benchmarks/bench_live.py)
         import json
 
-        from planner.cli.main import load_benchmark
+        from planner.base.checkout import load_benchmark
 
         print(json.dumps(load_benchmark("bench_live").figures(repeats)))
         return 0
     print(f"dnbv bench: medians over {repeats} runs after one warm-up run (JIT excluded)")
     for row in planner_rows(repeats):
         print(row, flush=True)
-    from planner.cli.main import load_benchmark
+    from planner.base.checkout import load_benchmark
 
     for name in (
         "bench_live",

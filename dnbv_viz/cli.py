@@ -16,7 +16,7 @@ def command_serve(args) -> int:
         raise InputError(f"--port {args.port}: expected 0..65535 (0: any free port)")
     extra, first = {}, None
     if args.bag:  # a recording, replayed through the live planner: one more sequence in the Scene folder
-        from planner.cli.main import open_bag_argument
+        from planner.cli.options import open_bag_argument
 
         sequence = open_bag_argument(args)
         extra, first = {sequence.name: ("sequence", lambda progress=None: sequence)}, sequence.name
@@ -35,7 +35,7 @@ def register(subcommands) -> None:
         "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)"
     )
     serve.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
-    from planner.cli.main import add_bag_options
+    from planner.cli.options import add_bag_options
 
     serve.add_argument("--bag", help="a ROS 1 / ROS 2 bag of the cell's sensors, played through the live planner")
     add_bag_options(serve, world_required=False)

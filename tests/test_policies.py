@@ -134,7 +134,7 @@ def test_policies_refuse_bad_input(base_frame):
     with pytest.raises(InputError, match="occluding voxels"):
         run_policy("predictive", frames, reachable(base_frame)[0])
     assert POLICIES == ("paper", "hysteresis", "predictive", "oracle")
-    from planner.cli.main import POLICY_NAMES
+    from planner.cli.options import POLICY_NAMES
 
     assert POLICY_NAMES == POLICIES
 

@@ -30,7 +30,7 @@ def robot(scene):
 
 def _bench_sweep():
     """benchmarks/bench_sweep.py (the clutter and the speed figures live with the benchmarks)."""
-    from planner.cli.main import load_benchmark
+    from planner.base.checkout import load_benchmark
 
     return load_benchmark("bench_sweep")
 

@@ -2,7 +2,7 @@
 any work (issue 20, item 4: `--policy P --mode full --decisions FILE` exited 0 and wrote nothing).
 
 The options are enumerated from the argparse parser itself, so an option added without being
-classified (`planner.cli.main.track_options`) or without a sample here fails
+classified (`planner.cli.track_command.track_options`) or without a sample here fails
 `test_every_track_option_is_classified_and_has_a_sample`. The walk runs in-process on a tiny
 built sequence (three frames of the dynamic sequence in a dataset folder of its own) and a
 three-frame recording of the same frames; the benchmark is never run (its runner is replaced by
@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from planner.cli import main as cli
+from planner.cli import track_command
 from planner.io import benchmark_scenes as dynamic_benchmark
 from planner.io import datasets
 from planner.io.ros import replay
@@ -190,25 +191,25 @@ def no_work(monkeypatch):
 
 def test_every_track_option_is_classified_and_has_a_sample(world, tmp_path):
     actions = track_actions()
-    options = cli.track_options()
-    assert set(actions) == set(options), "classify every option in planner.cli.main.track_options"
+    options = track_command.track_options()
+    assert set(actions) == set(options), "classify every option in planner.cli.track_command.track_options"
     for dest in actions:
-        assert set(options[dest]) <= set(cli.TRACK_MODES), dest
+        assert set(options[dest]) <= set(track_command.TRACK_MODES), dest
         assert sample(dest, world, tmp_path)[0] in actions[dest].option_strings  # a sample for each
-    for (dest, value), (modes, _) in cli.TRACK_CHOICES.items():
+    for (dest, value), (modes, _) in track_command.TRACK_CHOICES.items():
         assert value in actions[dest].choices and set(modes) <= set(options[dest])
     # each mode is what its options make it
-    for mode in cli.TRACK_MODES:
+    for mode in track_command.TRACK_MODES:
         args = cli.build_parser().parse_args(["track", *mode_argv(mode, world)])
-        assert cli.track_mode(args) == mode
+        assert track_command.track_mode(args) == mode
 
 
 # ---------------------------------------------------------------- what a mode does not use: one line
 
 
 def test_an_option_a_mode_does_not_use_is_refused_in_one_line_before_any_work(world, tmp_path, capsys, no_work):
-    options = cli.track_options()
-    for mode, label in cli.TRACK_MODES.items():
+    options = track_command.track_options()
+    for mode, label in track_command.TRACK_MODES.items():
         unused = [d for d in track_actions() if mode not in options[d] and d not in SELECTORS]
         assert unused, mode  # (a selector makes another mode: the modes' own walks)
         for dest in unused:
@@ -218,8 +219,8 @@ def test_an_option_a_mode_does_not_use_is_refused_in_one_line_before_any_work(wo
         if mode == "benchmark":
             for flag in (["--bag", str(world.bag)], ["--live"]):
                 assert_refused(run_track(capsys, ["--benchmark", *flag]), f"{flag[0]}: not used by --benchmark")
-    for (dest, value), (modes, why) in cli.TRACK_CHOICES.items():
-        for mode, label in cli.TRACK_MODES.items():
+    for (dest, value), (modes, why) in track_command.TRACK_CHOICES.items():
+        for mode, label in track_command.TRACK_MODES.items():
             if mode not in modes:
                 flag = track_actions()[dest].option_strings[-1]
                 result = run_track(capsys, [*mode_argv(mode, world), flag, value])
@@ -249,7 +250,7 @@ def test_output_paths_are_checked_before_any_work_in_every_mode_that_writes(worl
     a_file.write_text("not a bag")
     not_a_bag = tmp_path / "not-a-bag"
     not_a_bag.mkdir()
-    for mode in cli.track_options()["decisions"]:
+    for mode in track_command.track_options()["decisions"]:
         base = mode_argv(mode, world)
         for argv, expected in (
             (["--decisions", str(tmp_path)], "--decisions"),
@@ -408,7 +409,7 @@ RUNS = [
 def test_every_option_a_mode_uses_takes_effect(world, tmp_path, capsys, spies, mode, frames, labeller):
     """One run per mode with every option it uses given: each one's effect checked (a --mode and
     --labeller value each, over the runs: `RUNS`)."""
-    options = cli.track_options()
+    options = track_command.track_options()
     used = [dest for dest in track_actions() if mode in options[dest]]
     argv = list(mode_argv(mode, world))
     for dest in used:

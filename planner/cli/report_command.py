@@ -1,0 +1,140 @@
+"""`dnbv report`: the Markdown report with figures."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from planner.base.checkout import REPO_DIR
+from planner.base.progress import ProgressBar
+from planner.cli.options import POLICY_NAMES, add_training_options, labels_argument, training_inputs
+
+
+def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
+    import subprocess
+
+    from planner.report import markdown_report as report
+
+    modes = {"both": ("keyframes", "full"), "none": ()}.get(args.tracking, (args.tracking,))
+    if modes and report._datasets() is None:
+        print("dnbv: note: no tracking in the report: the dynamic sequence needs planner.io.datasets", file=sys.stderr)
+        modes = ()
+    benchmark = None
+    if getattr(args, "benchmark_results", None):
+        from planner.report import tracking_report
+
+        benchmark = tracking_report.read_benchmark(args.benchmark_results)  # before the long work
+    sequences = {}
+    for mode in modes:
+        with ProgressBar(f"sequence {mode}") as bar:
+            sequences[mode] = report.load_sequence_frames(args.sequence, mode, dataset_dir, bar, args.labeller)
+    runs = _report_policy_runs(args, sequences.get("full"), dataset_dir)
+    with ProgressBar("training") as bar:
+        data = report.compute_report(
+            frames,
+            labels,
+            label_path,
+            args.m0,
+            sequences,
+            report.known_scene_names(dataset_dir) | {f.scene.name for f in frames},
+            bar,
+            runs,
+            benchmark,
+        )
+    root = REPO_DIR
+    try:
+        commit = (
+            subprocess.run(
+                ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10
+            ).stdout.strip()
+            or "unknown"
+        )
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    inputs = {
+        "scenes": ", ".join(f"{f.scene.name} ({f.scene.source})" for f in frames),
+        "labels": (
+            f"{label_path} (sha256 {data.label_info.get('sha256', '?')[:16]}…, {data.label_info.get('labels')} labels, "
+            f"kind {data.label_info.get('kind', '?')})"
+        )
+        if label_path
+        else "none",
+        "sequence": f"{args.sequence}: "
+        + ("; ".join(f"{m} {len(s.frame_indices)} frames" for m, s in sequences.items()) or "not tracked"),
+        "m0": args.m0,
+        "code": f"git {commit}",
+    }
+    with ProgressBar("figures") as bar:
+        path = report.write_report(Path(getattr(args, "directory", None) or args.report), data, inputs, bar)
+    return path
+
+
+def _report_policy_runs(args, full, dataset_dir) -> dict:
+    """The tracking policies through the full sequence from its starts, for the report (none
+    without full-mode tracking or with --policy none)."""
+    choice = getattr(args, "policy", None) or "none"
+    if full is None or choice == "none":
+        return {}
+    from planner.io import datasets
+    from planner.report import tracking_report
+    from planner.tracking import policies
+
+    names = policies.POLICIES if choice == "all" else (choice,)
+    with ProgressBar("policies") as bar:
+        bar("occluding voxels", 0.0)
+        occluders = policies.occluding_voxels(datasets.load_sequence(args.sequence, dataset_dir), full.frame_indices)
+        bar("policies", 0.5)
+        return tracking_report.policy_runs(
+            full, occluders, full.starts or (11, 3, 22), names, policies.PolicySettings(m0=args.m0)
+        )
+
+
+def command_report(args) -> int:
+    from planner.report.markdown_report import check_report_folder
+
+    check_report_folder(args.directory)  # before the work, and before anything is written
+    frames, dataset_dir = training_inputs(args)
+    labels, label_path = labels_argument(args, dataset_dir, required=args.labels is not None)
+    path = _write_report(args, frames, labels, label_path, dataset_dir)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "report": str(path),
+                    "results": str(path.parent / "results.json"),
+                    "figures": sorted(str(p) for p in (path.parent / "figures").glob("*.png")),
+                }
+            )
+        )
+    else:
+        print(path)
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Register the command's parser(s) on ``sub`` (the subcommands of `dnbv`)."""
+    rep = sub.add_parser(
+        "report", help="Markdown report with figures: α sweep, CV weights, disagreements, domes, tracking"
+    )
+    rep.add_argument("directory", help="output folder (report.md, results.json, figures/)")
+    add_training_options(rep, "label file (default: the shipped rule labels, if present)")
+    rep.add_argument("--sequence", default="dynamic", help="sequence to track (default 'dynamic')")
+    rep.add_argument(
+        "--tracking",
+        choices=("keyframes", "full", "both", "none"),
+        default="both",
+        help="tracking modes to include (default both)",
+    )
+    rep.add_argument(
+        "--policy",
+        choices=("all", "none", *POLICY_NAMES),
+        default="all",
+        help="tracking policies through the full sequence, the arm in real time (default all; needs full tracking)",
+    )
+    rep.add_argument(
+        "--benchmark-results",
+        metavar="FILE",
+        help="plot a `dnbv track --benchmark --json` output too (the benchmark takes minutes: run it apart)",
+    )
+    rep.set_defaults(run=command_report)
