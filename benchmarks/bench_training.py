@@ -21,8 +21,9 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.core.decision import next_view
 from planner.core.objective import Weights  # noqa: E402
+from planner.learning import cross_validation  # noqa: E402
 from planner.learning import evaluation as E  # noqa: E402
-from planner.learning import weight_training as T  # noqa: E402
+from planner.learning import weight_training as T
 from planner.perception.frame_preparation import prepare_frame  # noqa: E402
 
 _median_ms = load_benchmark("timing").median_ms
@@ -85,13 +86,13 @@ def run(repeats: int = 5) -> list[tuple[str, float]]:
     out.append(
         (
             f"{tag} cross-validation, 1 α × 70 splits (fits + test behaviour)",
-            _median_ms(lambda: T.cross_validate(arrays, T.PAPER_ALPHAS), repeats),
+            _median_ms(lambda: cross_validation.cross_validate(arrays, T.PAPER_ALPHAS), repeats),
         )
     )
     out.append(
         (
             f"{tag} full sweep 64 α × 70 splits, with label agreement (target ≤ 10000 ms)",
-            _median_ms(lambda: T.alpha_sweep(arrays, labels=labels), max(1, repeats // 2)),
+            _median_ms(lambda: cross_validation.alpha_sweep(arrays, labels=labels), max(1, repeats // 2)),
         )
     )
     out.append(

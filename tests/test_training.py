@@ -18,6 +18,7 @@ from scipy.optimize import nnls
 from planner.base.errors import InputError
 from planner.core.decision import next_view
 from planner.core.objective import Weights
+from planner.learning import cross_validation, weight_solvers
 from planner.learning import weight_training as T
 from planner.perception.frame_preparation import prepare_frame
 
@@ -213,9 +214,9 @@ def _problem(data):
 @given(st.data())
 def test_simplex_optimum_satisfies_kkt_and_beats_every_feasible_point(data):
     Q, c, A, b = _problem(data)
-    w = T.solve_simplex_qp(Q, c)
+    w = weight_solvers.solve_simplex_qp(Q, c)
     assert np.all(w >= 0) and w.sum() == pytest.approx(1.0, abs=1e-12)
-    assert T.kkt_violation(Q, c, w) < 1e-7
+    assert weight_solvers.kkt_violation(Q, c, w) < 1e-7
     f = lambda x: float(np.sum((A @ x - b) ** 2))  # noqa: E731
     best = f(w)
     rng = np.random.default_rng(0)
@@ -235,9 +236,9 @@ def test_batched_solve_equals_one_at_a_time(data):
     problems = [_problem(data)[:2] for _ in range(data.draw(st.integers(1, 5)))]
     Q = np.stack([p[0] for p in problems])
     c = np.stack([p[1] for p in problems])
-    batch = T.solve_simplex_qp(Q, c)
+    batch = weight_solvers.solve_simplex_qp(Q, c)
     for k, (q, cc) in enumerate(problems):
-        single = T.solve_simplex_qp(q, cc)
+        single = weight_solvers.solve_simplex_qp(q, cc)
         assert _qp_value(batch[k], q, cc) == pytest.approx(_qp_value(single, q, cc), rel=1e-9, abs=1e-9)
 
 
@@ -250,7 +251,7 @@ def test_nonnegative_solver_matches_scipy_nnls(data):
     singular = np.linalg.svd(A, compute_uv=False)
     assume(singular[0] > 0)
     assume(np.all((singular < 1e-12 * singular[0]) | (singular > 1e-3 * singular[0])))
-    v = T.solve_nonnegative_qp(Q, c)
+    v = weight_solvers.solve_nonnegative_qp(Q, c)
     reference, _ = nnls(A, b)
     f = lambda x: float(np.sum((A @ x - b) ** 2))  # noqa: E731
     assert np.all(v >= 0)
@@ -262,10 +263,10 @@ def test_kkt_violation_detects_a_wrong_answer():
     A = rng.normal(size=(20, 4))
     b = rng.normal(size=20)
     Q, c = A.T @ A, A.T @ b
-    w = T.solve_simplex_qp(Q, c)
-    assert T.kkt_violation(Q, c, w) < 1e-9
+    w = weight_solvers.solve_simplex_qp(Q, c)
+    assert weight_solvers.kkt_violation(Q, c, w) < 1e-9
     wrong = np.roll(w, 1) if not np.allclose(w, np.roll(w, 1)) else np.array([1.0, 0, 0, 0])
-    assert T.kkt_violation(Q, c, 0.5 * (w + wrong)) > 1e-4 or np.allclose(wrong, w)
+    assert weight_solvers.kkt_violation(Q, c, 0.5 * (w + wrong)) > 1e-4 or np.allclose(wrong, w)
 
 
 # ------------------------------------------------------------------ cross-validation and the α sweep
@@ -282,7 +283,7 @@ def same_behaviour(a, b):
 
 
 def test_cross_validation_covers_every_split(scene_arrays):
-    cv = T.cross_validate(scene_arrays, T.PAPER_ALPHAS)
+    cv = cross_validation.cross_validate(scene_arrays, T.PAPER_ALPHAS)
     assert len(cv.splits) == 20  # C(6, 3)
     seen = set()
     for split in cv.splits:
@@ -309,13 +310,13 @@ def test_cross_validation_covers_every_split(scene_arrays):
 
 def test_identical_scenes_give_identical_splits(scene_arrays):
     same = [replace(scene_arrays[0], name=f"copy{k}") for k in range(4)]
-    cv = T.cross_validate(same, T.PAPER_ALPHAS)
+    cv = cross_validation.cross_validate(same, T.PAPER_ALPHAS)
     w = cv.weights
     assert np.allclose(w, w[0]) and all(s.test_rms == pytest.approx(s.train_rms) for s in cv.splits)
 
 
 def test_cross_validation_agreement_counts_labels(scene_arrays):
-    cv0 = T.cross_validate(scene_arrays, T.PAPER_ALPHAS)
+    cv0 = cross_validation.cross_validate(scene_arrays, T.PAPER_ALPHAS)
     # labels equal to what the full fit's planner says agree everywhere that planner is the split's
     labels = {}
     for split in cv0.splits[:1]:
@@ -323,14 +324,14 @@ def test_cross_validation_agreement_counts_labels(scene_arrays):
             if a.name in split.test:
                 for s, n in zip(a.views, T.decide(a, split.weights.as_array()), strict=True):
                     labels[(a.name, int(s) + 1)] = int(n) + 1
-    cv = T.cross_validate(scene_arrays, T.PAPER_ALPHAS, labels=labels)
+    cv = cross_validation.cross_validate(scene_arrays, T.PAPER_ALPHAS, labels=labels)
     first = cv.splits[0]
     assert first.labelled == sum(len(a.views) for a in scene_arrays if a.name in first.test)
     assert first.agreements == first.labelled
 
 
 def test_alpha_sweep_chooses_by_the_rule(scene_arrays):
-    sweep = T.alpha_sweep(scene_arrays[:4])
+    sweep = cross_validation.alpha_sweep(scene_arrays[:4])
     assert len(sweep.rows) == 64 and len(set(r.alphas for r in sweep.rows)) == 64
     keys = [r.key() for r in sweep.rows]
     assert sweep.best.key() == min(keys)
@@ -338,7 +339,7 @@ def test_alpha_sweep_chooses_by_the_rule(scene_arrays):
     assert 1 <= sweep.rank_of(T.PAPER_ALPHAS) <= 64
     # each row's CV equals a direct cross-validation at that α
     row = sweep.row_of((1.5, 0.5, 2.0))
-    direct = T.cross_validate(scene_arrays[:4], (1.5, 0.5, 2.0))
+    direct = cross_validation.cross_validate(scene_arrays[:4], (1.5, 0.5, 2.0))
     assert np.allclose(row.cv.weights, direct.weights, atol=1e-12)
     assert same_behaviour(row.cv.behaviour, direct.behaviour)
     assert np.allclose(row.cv.full.weights.as_array(), direct.full.weights.as_array(), atol=1e-12)
@@ -406,7 +407,7 @@ def test_affine_fit_recovers_a_planted_w_s_and_b_exactly(scene_arrays, b):
     assert max(check.slsqp_gaps) < 1e-6 and check.flat_range["dist"] == pytest.approx((0.5, 0.5), abs=1e-9)
     assert T.fit_weights(data, alphas, reading=T.Reading("scale", "current")).residual > 1e3 * fit.residual + 1e-6
     # every CV split sees the same planted weights
-    cv = T.cross_validate(data, alphas, reading=affine)
+    cv = cross_validation.cross_validate(data, alphas, reading=affine)
     assert np.allclose(cv.weights, w, atol=1e-9) and all(sp.offset == pytest.approx(b) for sp in cv.splits)
 
 
@@ -475,7 +476,7 @@ def test_the_default_reading_reproduces_the_paper_on_every_cv_split(dataset_fram
     it chooses the paper's w's next view in every test case."""
     arrays = T.as_arrays(dataset_frames, 3)
     readings = T.Reading.all(("scale", "affine"))
-    cvs = {r: T.cross_validate(arrays, T.PAPER_ALPHAS, reading=r) for r in readings}
+    cvs = {r: cross_validation.cross_validate(arrays, T.PAPER_ALPHAS, reading=r) for r in readings}
     assert all(len(cv.splits) == 70 for cv in cvs.values())
     by_name = {a.name: a for a in arrays}
     for p, split in enumerate(cvs[T.DEFAULT_READING].splits):

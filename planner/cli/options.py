@@ -205,7 +205,8 @@ def add_training_options(p, labels_help: str) -> None:
 
 
 def add_reading_options(p) -> None:
-    from planner.learning.weight_training import DEFAULT_READING, FITS, THETAS
+    from planner.learning.weight_solvers import FITS
+    from planner.learning.weight_training import DEFAULT_READING, THETAS
 
     p.add_argument(
         "--fit",

@@ -21,6 +21,7 @@ from planner.cli.options import (
 def command_train(args) -> int:
     import time
 
+    from planner.learning import cross_validation
     from planner.learning import weight_training as training
 
     alphas = training.check_alphas(float_list(args.alphas, "--alphas", 3))
@@ -49,12 +50,12 @@ def command_train(args) -> int:
     }
     cv = sweep = None
     if args.cv:
-        cv = training.cross_validate(arrays, alphas, args.m0, lookup, reading=reading)
+        cv = cross_validation.cross_validate(arrays, alphas, args.m0, lookup, reading=reading)
         out["cross_validation"] = cv.to_json()
     if args.sweep:
         start = time.perf_counter()
         with ProgressBar("α sweep") as bar:
-            sweep = training.alpha_sweep(arrays, m0=args.m0, labels=lookup, progress=bar, reading=reading)
+            sweep = cross_validation.alpha_sweep(arrays, m0=args.m0, labels=lookup, progress=bar, reading=reading)
         out["alpha_sweep"] = sweep.to_json()
         out["alpha_sweep_seconds"] = time.perf_counter() - start
     if args.json:

@@ -7,7 +7,7 @@ s, or with s and an offset b) and which θ eq. 13 puts in e^{−θ} (θ_t as pri
 * the fit at α = [0.5, 1, 2] on all scenes, with the SLSQP check from random starts and the
   flatness of eq. 14 around the optimum (`planner.learning.weight_training.check_fit`);
 * the 70 cross-validation splits and the 64-α sweep with the paper's selection criteria
-  (`planner.learning.weight_training.alpha_sweep`; the splits at the paper's α are its row);
+  (`planner.learning.cross_validation.alpha_sweep`; the splits at the paper's α are its row);
 * the evaluation of the fitted w against the labels (`planner.learning.evaluation.evaluate`) and whether
   it chooses the same next view as the paper's w in each case;
 * the dynamic tracking from the sequence's starts (`planner.tracking.sequence_tracking.track_frames`).
@@ -28,16 +28,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.core.objective import Weights
+from planner.learning.cross_validation import AlphaSweep, alpha_sweep
 from planner.learning.evaluation import Evaluation, evaluate
 from planner.learning.weight_training import (
     PAPER_ALPHAS,
     PAPER_WEIGHTS,
-    AlphaSweep,
     FitCheck,
     FitResult,
     Reading,
     SceneArrays,
-    alpha_sweep,
     as_arrays,
     check_fit,
     paper_ordering,

@@ -55,7 +55,6 @@ Method notes (choices where the paper is ambiguous; tested in tests/test_trainin
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -65,6 +64,7 @@ import numpy as np
 from planner.base.errors import InputError
 from planner.core.decision import Frame, frame_counts
 from planner.core.objective import WEIGHT_NAMES, Weights, score
+from planner.learning.weight_solvers import FITS, best_scale_offset, solve_simplex_slsqp, solve_weights
 
 PAPER_ALPHAS = (0.5, 1.0, 2.0)
 PAPER_WEIGHTS = Weights.paper()
@@ -74,7 +74,6 @@ ARGMAX_TOLERANCE = 1e-12  # as planner.core.objective.argmax_view
 
 Progress = Callable[[str, float], None]
 
-FITS = ("scale", "affine", "none")  # how P_total is compared with P̃ in eq. 14
 THETAS = ("current", "next")  # which view's angle θ is in eq. 13
 FIT_TEXT = {"none": "P_total (eq. 14 as printed)", "scale": "s·P_total", "affine": "s·P_total + b"}
 THETA_TEXT = {"next": "θ_{t+1}", "current": "θ_t (as printed)"}
@@ -359,286 +358,6 @@ def prescribed_score(
 # ------------------------------------------------------------------ eq. 14: the simplex QP
 
 
-def _faces(d: int) -> np.ndarray:
-    """(2^d − 1, d) bool: every non-empty support set of the d-simplex (its faces)."""
-    return np.array([[bool(mask >> k & 1) for k in range(d)] for mask in range(1, 2**d)])
-
-
-_FACES4 = _faces(4)
-
-
-def _face_systems(Q: np.ndarray, c: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """KKT systems of min wᵀQw − 2cᵀw s.t. Σw = 1, w_k = 0 off the face, for a batch.
-
-    Q (B, d, d), c (B, d) → K (B, F, d+1, d+1), r (B, F, d+1): rows k on the face are
-    2(Qw)_k − λ = 2c_k, rows off the face w_k = 0, the last row Σ w = 1."""
-    B, d = c.shape
-    F = len(faces)
-    K = np.zeros((B, F, d + 1, d + 1))
-    r = np.zeros((B, F, d + 1))
-    on = faces[None, :, :, None]  # (1, F, d, 1)
-    K[:, :, :d, :d] = np.where(on, 2.0 * Q[:, None] * faces[None, :, None, :], np.eye(d)[None, None])
-    K[:, :, :d, d] = np.where(faces[None], -1.0, 0.0)
-    K[:, :, d, :d] = 1.0
-    r[:, :, :d] = np.where(faces[None], 2.0 * c[:, None, :], 0.0)
-    r[:, :, d] = 1.0
-    return K, r
-
-
-def _solve_systems(K: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Batched K x = r; the singular systems (a face where Q is singular) by least squares."""
-    try:
-        return np.linalg.solve(K, r[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        singular = np.linalg.svd(K, compute_uv=False)
-        ok = singular[..., -1] > 1e-13 * singular[..., 0]
-        out = np.empty(r.shape)
-        out[ok] = np.linalg.solve(K[ok], r[ok][..., None])[..., 0]
-        out[~ok] = (np.linalg.pinv(K[~ok]) @ r[~ok][..., None])[..., 0]
-        return out
-
-
-def solve_simplex_qp(Q: np.ndarray, c: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:
-    """argmin_w wᵀQw − 2cᵀw over the probability simplex {w ≥ 0, Σw = 1}, exactly.
-
-    Q: (d, d) symmetric positive semi-definite, c: (d,), or batches (B, d, d), (B, d) → (B, d).
-
-    Face enumeration: the optimum lies in the relative interior of some face of the simplex (a
-    support set S); there it minimises the quadratic over the affine hull {Σw = 1, w_k = 0 off S}
-    and solves that face's KKT system. When Q restricted to the face is singular the minimisers
-    form an affine set and its points on the face's boundary lie on smaller faces, down to ones
-    where the minimiser is unique (vertices always are), so solving every face's system (least
-    squares where singular), keeping the feasible solutions (w ≥ −tolerance) and taking the one of
-    least objective is the global minimum of this convex problem. Ties: the first face in
-    enumeration order (smaller support first for equal objective within 1e-15 relative).
-    """
-    Q = np.asarray(Q, dtype=np.float64)
-    c = np.asarray(c, dtype=np.float64)
-    single = c.ndim == 1
-    if single:
-        Q, c = Q[None], c[None]
-    d = c.shape[1]
-    faces = _FACES4 if d == 4 else _faces(d)
-    K, r = _face_systems(Q, c, faces)
-    sol = _solve_systems(K, r)
-    w = np.where(faces[None], sol[..., :d], 0.0)  # (B, F, d), exactly 0 off the face
-    scale = np.maximum(1.0, np.abs(w).max(axis=-1, keepdims=True))
-    feasible = np.all(w >= -tolerance * scale, axis=-1) & (np.abs(w.sum(axis=-1) - 1.0) < 1e-9)
-    objective = np.einsum("bfi,bij,bfj->bf", w, Q, w) - 2.0 * np.einsum("bfi,bi->bf", w, c)
-    magnitude = np.abs(np.einsum("bii->b", Q))[:, None] + np.abs(c).sum(axis=-1, keepdims=True) + 1e-300
-    # Prefer smaller faces on (numerical) ties: order faces by support size, keep the first best.
-    order = np.argsort(faces.sum(axis=1), kind="stable")
-    objective_sorted = np.where(feasible, objective, np.inf)[:, order]
-    best_value = objective_sorted.min(axis=1, keepdims=True)
-    within = objective_sorted <= best_value + 1e-15 * magnitude
-    chosen = order[np.argmax(within, axis=1)]
-    out = np.clip(w[np.arange(len(w)), chosen], 0.0, None)
-    out /= out.sum(axis=1, keepdims=True)
-    return out[0] if single else out
-
-
-def solve_nonnegative_qp(Q: np.ndarray, c: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:
-    """argmin_v vᵀQv − 2cᵀv over v ≥ 0 (NNLS in Gram form), exactly, by enumerating the 2^d
-    supports (the empty one included) as `solve_simplex_qp` does. (d,) or batches (B, d)."""
-    Q = np.asarray(Q, dtype=np.float64)
-    c = np.asarray(c, dtype=np.float64)
-    single = c.ndim == 1
-    if single:
-        Q, c = Q[None], c[None]
-    B, d = c.shape
-    faces = _FACES4 if d == 4 else _faces(d)
-    K = np.where(faces[None, :, :, None], Q[:, None] * faces[None, :, None, :], np.eye(d)[None, None])
-    r = np.where(faces[None], c[:, None, :], 0.0)
-    v = np.where(faces[None], _solve_systems(K, r), 0.0)
-    v = np.concatenate([np.zeros((B, 1, d)), v], axis=1)  # the empty support: v = 0
-    sizes = np.concatenate([[0], faces.sum(axis=1)])
-    scale = np.maximum(1.0, np.abs(v).max(axis=-1, keepdims=True))
-    feasible = np.all(v >= -tolerance * scale, axis=-1)
-    objective = np.einsum("bfi,bij,bfj->bf", v, Q, v) - 2.0 * np.einsum("bfi,bi->bf", v, c)
-    magnitude = np.abs(np.einsum("bii->b", Q))[:, None] + np.abs(c).sum(axis=-1, keepdims=True) + 1e-300
-    order = np.argsort(sizes, kind="stable")
-    objective_sorted = np.where(feasible, objective, np.inf)[:, order]
-    within = objective_sorted <= objective_sorted.min(axis=1, keepdims=True) + 1e-15 * magnitude
-    chosen = order[np.argmax(within, axis=1)]
-    out = np.clip(v[np.arange(B), chosen], 0.0, None)
-    return out[0] if single else out
-
-
-def _offset_moments(fit: str, term_sum, target_sum, n_pairs, batch_shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(m (…, 4), t (…,), N (…,)): Σ T_k, Σ P̃ and the pair count of the quadratic, zeros unless
-    ``fit`` is "affine" (then all three are required)."""
-    if fit != "affine":
-        return np.zeros((*batch_shape, 4)), np.zeros(batch_shape), np.zeros(batch_shape)
-    if term_sum is None or target_sum is None or n_pairs is None:
-        raise InputError("the affine fit needs the sums of the terms and of P̃ and the number of pairs")
-    m = np.broadcast_to(np.asarray(term_sum, dtype=np.float64), (*batch_shape, 4))
-    t = np.broadcast_to(np.asarray(target_sum, dtype=np.float64), batch_shape)
-    n = np.broadcast_to(np.asarray(n_pairs, dtype=np.float64), batch_shape)
-    return m, t, n
-
-
-def solve_weights(
-    Q: np.ndarray,
-    c: np.ndarray,
-    fit: str = "scale",
-    term_sum: np.ndarray | None = None,
-    target_sum: np.ndarray | None = None,
-    n_pairs: np.ndarray | float | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The weights of eq. 14 for the quadratic (Q, c), exactly, with the scale s and offset b of
-    P_total (`Reading.fit`). Returns (w, s, b); batched: (B, 4, 4), (B, 4) → (B, 4), (B,), (B,).
-
-    "none": eq. 14 as printed, min_{w ∈ Δ} Σ (P_total − P̃)² (s = 1, b = 0).
-    "scale": min_{w ∈ Δ, s ≥ 0} Σ (s·P_total − P̃)²; with v = s·w this is NNLS in v
-        (`solve_nonnegative_qp`), w = v / Σv, s = Σv (b = 0).
-    "affine": min_{w ∈ Δ, s ≥ 0, b} Σ (s·P_total + b − P̃)²: the same QP extended with a free b.
-        For any v, b* = (t − mᵀv) / N (m = Σ T_k, t = Σ P̃, N pairs: ``term_sum``, ``target_sum``,
-        ``n_pairs``), and putting b* back leaves the NNLS of the centred quadratic
-        Q − m mᵀ/N, c − m t/N: exact, as the scale fit.
-    If v = 0 (P̃ uncorrelated with every term) w is eq. 14's as printed and s = 0."""
-    if fit not in FITS:
-        raise InputError(f"fit: expected one of {', '.join(FITS)}, got {fit!r}")
-    Q = np.asarray(Q, dtype=np.float64)
-    c = np.asarray(c, dtype=np.float64)
-    m, t, n = _offset_moments(fit, term_sum, target_sum, n_pairs, c.shape[:-1])
-    if fit == "none":
-        w = solve_simplex_qp(Q, c)
-        return w, np.ones(w.shape[:-1]), np.zeros(w.shape[:-1])
-    if fit == "affine":
-        inv_n = 1.0 / np.maximum(n, 1.0)
-        Qv = Q - np.einsum("...k,...l->...kl", m, m) * inv_n[..., None, None]
-        cv = c - m * (t * inv_n)[..., None]
-        Qv = 0.5 * (Qv + np.swapaxes(Qv, -1, -2))
-    else:
-        Qv, cv = Q, c
-    v = solve_nonnegative_qp(Qv, cv)
-    s = v.sum(axis=-1)
-    b = (t - np.einsum("...k,...k->...", m, v)) / np.maximum(n, 1.0) if fit == "affine" else np.zeros(s.shape)
-    zero = s <= 0
-    w = np.where(zero[..., None], 0.0, v / np.where(zero, 1.0, s)[..., None])
-    if np.any(zero):
-        w = np.where(zero[..., None], solve_simplex_qp(Q, c), w)
-    return w, s, b
-
-
-def best_scale_offset(
-    Q: np.ndarray,
-    c: np.ndarray,
-    w: np.ndarray,
-    fit: str = "scale",
-    term_sum: np.ndarray | None = None,
-    target_sum: float | None = None,
-    n_pairs: float | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The best (s, b) of `Reading.fit` for fixed weights w (K, 4) or (4,): the residual profiled
-    over the scale and offset, as the fit itself treats them. "none": (1, 0); "scale":
-    s = max(0, cᵀw / wᵀQw); "affine": the 2 × 2 least squares in (s, b), s clamped at 0."""
-    w = np.asarray(w, dtype=np.float64)
-    q = np.einsum("...k,kl,...l->...", w, Q, w)
-    g = w @ c
-    if fit == "none":
-        return np.ones(q.shape), np.zeros(q.shape)
-    if fit == "scale":
-        return np.maximum(g / np.maximum(q, 1e-300), 0.0), np.zeros(q.shape)
-    m, t, n = _offset_moments(fit, term_sum, target_sum, n_pairs, ())
-    a = w @ m
-    det = q * n - a * a
-    ok = det > 1e-12 * np.maximum(q * n, 1e-300)
-    s = np.where(ok, (g * n - a * t) / np.where(ok, det, 1.0), 0.0)
-    s = np.maximum(s, 0.0)
-    b = (t - s * a) / max(float(n), 1.0)
-    return s, b
-
-
-def solve_simplex_slsqp(
-    Q: np.ndarray,
-    c: np.ndarray,
-    seed: int | None = 0,
-    start: np.ndarray | None = None,
-    fit: str = "none",
-    tolerance: float = 1e-16,
-    max_iterations: int = 1000,
-    term_sum: np.ndarray | None = None,
-    target_sum: float | None = None,
-    n_pairs: float | None = None,
-) -> tuple[np.ndarray, float, float]:
-    """The paper's way: start from uniform random weights normalised to sum 1 (``seed``), then a
-    constrained solver (scipy SLSQP in place of Matlab's fmincon) with w ∈ [0, 1], Σw = 1.
-
-    fit "none": over w alone (s = 1, b = 0); "scale": over (w, s), s ≥ 0; "affine": over
-    (w, s, b), b free (``term_sum``, ``target_sum``, ``n_pairs`` as `solve_weights`). The scale
-    and offset start at their best for the random w (`best_scale_offset`). The quadratic is
-    scaled by its trace so ``tolerance`` is relative. Returns (w, s, b)."""
-    from scipy.optimize import minimize
-
-    if fit not in FITS:
-        raise InputError(f"fit: expected one of {', '.join(FITS)}, got {fit!r}")
-    Q = np.asarray(Q, dtype=np.float64)
-    c = np.asarray(c, dtype=np.float64)
-    d = len(c)
-    m, t, n = (np.asarray(x, dtype=np.float64) for x in _offset_moments(fit, term_sum, target_sum, n_pairs, ()))
-    if start is None:
-        start = np.random.default_rng(seed).uniform(0.0, 1.0, size=d)
-        start = start / start.sum()
-    start = np.asarray(start, dtype=np.float64)
-    k = 1.0 / max(float(np.trace(Q)), 1e-300)
-    Qs, cs, ms, ts, ns = Q * k, c * k, m * k, float(t) * k, float(n) * k
-    free_s, free_b = fit != "none", fit == "affine"
-
-    def unpack(x):
-        return x[:d], (x[d] if free_s else 1.0), (x[d + 1] if free_b else 0.0)
-
-    def f(x):
-        w, s, b = unpack(x)
-        return float(s * s * (w @ Qs @ w) + 2.0 * s * b * (ms @ w) + ns * b * b - 2.0 * s * (cs @ w) - 2.0 * b * ts)
-
-    def grad(x):
-        w, s, b = unpack(x)
-        out = [2.0 * s * s * (Qs @ w) + 2.0 * s * b * ms - 2.0 * s * cs]
-        if free_s:
-            out.append([2.0 * s * (w @ Qs @ w) + 2.0 * b * (ms @ w) - 2.0 * (cs @ w)])
-        if free_b:
-            out.append([2.0 * s * (ms @ w) + 2.0 * ns * b - 2.0 * ts])
-        return np.concatenate(out)
-
-    s0, b0 = best_scale_offset(Q, c, start, fit, m, float(t), float(n))
-    x0 = np.concatenate([start, [float(s0)] if free_s else [], [float(b0)] if free_b else []])
-    bounds = [(0.0, 1.0)] * d + ([(0.0, None)] if free_s else []) + ([(None, None)] if free_b else [])
-    result = minimize(
-        f,
-        x0,
-        jac=grad,
-        method="SLSQP",
-        bounds=bounds,
-        constraints=[
-            {
-                "type": "eq",
-                "fun": lambda x: float(x[:d].sum() - 1.0),
-                "jac": lambda x: np.concatenate([np.ones(d), np.zeros(len(x) - d)]),
-            }
-        ],
-        options={"ftol": tolerance, "maxiter": max_iterations},
-    )
-    w, s, b = unpack(result.x)
-    w = np.clip(w, 0.0, None)
-    return w / w.sum(), float(s), float(b)
-
-
-def kkt_violation(Q: np.ndarray, c: np.ndarray, w: np.ndarray, support_tolerance: float = 1e-9) -> float:
-    """Largest violation of the KKT conditions of min wᵀQw − 2cᵀw on the simplex at ``w``,
-    relative to the gradient's scale: primal feasibility (w ≥ 0, Σw = 1), stationarity on the
-    support (∇f_k = λ for w_k > 0) and dual feasibility off it (∇f_k ≥ λ). 0 at the optimum."""
-    Q, c, w = (np.asarray(a, dtype=np.float64) for a in (Q, c, w))
-    g = 2.0 * (Q @ w - c)
-    scale = max(1.0, float(np.abs(g).max()), 2.0 * float(np.abs(Q).max()))
-    support = w > support_tolerance
-    lam = float(g[support].mean()) if support.any() else float(g.min())
-    primal = max(float(-w.min()), abs(float(w.sum()) - 1.0))
-    stationarity = float(np.abs(g[support] - lam).max()) if support.any() else 0.0
-    dual = float(max(0.0, -(g[~support] - lam).min())) if (~support).any() else 0.0
-    return max(primal, (stationarity + dual) / scale)
-
-
 # ------------------------------------------------------------------ fitting
 
 
@@ -760,7 +479,7 @@ def residual(arrays: Iterable[SceneArrays], weights, alphas, scale: float = 1.0,
 METHODS = ("exact", "slsqp")
 
 
-def _check_reading(reading) -> Reading:
+def check_reading(reading) -> Reading:
     if not isinstance(reading, Reading):
         raise InputError(f"reading: expected a planner.learning.weight_training.Reading, got {reading!r}")
     return reading
@@ -781,7 +500,7 @@ def fit_weights(
     constrained solver (`solve_simplex_slsqp`, ``seed`` for the start). See `Reading` and the
     module's method notes for the readings of eqs. 13–14."""
     alphas = check_alphas(alphas)
-    reading = _check_reading(reading)
+    reading = check_reading(reading)
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     arrays = as_arrays(frames, check_m0(m0), progress, reading.theta)
@@ -853,7 +572,7 @@ def check_fit(
     """`FitCheck`: the exact fit, SLSQP from each of ``seeds``' random starts, and the range of w
     over ``samples`` uniform simplex samples whose residual is within ``within`` of the best."""
     alphas = check_alphas(alphas)
-    reading = _check_reading(reading)
+    reading = check_reading(reading)
     arrays = as_arrays(frames, check_m0(m0), theta=reading.theta)
     exact = fit_weights(arrays, alphas, m0, reading=reading)
     quad = Quadratic.of(arrays)
@@ -984,7 +703,7 @@ def behaviour_of(arrays: SceneArrays, next_views: np.ndarray) -> Behaviour:
     )
 
 
-def _behaviour_batch(arrays: SceneArrays, next_views: np.ndarray) -> np.ndarray:
+def behaviour_batch(arrays: SceneArrays, next_views: np.ndarray) -> np.ndarray:
     """(B, 6) float rows [cases, jumps, total_move_cm, total_rise_cm, occluded_ends, unavoidable]."""
     starts = arrays.views[None]
     moved = next_views != starts
@@ -1001,11 +720,11 @@ def _behaviour_batch(arrays: SceneArrays, next_views: np.ndarray) -> np.ndarray:
     return out
 
 
-def _behaviour_from_row(row: np.ndarray) -> Behaviour:
+def behaviour_from_row(row: np.ndarray) -> Behaviour:
     return Behaviour(int(row[0]), int(row[1]), float(row[2]), float(row[3]), int(row[4]), int(row[5]))
 
 
-def _agreement_batch(
+def agreement_batch(
     arrays: SceneArrays, next_views: np.ndarray, labels: Mapping[tuple[str, int], int] | None
 ) -> np.ndarray:
     """(B, 2) [labelled cases, agreements] against ``labels`` {(scene, start 1-based): next 1-based}."""
@@ -1022,418 +741,32 @@ def _agreement_batch(
 # ------------------------------------------------------------------ cross-validation
 
 
-def splits_of(n_scenes: int, train_size: int | None = None) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
-    """All C(n, k) (train, test) splits of scene indices, k = n // 2 by default (70 for 8 scenes)."""
-    if n_scenes < 2:
-        raise InputError(f"cross-validation needs at least two scenes, got {n_scenes}")
-    k = n_scenes // 2 if train_size is None else int(train_size)
-    if not 1 <= k < n_scenes:
-        raise InputError(f"cross-validation train size: expected 1..{n_scenes - 1} scenes, got {k}")
-    everything = set(range(n_scenes))
-    return [(train, tuple(sorted(everything - set(train)))) for train in itertools.combinations(range(n_scenes), k)]
-
-
-@dataclass(frozen=True)
-class SplitResult:
-    train: tuple[str, ...]
-    test: tuple[str, ...]
-    weights: Weights
-    train_residual: float
-    test_residual: float
-    train_pairs: int
-    test_pairs: int
-    behaviour: Behaviour  # of the fitted planner on the test scenes
-    labelled: int  # labelled test cases
-    agreements: int
-    scale: float = 1.0
-    offset: float = 0.0
-
-    @property
-    def train_rms(self) -> float:
-        return math.sqrt(self.train_residual / self.train_pairs)
-
-    @property
-    def test_rms(self) -> float:
-        return math.sqrt(self.test_residual / self.test_pairs)
-
-    @property
-    def test_agreement(self) -> float | None:
-        return self.agreements / self.labelled if self.labelled else None
-
-    def to_json(self) -> dict:
-        return {
-            "train": list(self.train),
-            "test": list(self.test),
-            "weights": self.weights.as_dict(),
-            "scale": self.scale,
-            "offset": self.offset,
-            "train_residual": self.train_residual,
-            "test_residual": self.test_residual,
-            "train_rms": self.train_rms,
-            "test_rms": self.test_rms,
-            "train_pairs": self.train_pairs,
-            "test_pairs": self.test_pairs,
-            "test_behaviour": self.behaviour.to_json(),
-            "test_labelled": self.labelled,
-            "test_agreements": self.agreements,
-            "test_agreement": self.test_agreement,
-        }
-
-
-@dataclass(frozen=True)
-class CrossValidation:
-    alphas: tuple[float, float, float]
-    scenes: tuple[str, ...]
-    splits: tuple[SplitResult, ...]
-    full: FitResult  # fitted on every scene (eq. 14 "on both training and testing sets")
-
-    @property
-    def weights(self) -> np.ndarray:
-        """(n_splits, 4) the fitted weights per split."""
-        return np.array([s.weights.as_array() for s in self.splits])
-
-    def spread(self) -> dict:
-        w = self.weights
-        return {
-            name: {
-                "mean": float(w[:, k].mean()),
-                "std": float(w[:, k].std()),
-                "min": float(w[:, k].min()),
-                "max": float(w[:, k].max()),
-            }
-            for k, name in enumerate(WEIGHT_NAMES)
-        }
-
-    @property
-    def behaviour(self) -> Behaviour:
-        """Pooled over the test sides of every split."""
-        total = Behaviour.empty()
-        for s in self.splits:
-            total = total + s.behaviour
-        return total
-
-    def to_json(self) -> dict:
-        labelled = sum(s.labelled for s in self.splits)
-        agreements = sum(s.agreements for s in self.splits)
-        return {
-            "alphas": list(self.alphas),
-            "scenes": list(self.scenes),
-            "n_splits": len(self.splits),
-            "weights_spread": self.spread(),
-            "full_fit": self.full.to_json(),
-            "train_rms_mean": float(np.mean([s.train_rms for s in self.splits])),
-            "test_rms_mean": float(np.mean([s.test_rms for s in self.splits])),
-            "test_behaviour_pooled": self.behaviour.to_json(),
-            "test_agreement_pooled": agreements / labelled if labelled else None,
-            "splits": [s.to_json() for s in self.splits],
-        }
-
-
-def _cv_core(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, splits, fit: str) -> dict:
-    """Vectorised CV for many α at once. alpha_matrix (A, 3). Returns arrays indexed [a, split]."""
-    A, P = len(alpha_matrix), len(splits)
-    S = len(arrays)
-    G = np.stack([a.gram_terms for a in arrays])  # (S, 4, 4)
-    X = np.stack([a.cross for a in arrays])  # (S, 4, 3)
-    Y = np.stack([a.gram_parts for a in arrays])  # (S, 3, 3)
-    M = np.stack([a.term_sums for a in arrays])  # (S, 4)
-    PA = np.stack([a.part_sums for a in arrays]) @ alpha_matrix.T  # (S, A): Σ P̃ per scene
-    pairs = np.array([a.n_pairs for a in arrays], dtype=np.float64)
-    train_mask = np.zeros((P, S))
-    for p, (train, _) in enumerate(splits):
-        train_mask[p, list(train)] = 1.0
-    Q = np.einsum("ps,skl->pkl", train_mask, G)  # (P, 4, 4)
-    XA = np.einsum("skm,am->ask", X, alpha_matrix)  # (A, S, 4)
-    YA = np.einsum("am,smn,an->as", alpha_matrix, Y, alpha_matrix)  # (A, S)
-    c = np.einsum("ps,ask->apk", train_mask, XA)  # (A, P, 4)
-    W, s, b = solve_weights(
-        np.broadcast_to(Q[None], (A, P, 4, 4)).reshape(A * P, 4, 4),
-        c.reshape(A * P, 4),
-        fit,
-        term_sum=np.broadcast_to((train_mask @ M)[None], (A, P, 4)).reshape(A * P, 4),
-        target_sum=(train_mask @ PA).T.reshape(A * P),
-        n_pairs=np.broadcast_to((train_mask @ pairs)[None], (A, P)).reshape(A * P),
-    )
-    W, scales, offsets = W.reshape(A, P, 4), s.reshape(A, P), b.reshape(A, P)
-    # Per-scene residual for each (a, p): s² wᵀG_s w + 2 s b wᵀm_s + N_s b² − 2 s wᵀ XA_s − 2 b Σ_s P̃ + YA_s.
-    sc, of = scales[..., None], offsets[..., None]
-    per_scene = (
-        sc**2 * np.einsum("apk,skl,apl->aps", W, G, W)
-        + 2.0 * sc * of * np.einsum("apk,sk->aps", W, M)
-        + of**2 * pairs[None, None]
-        - 2.0 * sc * np.einsum("apk,ask->aps", W, XA)
-        - 2.0 * of * PA.T[:, None, :]
-        + YA[:, None, :]
-    )
-    per_scene = np.maximum(per_scene, 0.0)
-    behaviour = np.zeros((A, P, 6))
-    agreement = np.zeros((A, P, 2))
-    flat_w = W.reshape(A * P, 4)
-    for index, arr in enumerate(arrays):
-        test_of = 1.0 - train_mask[:, index]  # (P,)
-        if not test_of.any():
-            continue
-        nxt = decide(arr, flat_w)  # (A*P, n)
-        rows = _behaviour_batch(arr, nxt).reshape(A, P, 6)
-        behaviour += rows * test_of[None, :, None]
-        agreement += _agreement_batch(arr, nxt, labels).reshape(A, P, 2) * test_of[None, :, None]
-    return dict(
-        W=W,
-        s=scales,
-        b=offsets,
-        per_scene=per_scene,
-        train_mask=train_mask,
-        pairs=pairs,
-        behaviour=behaviour,
-        agreement=agreement,
-    )
-
-
-def cross_validate(
-    frames: Sequence,
-    alphas=PAPER_ALPHAS,
-    m0: int = 3,
-    labels: Mapping[tuple[str, int], int] | None = None,
-    train_size: int | None = None,
-    progress: Progress | None = None,
-    reading: Reading = DEFAULT_READING,
-) -> CrossValidation:
-    """Train on every C(n, n/2) split of the scenes and test on the rest (sec. 7.1: 70 splits).
-
-    labels: optional {(scene, start 1-based): next 1-based} for the test agreement."""
-    alphas = check_alphas(alphas)
-    m0 = check_m0(m0)
-    reading = _check_reading(reading)
-    arrays = as_arrays(frames, m0, progress, reading.theta)
-    splits = splits_of(len(arrays), train_size)
-    core = _cv_core(arrays, np.array([alphas]), labels, splits, reading.fit)
-    return _cross_validation(arrays, alphas, splits, core, 0, fit_weights(arrays, alphas, m0, reading=reading))
-
-
-def _cross_validation(arrays, alphas, splits, core, a: int, full: FitResult) -> CrossValidation:
-    names = [x.name for x in arrays]
-    results = []
-    for p, (train, test) in enumerate(splits):
-        mask = core["train_mask"][p].astype(bool)
-        results.append(
-            SplitResult(
-                train=tuple(names[i] for i in train),
-                test=tuple(names[i] for i in test),
-                weights=Weights.from_array(core["W"][a, p]),
-                scale=float(core["s"][a, p]),
-                offset=float(core["b"][a, p]),
-                train_residual=float(core["per_scene"][a, p][mask].sum()),
-                test_residual=float(core["per_scene"][a, p][~mask].sum()),
-                train_pairs=int(core["pairs"][mask].sum()),
-                test_pairs=int(core["pairs"][~mask].sum()),
-                behaviour=_behaviour_from_row(core["behaviour"][a, p]),
-                labelled=int(core["agreement"][a, p, 0]),
-                agreements=int(core["agreement"][a, p, 1]),
-            )
-        )
-    return CrossValidation(tuple(alphas), tuple(names), tuple(results), full)
-
-
 # ------------------------------------------------------------------ the α search (sec. 6.1, 7.2)
-
-SELECTION_RULE = (
-    "lexicographic over the fitted planners' behaviour pooled over the test scenes of every "
-    "cross-validation split: (1) fewest cases left on an occluded view while a free one was "
-    "reachable, (2) fewest jumps, (3) shortest mean jump (geodesic cm), (4) largest mean rise in "
-    "height per jump; remaining ties: the first α in grid order"
-)
-
-
-@dataclass(frozen=True)
-class AlphaRow:
-    alphas: tuple[float, float, float]
-    cv: CrossValidation
-    behaviour_full: Behaviour  # the planner fitted on all scenes, on all cases
-    labelled_full: int
-    agreements_full: int
-
-    def key(self) -> tuple:
-        b = self.cv.behaviour
-        move = b.mean_move_cm if b.jumps else 0.0
-        rise = b.mean_rise_cm if b.jumps else 0.0
-        return (b.occluded_ends, b.jumps, round(move, 9), -round(rise, 9))
-
-    def to_json(self, with_splits: bool = False) -> dict:
-        cv = self.cv.to_json()
-        if not with_splits:
-            cv.pop("splits")
-        return {
-            "alphas": list(self.alphas),
-            "cv": cv,
-            "full_behaviour": self.behaviour_full.to_json(),
-            "full_labelled": self.labelled_full,
-            "full_agreements": self.agreements_full,
-            "full_agreement": self.agreements_full / self.labelled_full if self.labelled_full else None,
-        }
-
-
-@dataclass(frozen=True)
-class AlphaSweep:
-    rows: tuple[AlphaRow, ...]
-    chosen: int
-    rule: str = SELECTION_RULE
-    reading: Reading = DEFAULT_READING
-
-    @property
-    def best(self) -> AlphaRow:
-        return self.rows[self.chosen]
-
-    def rank_of(self, alphas) -> int:
-        """1-based rank of ``alphas`` under the selection rule (ties share the better rank)."""
-        target = tuple(float(a) for a in alphas)
-        keys = [r.key() for r in self.rows]
-        row = next((r for r in self.rows if r.alphas == target), None)
-        if row is None:
-            raise InputError(f"alphas {list(target)} are not in the sweep's grid")
-        return 1 + sum(k < row.key() for k in keys)
-
-    def row_of(self, alphas) -> AlphaRow:
-        target = tuple(float(a) for a in alphas)
-        for r in self.rows:
-            if r.alphas == target:
-                return r
-        raise InputError(f"alphas {list(target)} are not in the sweep's grid")
-
-    def to_json(self) -> dict:
-        out = {
-            "rule": self.rule,
-            "reading": self.reading.to_json(),
-            "chosen": list(self.best.alphas),
-            "n_combinations": len(self.rows),
-            "rows": [r.to_json() for r in self.rows],
-        }
-        if PAPER_ALPHAS in [r.alphas for r in self.rows]:
-            out["paper_alphas_rank"] = self.rank_of(PAPER_ALPHAS)
-            out["paper_alphas_chosen"] = (
-                self.best.alphas == PAPER_ALPHAS or self.row_of(PAPER_ALPHAS).key() == self.best.key()
-            )
-        return out
-
-
-def alpha_grid(values: Sequence[float] = ALPHA_GRID) -> list[tuple[float, float, float]]:
-    """All len(values)³ combinations with repetition (64 for {0.5, 1, 1.5, 2}), [α_s, α_d, α_θ]."""
-    return [(float(s), float(d), float(t)) for s, d, t in itertools.product(values, repeat=3)]
-
-
-def alpha_sweep(
-    frames: Sequence,
-    grid: Sequence[tuple[float, float, float]] | None = None,
-    m0: int = 3,
-    labels: Mapping[tuple[str, int], int] | None = None,
-    train_size: int | None = None,
-    progress: Progress | None = None,
-    chunk: int = 8,
-    reading: Reading = DEFAULT_READING,
-) -> AlphaSweep:
-    """Cross-validate every α of ``grid`` (default `alpha_grid()`: 64 combinations) and choose one
-    by `SELECTION_RULE`. ``chunk`` α are solved per vectorised batch (progress after each)."""
-    m0 = check_m0(m0)
-    reading = _check_reading(reading)
-    grid = [check_alphas(a) for a in (alpha_grid() if grid is None else grid)]
-    if not grid:
-        raise InputError("alpha sweep: empty grid")
-    arrays = as_arrays(frames, m0, theta=reading.theta)
-    splits = splits_of(len(arrays), train_size)
-    rows: list[AlphaRow] = []
-    for start in range(0, len(grid), chunk):
-        block = np.array(grid[start : start + chunk])
-        core = _cv_core(arrays, block, labels, splits, reading.fit)
-        full_core = _full_fit(arrays, block, labels, reading.fit)
-        for a in range(len(block)):
-            alphas = check_alphas(block[a])  # the grid's, checked above: the same floats
-            w_full = full_core["W"][a]
-            full = FitResult(
-                Weights.from_array(w_full),
-                float(full_core["residual"][a]),
-                int(sum(x.n_pairs for x in arrays)),
-                alphas,
-                "exact",
-                tuple(x.name for x in arrays),
-                reading,
-                float(full_core["s"][a]),
-                float(full_core["b"][a]),
-            )
-            rows.append(
-                AlphaRow(
-                    alphas,
-                    _cross_validation(arrays, alphas, splits, core, a, full),
-                    _behaviour_from_row(full_core["behaviour"][a]),
-                    int(full_core["agreement"][a, 0]),
-                    int(full_core["agreement"][a, 1]),
-                )
-            )
-        if progress:
-            progress(f"α sweep {len(rows)}/{len(grid)}", len(rows) / len(grid))
-    keys = [r.key() for r in rows]
-    chosen = min(range(len(rows)), key=lambda k: (keys[k], k))
-    return AlphaSweep(tuple(rows), chosen, reading=reading)
-
-
-def _full_fit(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, fit: str) -> dict:
-    quad = Quadratic.of(arrays)
-    c = alpha_matrix @ quad.cross.T  # (A, 4)
-    W, s, b = solve_weights(
-        np.broadcast_to(quad.gram_terms, (len(c), 4, 4)),
-        c,
-        fit,
-        term_sum=quad.term_sums,
-        target_sum=alpha_matrix @ quad.part_sums,
-        n_pairs=float(quad.n_pairs),
-    )
-    res = np.array([quad.residual(w, al, sc, of) for w, al, sc, of in zip(W, alpha_matrix, s, b, strict=True)])
-    behaviour = np.zeros((len(c), 6))
-    agreement = np.zeros((len(c), 2))
-    for arr in arrays:
-        nxt = decide(arr, W)
-        behaviour += _behaviour_batch(arr, nxt)
-        agreement += _agreement_batch(arr, nxt, labels)
-    return dict(W=W, s=s, b=b, residual=res, behaviour=behaviour, agreement=agreement)
 
 
 __all__ = [
     "ALPHA_GRID",
+    "Behaviour",
+    "DEFAULT_READING",
+    "FitCheck",
+    "FitResult",
     "PAPER_ALPHAS",
     "PAPER_WEIGHTS",
-    "SELECTION_RULE",
-    "AlphaRow",
-    "AlphaSweep",
-    "Behaviour",
-    "CrossValidation",
-    "FitResult",
     "Quadratic",
+    "Reading",
     "SceneArrays",
-    "SplitResult",
-    "alpha_grid",
-    "alpha_sweep",
+    "THETAS",
     "as_arrays",
     "behaviour_of",
     "check_alphas",
-    "cross_validate",
+    "check_fit",
     "decide",
     "fit_weights",
-    "kkt_violation",
+    "paper_ordering",
     "prescribed_score",
     "residual",
-    "scene_arrays",
-    "solve_nonnegative_qp",
-    "solve_simplex_qp",
-    "solve_simplex_slsqp",
-    "solve_weights",
-    "splits_of",
-    "DEFAULT_READING",
-    "FITS",
-    "THETAS",
-    "FitCheck",
-    "Reading",
-    "best_scale_offset",
-    "check_fit",
-    "paper_ordering",
     "same_decisions",
+    "scene_arrays",
     "score_parts",
     "weight_distance",
 ]

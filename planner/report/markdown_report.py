@@ -25,19 +25,16 @@ import numpy as np
 
 from planner.core.decision import Frame
 from planner.core.objective import WEIGHT_NAMES, Weights
+from planner.learning.cross_validation import SELECTION_RULE, AlphaSweep, CrossValidation, alpha_sweep
 from planner.learning.eq_readings import Comparison, compare_readings
 from planner.learning.eq_readings import markdown_lines as readings_markdown
 from planner.learning.evaluation import PAPER, Evaluation, evaluate, table_rows
 from planner.learning.weight_training import (
     DEFAULT_READING,
     PAPER_ALPHAS,
-    SELECTION_RULE,
-    AlphaSweep,
-    CrossValidation,
     FitResult,
     Reading,
     SceneArrays,
-    alpha_sweep,
     as_arrays,
     fit_weights,
 )
