@@ -1,7 +1,9 @@
-"""The architecture's one hard rule: planner/ never imports viser or dnbv_viz/."""
+"""The architecture's rules: planner/ never imports viser or dnbv_viz/; its rooms by pipeline stage
+import only rooms below them (import-linter's contract in pyproject.toml, run by `make lint`;
+checked here too, imports inside functions counted); no import cycle between modules; no
+module imports another's private names; no planner module over 800 lines."""
 
 import ast
-import pkgutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,10 +11,47 @@ from pathlib import Path
 import planner
 
 PLANNER = Path(planner.__file__).parent
+ROOMS = ("base", "core", "cell", "perception", "tracking", "learning", "io", "report", "cli")  # low to high
+MAX_LINES = 800
+
+
+def _modules(package_dir: Path) -> dict[str, Path]:
+    """Dotted module name → file, for every module of the package (subpackages included)."""
+    out = {}
+    for path in sorted(package_dir.rglob("*.py")):
+        parts = path.relative_to(package_dir.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+def _imports(path: Path, known) -> set[str]:
+    """The package modules ``path`` imports, at any level of the file (inside functions too)."""
+    tree = ast.parse(path.read_text())
+    typing_only = {  # `if TYPE_CHECKING:` blocks name types, they import nothing at run time
+        id(inner)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for inner in ast.walk(node)
+    }
+    targets = set()
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
+        if isinstance(node, ast.ImportFrom) and node.module:
+            targets.add(node.module)
+            targets |= {f"{node.module}.{alias.name}" for alias in node.names}
+        elif isinstance(node, ast.Import):
+            targets |= {alias.name for alias in node.names}
+    return {t for t in targets if t in known}
+
+
+def _graph(package_dir: Path) -> dict[str, set[str]]:
+    modules = _modules(package_dir)
+    return {name: _imports(path, modules) - {name} for name, path in modules.items()}
 
 
 def test_no_planner_source_imports_the_app_or_viser():
-    for path in PLANNER.glob("*.py"):
+    for path in PLANNER.rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             names = []
             if isinstance(node, ast.Import):
@@ -20,11 +59,12 @@ def test_no_planner_source_imports_the_app_or_viser():
             elif isinstance(node, ast.ImportFrom) and node.module:
                 names = [node.module]
             for name in names:
-                assert name.split(".")[0] not in ("viser", "dnbv_viz"), f"{path.name} imports {name}"
+                assert name.split(".")[0] not in ("viser", "dnbv_viz"), f"{path} imports {name}"
 
 
 def test_importing_every_planner_module_loads_neither():
-    modules = [f"planner.{m.name}" for m in pkgutil.iter_modules([str(PLANNER)])]
+    modules = sorted(m for m in _modules(PLANNER) if not m.endswith("__main__"))
+    assert len(modules) > 40  # the walk finds the subpackages' modules
     code = (
         "import importlib, sys\n"
         f"for m in {modules!r}: importlib.import_module(m)\n"
@@ -34,28 +74,86 @@ def test_importing_every_planner_module_loads_neither():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
-def _app_imports() -> dict[str, set[str]]:
-    """dnbv_viz module → the dnbv_viz modules it imports (at any level of the file)."""
-    import dnbv_viz
+def _room(module: str) -> int | None:
+    parts = module.split(".")
+    return ROOMS.index(parts[1]) if len(parts) > 1 and parts[1] in ROOMS else None
 
-    root = Path(dnbv_viz.__file__).parent
-    graph: dict[str, set[str]] = {}
-    for path in root.rglob("*.py"):
-        parts = path.relative_to(root.parent).with_suffix("").parts
-        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-        targets = set()
+
+def test_a_room_imports_only_rooms_below_it():
+    broken = []
+    for module, targets in _graph(PLANNER).items():
+        here = _room(module)
+        for target in targets:
+            there = _room(target)
+            if here is not None and there is not None and there > here:
+                broken.append(f"{module} -> {target}")
+    assert not broken, "a lower room imports a higher one: " + ", ".join(sorted(broken))
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The graph's strongly connected components of more than one module (Tarjan), a package's
+    edges to its own modules left out (an ``__init__`` names its modules)."""
+    edges = {a: {b for b in bs if not b.startswith(a + ".") and not a.startswith(b + ".")} for a, bs in graph.items()}
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in edges.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    sys.setrecursionlimit(10_000)
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycle_between_planner_modules():
+    assert not _cycles(_graph(PLANNER)), "import cycles (imports inside functions counted)"
+
+
+def test_no_module_imports_another_modules_private_names():
+    crossing = []
+    for path in list(PLANNER.rglob("*.py")) + list((PLANNER.parent / "dnbv_viz").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("dnbv_viz"):
-                targets.add(node.module)
-                targets |= {f"{node.module}.{alias.name}" for alias in node.names}
-            elif isinstance(node, ast.Import):
-                targets |= {alias.name for alias in node.names if alias.name.startswith("dnbv_viz")}
-        graph[name] = targets
-    return {name: {t for t in targets if t in graph and t != name} for name, targets in graph.items()}
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.module
+                and node.module.split(".")[0] in ("planner", "dnbv_viz")
+            ):
+                crossing += [f"{path.name}: {node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+    assert not crossing, crossing
+
+
+def test_no_planner_module_is_over_800_lines():
+    long = {
+        str(p.relative_to(PLANNER)): n
+        for p in PLANNER.rglob("*.py")
+        if (n := len(p.read_text().splitlines())) > MAX_LINES
+    }
+    assert not long, f"modules over {MAX_LINES} lines: {long}"
 
 
 def test_no_two_app_modules_import_each_other():
-    graph = _app_imports()
+    import dnbv_viz
+
+    graph = _graph(Path(dnbv_viz.__file__).parent)
     # A package's __init__ re-exports its modules; those edges are the package's, not a cycle.
     pairs = sorted(
         {

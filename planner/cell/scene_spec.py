@@ -142,7 +142,7 @@ class Scene:
 # ---------------------------------------------------------------- spec reading helpers
 
 
-class _Fields:
+class Fields:
     """Reads one table of a spec, naming the file and field path in every error."""
 
     def __init__(self, table: Any, where: str, origin: str):
@@ -241,11 +241,11 @@ class _Fields:
             )
 
 
-def read_workcell(top: _Fields, origin: str, target: np.ndarray, default_min: Any = ..., default_max: Any = ...):
+def read_workcell(top: Fields, origin: str, target: np.ndarray, default_min: Any = ..., default_max: Any = ...):
     """The spec's ``workcell`` box {min, max} (world, m): max > min on every axis and the target
     inside, else InputError naming the field. Returns (min (3,), max (3,))."""
     required = default_min is ... or default_max is ...
-    cell = _Fields(top.get("workcell", ... if required else {}), "workcell", origin)
+    cell = Fields(top.get("workcell", ... if required else {}), "workcell", origin)
     lo, hi = (
         cell.vector("min", default_min if required else list(default_min)),
         cell.vector("max", default_max if required else list(default_max)),
@@ -410,7 +410,7 @@ def scene_from_spec(
     clouds: tuple[Cloud, ...] | None = None,
 ) -> Scene:
     """Build a Scene from a parsed spec. ``clouds`` given: use them instead of reading files."""
-    top = _Fields(spec, "", origin)
+    top = Fields(spec, "", origin)
     schema = top.string("schema")
     if schema != SCHEMA:
         raise top.fail("schema", f"'{SCHEMA}'", schema)
@@ -422,7 +422,7 @@ def scene_from_spec(
     normal = normal / np.linalg.norm(normal)
     table_centre = top.vector("table_centre", [0.0, 0.0, 0.0])
 
-    dome_fields = _Fields(top.get("dome", {}), "dome", origin)
+    dome_fields = Fields(top.get("dome", {}), "dome", origin)
     dome = DomeSettings(
         radius=dome_fields.number("radius", 0.7, positive=True),
         theta_lim=math.radians(dome_fields.number("theta_lim_deg", 45.0, positive=True)),
@@ -443,14 +443,14 @@ def scene_from_spec(
 
     sensors = []
     for i, entry in enumerate(top.table_list("sensors", [])):
-        f = _Fields(entry, f"sensors[{i}]", origin)
+        f = Fields(entry, f"sensors[{i}]", origin)
         sensor_name = f.string("name")
         # Pinhole intrinsics (px), Kinect V2's by default: flat fields, or one `intrinsics` table.
         if "intrinsics" in entry:
             flat = [key for key in ("width", "height", "fx", "fy", "cx", "cy") if key in entry]
             if flat:
                 raise f.fail("intrinsics", f"either an intrinsics table or the fields {flat}, not both")
-            k = _Fields(f.get("intrinsics"), f"sensors[{i}].intrinsics", origin)
+            k = Fields(f.get("intrinsics"), f"sensors[{i}].intrinsics", origin)
         else:
             k = f
         width, height = k.integer("width", 512, 1, 100000), k.integer("height", 424, 1, 100000)
@@ -478,7 +478,7 @@ def scene_from_spec(
     if len(set(names)) != len(names):
         raise top.fail("sensors", "unique sensor names", names)
 
-    robot = _Fields(top.get("robot", {}), "robot", origin)
+    robot = Fields(top.get("robot", {}), "robot", origin)
     mount_default = default_mount()
     mount = RobotMount(
         transform_base_to_world=robot.transform("base_pose", mount_default.transform_base_to_world.tolist()),
@@ -501,7 +501,7 @@ def scene_from_spec(
     if clouds is None:
         loaded = []
         for i, entry in enumerate(cloud_entries):
-            f = _Fields(entry, f"clouds[{i}]", origin)
+            f = Fields(entry, f"clouds[{i}]", origin)
             file = Path(f.string("file"))
             sensor_name = f.get("sensor", None)
             frame = f.string("frame", "world")

@@ -17,7 +17,7 @@ from planner.cli.options import (
     training_inputs,
     weights_or_fit,
 )
-from planner.cli.report_command import _write_report
+from planner.cli.report_command import write_report
 
 
 def command_label_agreement(args) -> int:
@@ -101,7 +101,7 @@ def command_evaluate(args) -> int:
         result = replace(result, sequences=sequences)
     seconds = time.perf_counter() - start
     if args.report:
-        _write_report(args, frames, labels, label_path, dataset_dir)
+        write_report(args, frames, labels, label_path, dataset_dir)
     if args.json:
         out = result.to_json()
         out["weights_origin"] = origin

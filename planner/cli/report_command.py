@@ -11,7 +11,7 @@ from planner.base.progress import ProgressBar
 from planner.cli.options import POLICY_NAMES, add_training_options, labels_argument, training_inputs
 
 
-def _write_report(args, frames, labels, label_path, dataset_dir) -> Path:
+def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
     import subprocess
 
     from planner.report import markdown_report as report
@@ -96,7 +96,7 @@ def command_report(args) -> int:
     check_report_folder(args.directory)  # before the work, and before anything is written
     frames, dataset_dir = training_inputs(args)
     labels, label_path = labels_argument(args, dataset_dir, required=args.labels is not None)
-    path = _write_report(args, frames, labels, label_path, dataset_dir)
+    path = write_report(args, frames, labels, label_path, dataset_dir)
     if args.json:
         print(
             json.dumps(

@@ -38,6 +38,7 @@ from planner.learning.weight_training import (
     as_arrays,
     fit_weights,
 )
+from planner.report.figure_files import pyplot, save_figure
 from planner.tracking.sequence_tracking import SequenceFrames, SequenceTracking
 
 if TYPE_CHECKING:
@@ -164,30 +165,6 @@ def compute_report(
 # ------------------------------------------------------------------ figures
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    plt.rcParams.update({"font.size": 9, "svg.hashsalt": "dnbv", "figure.dpi": 110})
-    return plt
-
-
-def _save(fig, path: Path) -> str:
-    import matplotlib.pyplot as plt
-
-    from planner.base.checked_files import write_with
-
-    try:
-        write_with(
-            path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
-        )
-    finally:
-        plt.close(fig)
-    return path.name
-
-
 def dome_xy(dome, points_in_world: np.ndarray) -> np.ndarray:
     """(…, 2) top view of points on the dome: azimuthal equidistant (radius = θ in degrees,
     azimuth from the dome frame's +x), so rings of equal view angle are circles."""
@@ -267,7 +244,7 @@ def draw_dome(
 
 
 def figure_alpha(data: ReportData, path: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     rows = data.sweep.rows
     per_split = len(data.cv_paper.splits)
@@ -301,11 +278,11 @@ def figure_alpha(data: ReportData, path: Path) -> str:
     axes[1].set_xlabel("jumps per split")
     axes[1].set_ylabel("mean rise per jump, cm")
     axes[1].set_title("rise in height when the view changes")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_cv_weights(data: ReportData, path: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     sets = [("paper α [0.5, 1, 2]", data.cv_paper)]
     if data.cv_chosen.alphas != data.cv_paper.alphas:
         sets.append((f"chosen α {list(data.cv_chosen.alphas)}", data.cv_chosen))
@@ -321,11 +298,11 @@ def figure_cv_weights(data: ReportData, path: Path) -> str:
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(f"{title}: {len(cv.splits)} splits")
         ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_disagreements(data: ReportData, path: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     from planner.learning.evaluation import DECIDERS
 
     evaluation = data.evaluations["ours"]
@@ -348,11 +325,11 @@ def figure_disagreements(data: ReportData, path: Path) -> str:
     if bottom.any():
         ax.legend(fontsize=7)
     ax.tick_params(axis="x", rotation=30)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_scene_dome(data: ReportData, index: int, path: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     frame, arr = data.frames[index], data.arrays[index]
     evaluation = data.evaluations["paper"]  # the planner's default weights, as the paper's Fig. 6
     arrows = []
@@ -369,11 +346,11 @@ def figure_scene_dome(data: ReportData, index: int, path: Path) -> str:
         title=f"{arr.name}: {int((~arr.free).sum())} occluded, {arr.n_views - arr.n_reachable} unreachable, "
         f"{len(rows)} disagreement(s)",
     )
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_tracking(data: ReportData, mode: str, weights_name: str, path: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     result = data.tracking[mode][weights_name]
     seq_frames = _sequence_frames_of(data, mode)
     keys = sorted(result.keyframes)
@@ -402,7 +379,7 @@ def figure_tracking(data: ReportData, mode: str, weights_name: str, path: Path) 
     last.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, -0.18))
     for ax in flat[n:]:
         ax.axis("off")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _sequence_frames_of(data: ReportData, mode: str) -> SequenceFrames:

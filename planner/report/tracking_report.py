@@ -52,9 +52,9 @@ def timeline_rows(run: Run) -> np.ndarray:
 
 def figure_timelines(runs: dict[int, dict[str, Run]], rate_hz: float, path: Path) -> str:
     """Per start a panel, per policy two strips over time (s): occluded (red) and moving (blue)."""
-    from planner.report.markdown_report import _plt, _save
+    from planner.report.figure_files import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     starts = list(runs)
     policies = list(next(iter(runs.values()))) if runs else []
     fig, axes = plt.subplots(len(starts) or 1, 1, figsize=(9, 0.55 * len(policies) * max(len(starts), 1) + 1.2))
@@ -83,14 +83,14 @@ def figure_timelines(runs: dict[int, dict[str, Run]], rate_hz: float, path: Path
         ax.set_title(f"from view {start + 1}: occluded in the camera (red), arm moving (blue)", fontsize=9)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_benchmark(summary: Sequence[dict], path: Path) -> str:
     """Occluded fraction and moves per policy, tuning and held-out seeds side by side."""
-    from planner.report.markdown_report import _plt, _save
+    from planner.report.figure_files import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     policies = list(dict.fromkeys(r["policy"] for r in summary))
     splits = [s for s in ("tuning", "held-out") if any(r["split"] == s for r in summary)]
     fig, (occ_ax, moves_ax) = plt.subplots(1, 2, figsize=(9, 3.2))
@@ -109,7 +109,7 @@ def figure_benchmark(summary: Sequence[dict], path: Path) -> str:
         ax.set_title(title, fontsize=9)
     occ_ax.legend(fontsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def read_benchmark(path: Path | str) -> list[dict]:

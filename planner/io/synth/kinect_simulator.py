@@ -116,7 +116,7 @@ from numba import njit
 
 from planner.base.errors import InputError
 from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA, RobotMount, default_mount
-from planner.cell.scene_spec import Cloud, DomeSettings, Scene, Sensor, _Fields, read_spec_file, read_workcell
+from planner.cell.scene_spec import Cloud, DomeSettings, Fields, Scene, Sensor, read_spec_file, read_workcell
 from planner.core.occluder_projection import ProjectionSettings
 from planner.perception.fusion import FusionSettings, fuse
 
@@ -698,12 +698,12 @@ def _robot_raycaster(meshes) -> RobotFilter:
 # ---------------------------------------------------------------- obstacles
 
 
-def _point(f: _Fields, key: str) -> tuple[float, float, float]:
+def _point(f: Fields, key: str) -> tuple[float, float, float]:
     x, y, z = f.vector(key)
     return float(x), float(y), float(z)
 
 
-def _chain(f: _Fields, key: str, value, low: int, high: int) -> list[np.ndarray]:
+def _chain(f: Fields, key: str, value, low: int, high: int) -> list[np.ndarray]:
     if not isinstance(value, list) or not low <= len(value) <= high:
         raise f.fail(key, f"a list of {low}–{high} points [x, y, z]", value)
     points = []
@@ -724,7 +724,7 @@ def _arm_capsules(points: list[np.ndarray], radii) -> list[Capsule]:
 
 def obstacle_primitives(entry, where: str, origin: str) -> tuple[str, list]:
     """(name, primitives) of one obstacle table of a spec (kinds in the module docstring)."""
-    f = _Fields(entry, where, origin)
+    f = Fields(entry, where, origin)
     kind, name = f.string("kind"), f.string("name")
     parts: list = []
     if kind == "arm":
@@ -913,7 +913,7 @@ def _parse_obstacles(tables, where: str, origin: str, lo: np.ndarray, hi: np.nda
 _COMMON_KEYS = ("target", "workcell", "voxel_size", "sensors", "noise", "fusion", "robot")
 
 
-def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: str, seed: int) -> SynthSpec:
+def _parse_common(top: Fields, origin: str, name: str, kind: str, description: str, seed: int) -> SynthSpec:
     target = top.vector("target", list(DEFAULT_TARGET))
     lo, hi = read_workcell(top, origin, target, DEFAULT_WORKCELL_MIN, DEFAULT_WORKCELL_MAX)
     voxel_size = top.number("voxel_size", 0.01, positive=True)
@@ -927,7 +927,7 @@ def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: 
         if not entries:
             raise top.fail("sensors", "at least one sensor")
         for i, entry in enumerate(entries):
-            f = _Fields(entry, f"sensors[{i}]", origin)
+            f = Fields(entry, f"sensors[{i}]", origin)
             sensor_name = f.string("name")
             if "pose" in entry:
                 pose = f.transform("pose")
@@ -956,7 +956,7 @@ def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: 
         if len(set(names)) != len(names):
             raise top.fail("sensors", "unique sensor names", names)
 
-    nf = _Fields(top.get("noise", {}), "noise", origin)
+    nf = Fields(top.get("noise", {}), "noise", origin)
     noise = KinectNoise(
         enabled=nf.boolean("enabled", True),
         lateral_px=nf.number("lateral_px", 1.6),
@@ -977,7 +977,7 @@ def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: 
             f"{origin}: field 'noise': expected lateral_px ≥ 0, flying_probability in [0, 1], "
             f"quantization_m ≥ 0, grazing_deg ≤ 90"
         )
-    ff = _Fields(top.get("fusion", {}), "fusion", origin)
+    ff = Fields(top.get("fusion", {}), "fusion", origin)
     downsample = ff.number("downsample", voxel_size)
     fusion = FusionSettings(
         downsample=downsample,
@@ -988,7 +988,7 @@ def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: 
     ff.finish()
     if downsample < 0 or fusion.self_filter_padding < 0 or fusion.carve_margin < 0:
         raise InputError(f"{origin}: field 'fusion': expected downsample, self_filter_padding and carve_margin ≥ 0")
-    rf = _Fields(top.get("robot", {}), "robot", origin)
+    rf = Fields(top.get("robot", {}), "robot", origin)
     robot = RobotSettings(visible=rf.boolean("visible", True), park_height=rf.number("park_height", 0.8, positive=True))
     rf.finish()
     return SynthSpec(
@@ -1013,7 +1013,7 @@ def _parse_common(top: _Fields, origin: str, name: str, kind: str, description: 
 
 
 def _parse_intent(value, where: str, origin: str) -> dict:
-    f = _Fields(value, where, origin)
+    f = Fields(value, where, origin)
     intent = {}
     for key in ("occluded", "free"):
         views = f.get(key, [])
@@ -1033,8 +1033,8 @@ def _parse_intent(value, where: str, origin: str) -> dict:
     return intent
 
 
-def _header(spec: dict, origin: str, schema: str) -> tuple[_Fields, str, str, int]:
-    top = _Fields(spec, "", origin)
+def _header(spec: dict, origin: str, schema: str) -> tuple[Fields, str, str, int]:
+    top = Fields(spec, "", origin)
     found = top.string("schema")
     if found != schema:
         raise top.fail("schema", f"'{schema}'", found)
@@ -1083,7 +1083,7 @@ def parse_sequence_spec(spec: dict, origin: str = "<spec>") -> SequenceSpec:
         raise InputError(f"{origin}: field 'keyframes': expected at least 2 keyframes, got {len(entries)}")
     keyframes, signature = [], None
     for j, entry in enumerate(entries):
-        f = _Fields(entry, f"keyframes[{j}]", origin)
+        f = Fields(entry, f"keyframes[{j}]", origin)
         key = f.string("key")
         if key in [k["key"] for k in keyframes]:
             raise f.fail("key", "a key not used by an earlier keyframe", key)
