@@ -31,9 +31,12 @@ import numpy as np
 if not __package__:  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.base.checkout import load_benchmark  # noqa: E402
-from planner.io.ros.bag_source import POINTCLOUD2, STORAGES, BagSource, BagWriter  # noqa: E402
+from planner.base.checkout import load_benchmark, load_module  # noqa: E402
+from planner.io.ros.bag_messages import POINTCLOUD2
+from planner.io.ros.bag_source import BagSource
 
+_writer = load_module("tests", "bag_writer")  # the tests' bag writer (tests/ is not installed)
+STORAGES, BagWriter = _writer.STORAGES, _writer.BagWriter
 SECONDS = 60
 RATE_HZ = 30.0
 EPOCH_NS = 1_700_000_000 * 10**9

@@ -1,7 +1,7 @@
 """Bags in (planner.io.ros.bag_source, issue 10): ROS 1 and ROS 2 (sqlite3, mcap) recordings of the four-Kinect
 cell read back as the live planner's frames.
 
-The recordings are written with rosbags (`planner.io.ros.bag_source.BagWriter`) from frames 0, 15 and 30 of
+The recordings are written with rosbags (`tests/bag_writer.py`'s `BagWriter`) from frames 0, 15 and 30 of
 the built dynamic sequence (0.5 s apart, so read at 2 Hz): per sensor either a PointCloud2 of the
 frame's cloud in the sensor's optical frame (header.frame_id = sensor name) or its depth PNG as a
 depth Image + CameraInfo, plus /tf_static world → sensor and world → base_link; each sensor's
@@ -22,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_writer import BagWriter
 
 from planner.base.errors import InputError
 from planner.core.objective import Weights
-from planner.io.ros import bag_source as bags
-from planner.io.ros.bag_source import BagSource, BagWriter
+from planner.io.ros import bag_importer, bag_messages, cell_template
+from planner.io.ros.bag_source import BagSource
 
 FRAMES = (0, 15, 30)
 RATE = 2.0  # the three frames are 15 / 30 s apart
@@ -269,7 +270,7 @@ def test_import_bag_round_trips_through_load_sequence_dir(bag_dir, dynamic, refe
 
     with BagSource(bag_dir["ros1", "cloud"], "world", rate_hz=RATE) as source:
         live = bag_counts(source, scenes[0], sequence.starts)
-        summary = bags.import_bag(source, tmp_path / "from-clouds", scenes[0])
+        summary = bag_importer.import_bag(source, tmp_path / "from-clouds", scenes[0])
     assert summary["written"] == 3 and summary["skipped"] == 0
     imported = load_sequence_dir(tmp_path / "from-clouds")
     for i in range(3):
@@ -277,7 +278,7 @@ def test_import_bag_round_trips_through_load_sequence_dir(bag_dir, dynamic, refe
         assert scene.notes["depth_images"] == {}  # clouds only: the labeller renders them
         assert np.array_equal(prepare_frame(scene).occluders, live[i][0])
     with pytest.raises(InputError, match="already exists"):
-        bags.import_bag(source, tmp_path / "from-clouds", scenes[0])
+        bag_importer.import_bag(source, tmp_path / "from-clouds", scenes[0])
 
 
 def test_a_failed_import_leaves_no_half_written_folder(bag_dir, dynamic, tmp_path, monkeypatch):
@@ -293,7 +294,7 @@ def test_a_failed_import_leaves_no_half_written_folder(bag_dir, dynamic, tmp_pat
 
     monkeypatch.setattr(source, "frames", failing)
     with pytest.raises(InputError, match="disk is full"):
-        bags.import_bag(source, tmp_path / "out", scenes[0])
+        bag_importer.import_bag(source, tmp_path / "out", scenes[0])
     assert list(tmp_path.iterdir()) == []
 
 
@@ -484,26 +485,26 @@ def test_point_cloud_layouts_decode_alike():
     ]
     for layout in layouts:
         message = writer.cloud_message("a", EPOCH, points, **layout)
-        decoded = bags.decode_cloud(message, "/a/points")
+        decoded = bag_messages.decode_cloud(message, "/a/points")
         assert decoded.dtype == np.float32 and np.array_equal(decoded, kept), layout
     message = writer.cloud_message("a", EPOCH, points, names=("x", "y", "intensity"))
     with pytest.raises(InputError, match=r"topic /a/points: PointCloud2 without z field"):
-        bags.decode_cloud(message, "/a/points")
+        bag_messages.decode_cloud(message, "/a/points")
 
 
 def test_depth_image_encodings_decode_to_what_the_planner_takes():
     writer = BagWriter("/nonexistent/never-opened", "mcap")
     mm = np.array([[0, 500, 1000], [4500, 65535, 1234]], dtype=np.uint16)
     for big_endian in (False, True):
-        decoded = bags.decode_depth(writer.depth_message("a", EPOCH, mm, big_endian), "/a/depth")
+        decoded = bag_messages.decode_depth(writer.depth_message("a", EPOCH, mm, big_endian), "/a/depth")
         assert decoded.dtype == np.uint16 and np.array_equal(decoded, mm)
         metres = np.array([[np.nan, 0.5, -1.0], [np.inf, 2.0, 0.0]], dtype=np.float32)
-        decoded = bags.decode_depth(writer.depth_message("a", EPOCH, metres, big_endian), "/a/depth")
+        decoded = bag_messages.decode_depth(writer.depth_message("a", EPOCH, metres, big_endian), "/a/depth")
         assert decoded.dtype == np.float32 and np.array_equal(decoded, [[0, 0.5, 0], [0, 2.0, 0]])
     message = writer.depth_message("a", EPOCH, mm)
     message.encoding = "rgb8"
     with pytest.raises(InputError, match="topic /a/depth: depth image encoding 'rgb8'"):
-        bags.decode_depth(message, "/a/depth")
+        bag_messages.decode_depth(message, "/a/depth")
 
 
 def test_discovery_prefers_depth_images_and_names_sensors_by_frame(tmp_path):
@@ -531,13 +532,13 @@ def test_discovery_prefers_depth_images_and_names_sensors_by_frame(tmp_path):
         assert any("/fused" in w for w in source.warnings) and any("/cam/sd/points" in w for w in source.warnings)
         frame, _ = source.frame(2)
         assert np.array_equal(frame.depths["cam_optical"], mm)
-    topics = bags.parse_topics("ir=/cam/sd/image_ir:/cam/sd/info,cloud=/cam/sd/points")
+    topics = cell_template.parse_topics("ir=/cam/sd/image_ir:/cam/sd/info,cloud=/cam/sd/points")
     with BagSource(path, "world", topics, rate_hz=10) as source:
         assert [(s.name, s.kind) for s in source.streams] == [("ir", "depth"), ("cloud", "cloud")]
         frame, _ = source.frame(0)
         assert np.array_equal(frame.depths["ir"], mm // 3) and frame.clouds["cloud"].shape == (12, 3)
     with pytest.raises(InputError, match="name every sensor"):
-        bags.parse_topics("a=/x,/y")
+        cell_template.parse_topics("a=/x,/y")
 
 
 # ---------------------------------------------------------------- bad bags: one line, exit 2

@@ -12,12 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_writer import BagWriter
 
 from planner.base.checked_files import ply_bytes
 from planner.base.errors import InputError
 from planner.cell.scene_spec import Sensor
 from planner.cli import main as cli
-from planner.io.ros.bag_source import BagSource, BagWriter
+from planner.io.ros.bag_source import BagSource
 from planner.perception.projective_labeller import DEPTH_CHECK_MIN_PIXELS, check_depth_range
 
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "data"

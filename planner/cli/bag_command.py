@@ -11,7 +11,7 @@ from planner.cli.options import add_bag_options, open_bag_argument
 
 
 def command_import_bag(args) -> int:
-    from planner.io.ros import bag_source as bags
+    from planner.io.ros import bag_importer
 
     out = Path(args.out)
     if out.exists() and not args.force:
@@ -19,7 +19,7 @@ def command_import_bag(args) -> int:
     sequence = open_bag_argument(args, notes=False)  # the import's summary says them
     source = sequence.source
     with ProgressBar("frames") as bar:
-        summary = bags.import_bag(source, out, sequence.cell, progress=bar, force=args.force)
+        summary = bag_importer.import_bag(source, out, sequence.cell, progress=bar, force=args.force)
     for warning in summary["warnings"]:
         print(f"dnbv: note: {warning}", file=sys.stderr)
     print(

@@ -42,7 +42,7 @@ class BagSequence:
         chosen = starts or tuple(s for s in DEFAULT_STARTS if s <= len(reachable) and reachable[s - 1])
         self.starts = chosen or (int(np.flatnonzero(reachable)[0]) + 1,)
         self._last: tuple[int, SensorFrame] | None = None
-        self._reading = threading.Lock()  # one reader at a time: the app's workers share the bag
+        self.reading = threading.Lock()  # one reader at a time: the app's workers share the bag
 
     def held_sensors(self) -> list[list[str]]:
         """Per frame the sensors without a fresh message, whose last data it holds (`planner.io.ros.bag_source`:
@@ -52,7 +52,7 @@ class BagSequence:
     def sensor_frame(self, k: int) -> SensorFrame:
         if isinstance(k, bool) or not 0 <= int(k) < self.n_frames:
             raise InputError(f"bag {self.name}: frame {k!r}: expected an index in 0..{self.n_frames - 1}")
-        with self._reading:
+        with self.reading:
             if self._last is not None and self._last[0] == int(k):
                 return self._last[1]
             frame, _ = self.source.frame(int(k))
@@ -89,22 +89,23 @@ def open_bag(
     `dnbv serve --bag` and `dnbv import-bag`): ``topics`` as NAME=TOPIC,...; ``cell``: a cell spec
     (dnbv-scene/1) for the target, workcell and mount, default the demo's; ``joints_topic``: the arm's
     JointState topic (default ``/joint_states`` where the bag has it). InputError: one line."""
+    from planner.io.ros import bag_messages, cell_template
     from planner.io.ros import bag_source as bags
 
     source = bags.BagSource(
         bag,
         world_frame,
-        bags.parse_topics(topics) if topics else None,
+        cell_template.parse_topics(topics) if topics else None,
         rate_hz,
         tolerance_s,
         calibration,
-        base_frame or bags.DEFAULT_BASE_FRAME,
+        base_frame or bag_messages.DEFAULT_BASE_FRAME,
         progress=progress,
-        joints_topic=joints_topic or bags.DEFAULT_JOINTS_TOPIC,
+        joints_topic=joints_topic or bag_messages.DEFAULT_JOINTS_TOPIC,
     )
     if base_frame and source.base_pose is None:
         raise InputError(f"--base-frame {base_frame}: not in the bag's tf tree nor the calibration")
-    template = bags.load_cell_template(cell) if cell else None
+    template = cell_template.load_cell_template(cell) if cell else None
     return BagSequence(source, source.cell_scene(template))
 
 

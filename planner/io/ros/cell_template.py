@@ -1,0 +1,56 @@
+"""The cell a recording is planned in: the demo workcell's geometry by default, or a cell spec given by
+the user, and the --topics option's sensors."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from planner.base.errors import InputError
+
+if TYPE_CHECKING:
+    from planner.cell.scene_spec import Scene
+
+
+def default_cell() -> Scene:
+    """The demo workcell's geometry (`planner.io.synth.kinect_simulator.demo_scene`: target, 1.6 × 1.2 × 1 m
+    workcell over the table, 1 cm voxels, the default dome and UR10 mount), without its sensors
+    and clouds. Built at a sixteenth of the sensors' resolution: cheap (its clouds are dropped)."""
+    from planner.io.synth.kinect_simulator import demo_scene
+
+    demo = demo_scene(stride=16)
+    return replace(demo, name="bag", sensors=(), clouds=(), source="<demo workcell>", notes={})
+
+
+def load_cell_template(path) -> Scene:
+    """A cell spec: a ``dnbv-scene/1`` file (JSON/TOML, `planner.cell.scene_spec`) whose target,
+    table_normal, dome, workcell, voxel_size, robot and occlude are used; its sensors are
+    replaced by the bag's and its clouds (optional here) are not read."""
+    from planner.cell.scene_spec import read_spec_file, scene_from_spec
+
+    path = Path(path)
+    return scene_from_spec(read_spec_file(path), str(path), path.parent, clouds=())
+
+
+def parse_topics(text: str) -> dict[str, str] | list[str]:
+    """``--topics``: "S=TOPIC,S2=TOPIC2" (a depth image topic may be "IMAGE:INFO") or "TOPIC,..."
+    (sensors named by their frame id); not both kinds."""
+    parts = [part.strip() for part in text.split(",") if part.strip()]
+    if not parts:
+        raise InputError(f"--topics: expected NAME=TOPIC,... or TOPIC,..., got {text!r}")
+    named = [p for p in parts if "=" in p]
+    if named and len(named) != len(parts):
+        raise InputError(f"--topics: name every sensor (NAME=TOPIC) or none, got {text!r}")
+    if not named:
+        return parts
+    out: dict[str, str] = {}
+    for part in parts:
+        name, _, topic = part.partition("=")
+        name, topic = name.strip(), topic.strip()
+        if not name or not topic:
+            raise InputError(f"--topics: {part!r}: expected NAME=TOPIC")
+        if name in out:
+            raise InputError(f"--topics: sensor {name!r} named twice")
+        out[name] = topic
+    return out
