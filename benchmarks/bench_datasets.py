@@ -24,15 +24,10 @@ if not __package__:  # run as a script from a checkout: make `planner` importabl
 
 from planner.base.checkout import load_benchmark  # noqa: E402
 from planner.io import datasets  # noqa: E402
-from planner.io.synth.kinect_simulator import (  # noqa: E402
-    back_project,
-    make_raycaster,
-    primitive_mesh,
-    read_synth_spec,
-    render_depth,
-    simulate,
-    workcell_primitives,
-)
+from planner.io.synth.kinect_model import back_project, render_depth
+from planner.io.synth.kinect_simulator import simulate, workcell_primitives
+from planner.io.synth.primitives import make_raycaster, primitive_mesh
+from planner.io.synth.synth_spec import read_synth_spec
 from planner.perception.fusion import fuse  # noqa: E402
 
 BUILD_TARGET_MS = 60_000.0

@@ -67,7 +67,7 @@ def test_scene_names_and_kinds(built):
 
 @pytest.mark.parametrize("name", datasets.SCENE_NAMES)
 def test_each_scene_matches_its_specs_intent(frames, name):
-    from planner.io.synth.kinect_simulator import read_synth_spec
+    from planner.io.synth.synth_spec import read_synth_spec
 
     spec = read_synth_spec(datasets.spec_path(name))
     assert spec.intent, f"{name} declares no intent"
@@ -178,7 +178,7 @@ def test_generated_scenes_use_the_scene_spec_and_per_sensor_clouds(built):
         image = depth[cloud.sensor]
         assert image.shape == (424, 512) and (image > 0).mean() > 0.5
     manifest = datasets.read_manifest(folder)
-    assert manifest["generator"].startswith("planner.io.synth.kinect_simulator@") and len(manifest["spec_sha256"]) == 64
+    assert manifest["generator"].startswith("planner.io.synth@") and len(manifest["spec_sha256"]) == 64
 
 
 def test_simulated_scenes_force_their_views_through_the_spec(built):
@@ -221,7 +221,7 @@ def test_sequence_is_30hz_with_marked_keyframes(sequence):
 
 
 def test_sequence_moves_continuously():
-    from planner.io.synth.kinect_simulator import read_synth_spec
+    from planner.io.synth.synth_spec import read_synth_spec
 
     spec = read_synth_spec(datasets.spec_path("dynamic"))
 

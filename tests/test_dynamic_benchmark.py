@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planner.io import benchmark_scenes as bench
-from planner.io.synth.kinect_simulator import parse_sequence_spec
+from planner.io.synth.synth_spec import parse_sequence_spec
 
 
 def test_the_benchmark_is_at_least_twenty_valid_sequences_of_ninety_frames():

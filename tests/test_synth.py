@@ -13,25 +13,10 @@ from scipy.stats import norm
 from planner.base.errors import InputError
 from planner.cell.scene_spec import Sensor
 from planner.core.voxel_grid import VoxelGrid, seen_voxel_indices
-from planner.io.synth.kinect_simulator import (
-    Box,
-    Capsule,
-    KinectNoise,
-    Sphere,
-    axial_sigma,
-    back_project,
-    box_mesh,
-    demo_scene,
-    look_at,
-    make_raycaster,
-    obstacle_primitives,
-    parse_sequence_spec,
-    parse_synth_spec,
-    primitive_bounds,
-    primitive_mesh,
-    render_depth,
-    simulate,
-)
+from planner.io.synth.kinect_model import KinectNoise, axial_sigma, back_project, render_depth
+from planner.io.synth.kinect_simulator import demo_scene, look_at, simulate
+from planner.io.synth.primitives import Box, Capsule, Sphere, box_mesh, make_raycaster, primitive_bounds, primitive_mesh
+from planner.io.synth.synth_spec import obstacle_primitives, parse_sequence_spec, parse_synth_spec
 from planner.perception.fusion import FusionSettings, fuse, grid_downsample, grid_neighbour_counts
 
 FX = 365.0

@@ -30,6 +30,7 @@ from planner.io import benchmark_scenes as dynamic_benchmark
 from planner.io import datasets
 from planner.io.ros import replay
 from planner.io.synth import kinect_simulator as synth
+from planner.io.synth import synth_spec
 from planner.report import markdown_report as report
 from planner.tracking import live_tracker as tracker
 from planner.tracking import policies, sequence_tracking
@@ -82,7 +83,7 @@ def world(built_datasets, tmp_path_factory):
         )
     )
     manifest = {"schema": "dnbv-build/1", "kind": "sequence", "name": "tiny"}
-    manifest |= {"spec_sha256": synth.spec_digest(spec), "generator": synth.generator_id()}
+    manifest |= {"spec_sha256": synth_spec.spec_digest(spec), "generator": synth.generator_id()}
     (folder / "build.json").write_text(json.dumps(manifest))
     assert datasets.status("tiny", dataset) == "built"
 

@@ -170,12 +170,12 @@ def test_front_settings_and_the_occupancy_refuse_bad_values():
 
 
 def test_the_parked_arm_the_sensors_see_is_filtered_out_of_the_watch_region(built_datasets):
-    """A built frame notes the parked arm's joints (`planner.io.synth.kinect_simulator.parked_joints`); the frame's
+    """A built frame notes the parked arm's joints (`planner.io.synth.parked_robot.parked_joints`); the frame's
     watch region loses the voxels on that arm's capsules (its camera body, 0.8 m over the target,
     is in the region) and keeps everything else."""
     from planner.cell.robot import robot_for
     from planner.cell.swept_volume import near_arm
-    from planner.io.synth.kinect_simulator import parked_joints
+    from planner.io.synth.parked_robot import parked_joints
     from planner.perception.live_planner import planner_for, sequence_sensor_frame
 
     sequence = built_datasets.load_sequence("dynamic")

@@ -117,14 +117,14 @@ def _spec_schema(path: Path) -> str | None:
 def list_scenes(dataset_dir: Path | None = None) -> list[str]:
     """Names of the scene specs in ``<dataset_dir>/specs`` (natural order: scene2 before scene10).
     A spec that does not parse is listed too (loading it reports the error)."""
-    from planner.io.synth.kinect_simulator import SEQUENCE_SPEC_SCHEMA
+    from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
 
     names = [name for name, path in _spec_files(dataset_dir).items() if _spec_schema(path) != SEQUENCE_SPEC_SCHEMA]
     return sorted(names, key=_natural_key)
 
 
 def list_sequences(dataset_dir: Path | None = None) -> list[str]:
-    from planner.io.synth.kinect_simulator import SEQUENCE_SPEC_SCHEMA
+    from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
 
     names = [name for name, path in _spec_files(dataset_dir).items() if _spec_schema(path) == SEQUENCE_SPEC_SCHEMA]
     return sorted(names, key=_natural_key)
@@ -150,7 +150,8 @@ def read_manifest(directory: Path) -> dict | None:
 
 def status(name: str, dataset_dir=None) -> str:
     """'built', 'stale' (spec or simulator changed since) or 'missing'."""
-    from planner.io.synth.kinect_simulator import generator_id, spec_digest
+    from planner.io.synth.kinect_simulator import generator_id
+    from planner.io.synth.synth_spec import spec_digest
 
     path = spec_path(name, dataset_dir)
     directory = generated_dir(dataset_dir) / name
@@ -312,7 +313,8 @@ def load_depth_images(scene_dir) -> dict[str, np.ndarray]:
 
 def _build_frame(spec_file: str, frame: int | None, directory: str) -> dict:
     """Simulate one scene (frame None) or one sequence frame into ``directory``; return its summary."""
-    from planner.io.synth.kinect_simulator import SequenceSpec, SynthSpec, read_synth_spec, simulate
+    from planner.io.synth.kinect_simulator import simulate
+    from planner.io.synth.synth_spec import SequenceSpec, SynthSpec, read_synth_spec
     from planner.perception.frame_preparation import prepare_frame
 
     started = time.perf_counter()
@@ -493,7 +495,8 @@ def _worker_main() -> None:  # pragma: no cover - runs in the worker processes
 
 
 def _manifest(kind: str, name: str, path: Path, seconds: float, extra: dict) -> dict:
-    from planner.io.synth.kinect_simulator import generator_id, spec_digest
+    from planner.io.synth.kinect_simulator import generator_id
+    from planner.io.synth.synth_spec import spec_digest
 
     manifest = {
         "schema": BUILD_SCHEMA,
@@ -533,7 +536,7 @@ def build_all(
 
 
 def _build_many(names: list[str], dataset_dir, progress: Progress | None, force: bool, workers: int | None) -> bool:
-    from planner.io.synth.kinect_simulator import SequenceSpec, read_synth_spec
+    from planner.io.synth.synth_spec import SequenceSpec, read_synth_spec
 
     with _locked(dataset_dir, exclusive=True):
         todo = [n for n in names if force or status(n, dataset_dir) != "built"]
@@ -666,7 +669,7 @@ def _finish_sequence(spec, results: list[dict], directory: Path, seconds: float)
 def load_dataset_scene(name: str, dataset_dir: Path | None = None, progress: Progress | None = None) -> Scene:
     """Scene ``name`` (e.g. "scene4") through the ``dnbv-scene/1`` loader, building it first if
     its generated data is missing or stale. InputError on an unknown name or bad data."""
-    from planner.io.synth.kinect_simulator import SEQUENCE_SPEC_SCHEMA
+    from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
 
     path = spec_path(name, dataset_dir)
     if _spec_schema(path) == SEQUENCE_SPEC_SCHEMA:
@@ -734,7 +737,7 @@ def load_sequence(name: str = "dynamic", dataset_dir: Path | None = None, progre
     folder = sequence_folder(name, dataset_dir)
     if folder is not None:
         return load_sequence_dir(folder)
-    from planner.io.synth.kinect_simulator import SEQUENCE_SPEC_SCHEMA
+    from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
 
     path = spec_path(name, dataset_dir)
     if _spec_schema(path) != SEQUENCE_SPEC_SCHEMA:

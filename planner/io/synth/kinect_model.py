@@ -1,0 +1,245 @@
+"""The Kinect V2 depth model: axial noise by distance and incidence, the sensor's pixel rays, a depth
+frame rendered from the primitives, and back-projection of its depth image."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+from planner.cell.scene_spec import Sensor
+
+
+@dataclass(frozen=True)
+class KinectNoise:
+    """Kinect V2 noise parameters (module docstring). ``enabled`` False: exact depths."""
+
+    enabled: bool = True
+    lateral_px: float = 1.6
+    grazing_deg: float = 80.0
+    flying_pixels: bool = True
+    flying_probability: float = 0.5
+    flying_jump_m: float = 0.03
+    quantization_m: float = 0.001
+
+
+def axial_sigma(z, theta):
+    """Axial noise σ_z in metres for depth z (m) and incidence angle θ (rad), Fankhauser et al.
+    2015: σ_z[mm] = 1.5 − 0.5 z + 0.3 z² + 0.1 z^1.5 θ² / (π/2 − θ)². Broadcasts."""
+    z = np.asarray(z, dtype=np.float64)
+    theta = np.minimum(np.asarray(theta, dtype=np.float64), math.pi / 2 - 1e-6)
+    sigma_mm = (
+        1.5 - 0.5 * z + 0.3 * z**2 + 0.1 * np.power(np.maximum(z, 0.0), 1.5) * theta**2 / (math.pi / 2 - theta) ** 2
+    )
+    return sigma_mm * 1e-3
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """One sensor's measurement. depth: (H, W) float64 m, 0 = no return (after quantisation when
+    the noise has one); geometry: (H, W) int64 id of the mesh each pixel's ray hit (−1 = none), for
+    tests and ground truth; flying: (H, W) bool, the pixels made flying pixels."""
+
+    sensor: Sensor
+    depth: np.ndarray
+    geometry: np.ndarray
+    flying: np.ndarray
+
+    def depth_mm(self) -> np.ndarray:
+        """(H, W) uint16 depth in millimetres, 0 = no return (the driver's depth image)."""
+        return np.round(self.depth * 1000.0).astype(np.uint16)
+
+
+@lru_cache(maxsize=32)
+def _normalised_pixels(width: int, height: int, fx: float, fy: float, cx: float, cy: float):
+    """(H, W) float32 x = (u − cx)/fx and y = (v − cy)/fy of the pixel centres (read-only)."""
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    x, y = ((u - cx) / fx).astype(np.float32), ((v - cy) / fy).astype(np.float32)
+    x.setflags(write=False)
+    y.setflags(write=False)
+    return x, y
+
+
+def _pixels_of(sensor: Sensor):
+    return _normalised_pixels(
+        sensor.width, sensor.height, float(sensor.fx), float(sensor.fy), float(sensor.cx), float(sensor.cy)
+    )
+
+
+@njit(cache=True, nogil=True)
+def _rays_kernel(x, y, rotation, eye, rays):
+    """rays[i, j] = (eye, x·R[:, 0] + y·R[:, 1] + R[:, 2]) (camera-frame z = 1), float32."""
+    h, w = x.shape
+    for i in range(h):
+        for j in range(w):
+            for k in range(3):
+                rays[i, j, k] = eye[k]
+                rays[i, j, 3 + k] = x[i, j] * rotation[k, 0] + y[i, j] * rotation[k, 1] + rotation[k, 2]
+
+
+@njit(cache=True, nogil=True)
+def _kinect_kernel(
+    t,
+    normals,
+    rays,
+    x0,
+    y0,
+    rotation,
+    jitter,
+    grazing_cos,
+    flying_on,
+    flying_probability,
+    flying_jump,
+    quantization,
+    min_range,
+    max_range,
+    fly_draw,
+    fly_mix,
+    axial,
+    depth,
+    flying,
+):
+    """The Kinect V2 model per pixel (module docstring), in three passes over the image.
+
+    t: (H, W) hit distance = depth along the jittered ray (inf: no hit); normals: (H, W, 3) of the
+    hit triangles; rays: the jittered rays; x0, y0: the pixels' own normalised coordinates.
+    Writes depth (m, 0 = no return) and flying (bool)."""
+    h, w = t.shape
+    z = np.empty((h, w))
+    theta = np.empty((h, w))
+    usable = np.zeros((h, w), dtype=np.bool_)  # a hit that is not at grazing incidence
+    half_pi = 0.5 * np.pi
+    for i in range(h):
+        for j in range(w):
+            tij = t[i, j]
+            if not np.isfinite(tij):
+                z[i, j] = np.inf
+                theta[i, j] = 0.0
+                continue
+            nx, ny, nz = normals[i, j, 0], normals[i, j, 1], normals[i, j, 2]
+            dx, dy, dz = rays[i, j, 3], rays[i, j, 4], rays[i, j, 5]
+            facing = nx * dx + ny * dy + nz * dz
+            cosine = abs(facing) / np.sqrt(dx * dx + dy * dy + dz * dz)
+            theta[i, j] = np.arccos(min(cosine, 1.0))
+            zij = tij
+            if jitter:  # the pixel's own ray on the tangent plane of the surface the jittered ray hit
+                ox = x0[i, j] * rotation[0, 0] + y0[i, j] * rotation[0, 1] + rotation[0, 2]
+                oy = x0[i, j] * rotation[1, 0] + y0[i, j] * rotation[1, 1] + rotation[1, 2]
+                oz = x0[i, j] * rotation[2, 0] + y0[i, j] * rotation[2, 1] + rotation[2, 2]
+                own = nx * ox + ny * oy + nz * oz
+                if abs(own) > 1e-6:
+                    candidate = tij * facing / own
+                    if abs(candidate - tij) < 0.1 * tij:
+                        zij = candidate
+            z[i, j] = zij
+            usable[i, j] = cosine >= grazing_cos
+    for i in range(h):
+        for j in range(w):
+            flying[i, j] = False
+            if not usable[i, j]:
+                depth[i, j] = 0.0
+                continue
+            zij, angle = z[i, j], theta[i, j]
+            if flying_on:
+                low, high = np.inf, -np.inf
+                for a in range(max(i - 1, 0), min(i + 2, h)):
+                    for b in range(max(j - 1, 0), min(j + 2, w)):
+                        v = z[a, b]
+                        if np.isfinite(v):
+                            low = min(low, v)
+                            high = max(high, v)
+                jump = high - low
+                if jump > max(flying_jump, 0.03 * zij) and fly_draw[i, j] < flying_probability:
+                    zij = low + fly_mix[i, j] * jump
+                    angle = 0.0
+                    flying[i, j] = True
+            angle = min(angle, half_pi - 1e-6)
+            sigma_mm = 1.5 - 0.5 * zij + 0.3 * zij * zij + 0.1 * zij**1.5 * angle * angle / (half_pi - angle) ** 2
+            zij += axial[i, j] * sigma_mm * 1e-3
+            if quantization > 0:
+                zij = np.round(zij / quantization) * quantization
+            if zij >= min_range and zij <= max_range:
+                depth[i, j] = zij
+            else:
+                depth[i, j] = 0.0
+                flying[i, j] = False
+
+
+def render_depth(
+    raycaster, sensor: Sensor, noise: KinectNoise | None = None, rng: np.random.Generator | None = None
+) -> DepthFrame:
+    """Ray cast one sensor's depth image with the Kinect V2 model (module docstring).
+
+    raycaster: an ``open3d.t.geometry.RaycastingScene`` of the workcell's meshes.
+    noise: None or ``enabled = False`` gives exact depths (range limits still apply).
+    """
+    import open3d as o3d
+
+    noisy = noise is not None and noise.enabled
+    if noisy and rng is None:
+        raise ValueError("render_depth: a noisy capture needs a seeded rng")
+    x0, y0 = _pixels_of(sensor)
+    x, y, shape = x0, y0, x0.shape
+    if noisy:  # always draw every stream, so a flag change does not shift the others
+        assert noise is not None and rng is not None  # what noisy means, and checked above
+        jitter_u = rng.standard_normal(shape, dtype=np.float32)
+        jitter_v = rng.standard_normal(shape, dtype=np.float32)
+        fly_draw, fly_mix = rng.random(shape, dtype=np.float32), rng.random(shape, dtype=np.float32)
+        axial = rng.standard_normal(shape, dtype=np.float32)
+        x = x + jitter_u * np.float32(noise.lateral_px / sensor.fx)
+        y = y + jitter_v * np.float32(noise.lateral_px / sensor.fy)
+    pose = sensor.transform_sensor_to_world
+    rotation = np.ascontiguousarray(pose[:3, :3], dtype=np.float32)
+    rays = np.empty(shape + (6,), dtype=np.float32)
+    _rays_kernel(x, y, rotation, pose[:3, 3].astype(np.float32), rays)
+    # open3d's stub lists no defaults for Tensor's dtype and device (None at run time: the array's)
+    hit = raycaster.cast_rays(o3d.core.Tensor(rays))  # pyright: ignore[reportCallIssue]
+    t = hit["t_hit"].numpy()
+    ids = hit["geometry_ids"].numpy().astype(np.int64)
+    depth = np.empty(shape)
+    flying = np.empty(shape, dtype=bool)
+    if noisy:
+        assert noise is not None
+        _kinect_kernel(
+            t,
+            hit["primitive_normals"].numpy(),
+            rays,
+            x0,
+            y0,
+            rotation,
+            noise.lateral_px > 0,
+            math.cos(math.radians(noise.grazing_deg)),
+            noise.flying_pixels,
+            noise.flying_probability,
+            noise.flying_jump_m,
+            noise.quantization_m,
+            sensor.min_range,
+            sensor.max_range,
+            fly_draw,
+            fly_mix,
+            axial,
+            depth,
+            flying,
+        )
+    else:
+        z = t.astype(np.float64)
+        depth = np.where(np.isfinite(z) & (z >= sensor.min_range) & (z <= sensor.max_range), z, 0.0)
+        flying[:] = False
+    ids[depth <= 0] = -1
+    return DepthFrame(sensor, depth, ids, flying)
+
+
+def back_project(depth: np.ndarray, sensor: Sensor) -> np.ndarray:
+    """(N, 3) float64 world points of a depth image (H, W) in m (0 = no return), row-major pixel order."""
+    x, y = _pixels_of(sensor)
+    valid = depth > 0
+    z = depth[valid]
+    pose = sensor.transform_sensor_to_world
+    local = np.empty((len(z), 3))
+    local[:, 0] = x[valid] * z
+    local[:, 1] = y[valid] * z
+    local[:, 2] = z
+    return local @ pose[:3, :3].T + pose[:3, 3]
