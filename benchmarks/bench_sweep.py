@@ -14,9 +14,11 @@ import numpy as np
 if not __package__:  # run as a script from a checkout: make `planner` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from planner.cell.arm_capsules import perpendicular_basis, swept_arm
+from planner.cell.arm_clearance import occupied_obstacles
 from planner.cell.robot import default_mount, robot_for, solve_views  # noqa: E402
 from planner.cell.scene_spec import DomeSettings  # noqa: E402
-from planner.cell.swept_volume import occupied_obstacles, perpendicular_basis, sweep_collides, swept_arm  # noqa: E402
+from planner.cell.swept_volume import sweep_collides  # noqa: E402
 from planner.core.dome import build_dome  # noqa: E402
 from planner.io.synth.kinect_simulator import DEFAULT_TARGET  # noqa: E402
 

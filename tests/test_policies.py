@@ -219,9 +219,9 @@ def test_moves_through_occupied_space_beyond_the_cone_are_counted_and_avoided(ba
     half-way through a move, where the cone sees nothing: with the space beyond the cone read
     (`Occupancy.beyond`), paper counts the collision and hysteresis avoids it; with the cone alone
     nobody sees it."""
+    from planner.cell.arm_capsules import capsule_segments, swept_arm
     from planner.cell.motion_timing import move_delta
     from planner.cell.robot import robot_for
-    from planner.cell.swept_volume import capsule_segments, swept_arm
     from planner.tracking.policies import Occupancy
 
     views = reachable(base_frame)

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from planner.cell import arm_capsules, arm_clearance
 from planner.cell import motion_timing as M
 from planner.cell import swept_volume as S
 from planner.cell.robot import robot_for
@@ -37,7 +38,7 @@ def _bench_sweep():
 
 @pytest.fixture(scope="module")
 def arm(robot):
-    return S.swept_arm(robot)
+    return arm_capsules.swept_arm(robot)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ def wall_voxels(grid, centre, normal, half: float) -> np.ndarray:
 def ee_path(arm, q_from, q_to, count: int = 201) -> np.ndarray:
     """(count, 3) m: the ee_link capsule's centre (a point of the flange) along the movej."""
     delta = M.move_delta(q_from, q_to)
-    starts, ends = S.capsule_segments(arm, q_from + np.linspace(0.0, 1.0, count)[:, None] * delta)
+    starts, ends = arm_capsules.capsule_segments(arm, q_from + np.linspace(0.0, 1.0, count)[:, None] * delta)
     c = arm.capsules.links.index(EE_LINK)
     return 0.5 * (starts[:, c] + ends[:, c])
 
@@ -75,15 +76,17 @@ def wall_across(base_frame, arm, start: int, goal: int, half: float) -> tuple[np
     return wall_voxels(base_frame.grid, centre, normal, half), centre, normal
 
 
-def brute_clearances(arm, q_from, delta, obstacles: S.Obstacles, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+def brute_clearances(
+    arm, q_from, delta, obstacles: arm_clearance.Obstacles, step_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Reference: per sample of `sample_plan` (N + 1,), the smallest clearance (m) over the capsules
     tested there, by exhaustion over all obstacles; and (N + 1, C) per capsule (inf where untested)."""
     plan = S.sample_plan(arm, delta, step_m)
-    starts, ends = S.capsule_segments(arm, q_from + plan.fractions[:, None] * delta)
+    starts, ends = arm_capsules.capsule_segments(arm, q_from + plan.fractions[:, None] * delta)
     per_capsule = np.full((len(plan.fractions), arm.capsules.n_capsules), np.inf)
     for c in range(arm.capsules.n_capsules):
         samples = plan.capsule_samples(c)
-        distance = S.distance_to_capsules(obstacles.centres_in_world, starts[samples, c], ends[samples, c])
+        distance = arm_clearance.distance_to_capsules(obstacles.centres_in_world, starts[samples, c], ends[samples, c])
         per_capsule[samples, c] = distance.min(axis=0) - arm.capsules.radius[c] - obstacles.radius
     return per_capsule.min(axis=1), per_capsule
 
@@ -98,9 +101,9 @@ def cone_seen_centres(scene, base_frame) -> np.ndarray:
 # -- capsules -------------------------------------------------------------------------------
 def test_capsules_contain_the_collision_meshes(robot):
     """Conservative: every vertex, and points spread over every triangle, lie in the link's capsules."""
-    capsules = S.link_capsules()
+    capsules = arm_capsules.link_capsules()
     rng = np.random.default_rng(0)
-    meshes = S.link_meshes(robot)
+    meshes = arm_capsules.link_meshes(robot)
     assert {mesh.link for mesh in meshes} == set(capsules.links)
     hull_volume, capsule_volume = 0.0, 0.0
     for mesh in meshes:
@@ -108,13 +111,15 @@ def test_capsules_contain_the_collision_meshes(robot):
         weights = rng.dirichlet(np.ones(3), size=(len(mesh.triangles), 8))  # (T, 8, 3) barycentric
         on_triangles = np.einsum("tkv,tvj->tkj", weights, mesh.vertices_in_joint[mesh.triangles]).reshape(-1, 3)
         points = np.concatenate([mesh.vertices_in_joint, on_triangles])
-        distance = S.distance_to_capsules(points, capsules.start_in_joint[own], capsules.end_in_joint[own])
+        distance = arm_clearance.distance_to_capsules(points, capsules.start_in_joint[own], capsules.end_in_joint[own])
         inside = np.any(distance <= capsules.radius[own], axis=1)
         assert inside.all(), f"{mesh.link}: {np.count_nonzero(~inside)} points outside its capsules"
         assert np.all(capsules.joints[own] == mesh.joint)
         hull_volume += float(convex_hull_volume(mesh.vertices_in_joint))
         capsule_volume += sum(
-            S._capsule_volume(capsules.start_in_joint[c], capsules.end_in_joint[c], float(capsules.radius[c]))
+            arm_capsules._capsule_volume(
+                capsules.start_in_joint[c], capsules.end_in_joint[c], float(capsules.radius[c])
+            )
             for c in own
         )
     print(f"\ncapsules: {capsules.n_capsules}, volume {capsule_volume / hull_volume:.2f}× the meshes' convex hulls")
@@ -136,14 +141,14 @@ def convex_hull_volume(points: np.ndarray) -> float:
 def test_fit_capsule_holds_any_point_set(count, scale, seed):
     rng = np.random.default_rng(seed)
     points = rng.normal(size=(count, 3)) * rng.uniform(0.01, 1.0, size=3) * scale + rng.normal(size=3)
-    start, end, radius = S.fit_capsule(points)
-    distance = S.distance_to_capsules(points, start[None], end[None])[:, 0]
+    start, end, radius = arm_capsules.fit_capsule(points)
+    distance = arm_clearance.distance_to_capsules(points, start[None], end[None])[:, 0]
     assert np.all(distance <= radius)
 
 
 def test_joint_transforms_match_pinocchio(robot, arm):
     q = np.random.default_rng(1).uniform(-2.0 * np.pi, 2.0 * np.pi, (20, 6))
-    rotations, translations = S.joint_transforms(arm, q)
+    rotations, translations = arm_capsules.joint_transforms(arm, q)
     for k in range(len(q)):
         pin.forwardKinematics(robot.model, robot.data, q[k])
         for j in range(robot.model.njoints):
@@ -167,7 +172,7 @@ def test_no_link_point_moves_more_than_a_step_between_samples(base_frame, arm, s
         delta = M.move_delta(q_from, kinematics.joints[b])
         plan = S.sample_plan(arm, delta, step_m)
         fine = np.linspace(0.0, 1.0, 16 * (len(plan.fractions) - 1) + 1)
-        starts, ends = S.capsule_segments(arm, q_from + fine[:, None] * delta)
+        starts, ends = arm_capsules.capsule_segments(arm, q_from + fine[:, None] * delta)
         for c in range(arm.capsules.n_capsules):
             indices = 16 * plan.capsule_samples(c)  # the capsule's samples on the fine grid
             for points in (starts[:, c], ends[:, c]):
@@ -197,7 +202,7 @@ def test_a_wall_across_the_move_collides_and_moved_away_it_does_not(base_frame, 
     q_from, q_to = kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL]
     half = 0.15
     centres, centre, normal = wall_across(base_frame, arm, WALL_START, WALL_GOAL, half)
-    obstacles = S.obstacles_from_centres(centres, base_frame.grid.voxel_size)
+    obstacles = arm_clearance.obstacles_from_centres(centres, base_frame.grid.voxel_size)
     # The flange (a point of the ee_link) crosses the wall's plane inside the plate: the links must cross.
     path = ee_path(arm, q_from, q_to)
     side = (path - centre) @ normal
@@ -219,7 +224,7 @@ def test_a_wall_across_the_move_collides_and_moved_away_it_does_not(base_frame, 
     np.testing.assert_allclose(trajectory.sample(result.time_s), q_from + result.fraction * delta, atol=1e-9)
     # Moved away, down towards the target (still 0.36 m from it, inside the dome): free.
     offset = 0.45 * (base_frame.dome.target_in_world - centre)
-    moved = S.obstacles_from_centres(centres + offset, base_frame.grid.voxel_size)
+    moved = arm_clearance.obstacles_from_centres(centres + offset, base_frame.grid.voxel_size)
     free = S.sweep_collides(robot, q_from, q_to, moved)
     assert not free.collides and free.time_s is None and free.link is None
 
@@ -233,7 +238,7 @@ EXACT_MOVES = ((1, 6, False), (6, 15, True), (39, 43, False), (28, 39, True))
 def test_the_sweep_is_exact_against_brute_force(base_frame, robot, arm, clutter, start, goal, collides):
     """Same verdict, first contact, link and minimum clearance as exhaustive distances at the same samples."""
     kinematics = base_frame.kinematics
-    obstacles = S.obstacles_from_centres(clutter[::4])
+    obstacles = arm_clearance.obstacles_from_centres(clutter[::4])
     q_from = kinematics.joints[start]
     delta = M.move_delta(q_from, kinematics.joints[goal])
     result = S.sweep_collides(robot, q_from, kinematics.joints[goal], obstacles, stop_at_collision=False)
@@ -257,7 +262,7 @@ def test_capsules_are_conservative_against_coal_meshes(base_frame, robot, arm):
     q_from, q_to = kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL]
     centres, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.08)
     size = base_frame.grid.voxel_size
-    obstacles = S.obstacles_from_centres(centres, size)
+    obstacles = arm_clearance.obstacles_from_centres(centres, size)
     request = coal.CollisionRequest()
     request.security_margin = S.DEFAULT_MARGIN
     transform_world_to_base = np.linalg.inv(robot.mount.transform_base_to_world)
@@ -294,7 +299,7 @@ def test_a_path_through_the_wall_reports_its_move(base_frame, robot, arm):
     """trajectory_collides: the second move of a three-view path crosses the wall."""
     kinematics = base_frame.kinematics
     centres, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.15)
-    obstacles = S.obstacles_from_centres(centres)
+    obstacles = arm_clearance.obstacles_from_centres(centres)
     before = next(
         v
         for v in S.detour_order(kinematics, WALL_START, WALL_GOAL)[::-1]
@@ -310,7 +315,7 @@ def test_a_path_through_the_wall_reports_its_move(base_frame, robot, arm):
 def test_detour_through_a_third_view_avoids_the_wall(base_frame, robot, arm):
     kinematics = base_frame.kinematics
     centres, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.10)
-    obstacles = S.obstacles_from_centres(centres)
+    obstacles = arm_clearance.obstacles_from_centres(centres)
     assert S.sweep_collides(robot, kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL], obstacles).collides
     found = S.detour(robot, WALL_START, WALL_GOAL, kinematics, obstacles)
     assert found is not None and found.via is not None
@@ -336,14 +341,14 @@ def test_detour_through_a_third_view_avoids_the_wall(base_frame, robot, arm):
 
 def test_detour_is_the_direct_move_when_free_and_none_when_boxed_in(base_frame, robot, arm):
     kinematics = base_frame.kinematics
-    empty = S.obstacles_from_centres(np.zeros((0, 3)))
+    empty = arm_clearance.obstacles_from_centres(np.zeros((0, 3)))
     direct = S.detour(robot, WALL_START, WALL_GOAL, kinematics, empty)
     assert direct is not None and direct.views == (WALL_START, WALL_GOAL) and direct.via is None
     assert direct.extra_distance == 0.0 and direct.sweep.min_clearance == math.inf
     # Voxels on the flange at the start view: every path collides at once.
-    starts, ends = S.capsule_segments(arm, kinematics.joints[WALL_START][None])
+    starts, ends = arm_capsules.capsule_segments(arm, kinematics.joints[WALL_START][None])
     c = arm.capsules.links.index(EE_LINK)
-    boxed = S.obstacles_from_centres(0.5 * (starts[0, c] + ends[0, c])[None])
+    boxed = arm_clearance.obstacles_from_centres(0.5 * (starts[0, c] + ends[0, c])[None])
     assert S.detour(robot, WALL_START, WALL_GOAL, kinematics, boxed) is None
     with pytest.raises(ValueError, match="goal_view"):
         unreachable = int(np.flatnonzero(~kinematics.reachable)[0])
@@ -359,20 +364,20 @@ def test_obstacles_at_the_target_are_ignored(scene, base_frame, robot):
         seen_voxel_indices(grid, target + np.random.default_rng(4).uniform(-0.2, 0.2, (20000, 3)))
     )
     seen = np.concatenate([block, cone_seen_centres(scene, base_frame)])
-    obstacles = S.occupied_obstacles(seen, target, grid.voxel_size)
+    obstacles = arm_clearance.occupied_obstacles(seen, target, grid.voxel_size)
     kept = np.linalg.norm(seen - target, axis=1) > scene.projection.target_clearance
     np.testing.assert_array_equal(np.sort(obstacles.centres_in_world, axis=0), np.sort(seen[kept], axis=0))
     assert obstacles.radius == pytest.approx(0.5 * math.sqrt(3.0) * grid.voxel_size)
     # Only voxels within the clearance: nothing left, every move free.
     near = seen[~kept]
     assert len(near) > 500
-    none = S.occupied_obstacles(near, target, grid.voxel_size)
+    none = arm_clearance.occupied_obstacles(near, target, grid.voxel_size)
     assert none.n_obstacles == 0 and none.tree is None
     kinematics = base_frame.kinematics
     result = S.sweep_collides(robot, kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL], none)
     assert not result.collides and result.min_clearance == math.inf
     # A wider clearance drops more.
-    wider = S.occupied_obstacles(seen, target, grid.voxel_size, target_clearance=0.15)
+    wider = arm_clearance.occupied_obstacles(seen, target, grid.voxel_size, target_clearance=0.15)
     assert wider.n_obstacles < obstacles.n_obstacles
 
 
@@ -380,18 +385,21 @@ def test_the_arm_itself_is_no_obstacle(base_frame, robot, arm):
     """Voxels on the arm at its current configuration (seen by the sensors) are dropped, others kept."""
     kinematics = base_frame.kinematics
     q = kinematics.joints[WALL_START]
-    starts, ends = S.capsule_segments(arm, q[None])
+    starts, ends = arm_capsules.capsule_segments(arm, q[None])
     on_arm = np.concatenate(
         [a + np.linspace(0.0, 1.0, 5)[:, None] * (b - a) for a, b in zip(starts[0], ends[0], strict=True)]
     )
     elsewhere = base_frame.dome.target_in_world + np.array([[0.3, 0.0, 0.2], [-0.3, 0.1, 0.3]])
     seen = np.concatenate([on_arm, elsewhere])
     target = base_frame.dome.target_in_world
-    assert S.occupied_obstacles(seen, target).n_obstacles == len(seen)
-    filtered = S.occupied_obstacles(seen, target, robot=robot, q_current=q)
+    assert arm_clearance.occupied_obstacles(seen, target).n_obstacles == len(seen)
+    filtered = arm_clearance.occupied_obstacles(seen, target, robot=robot, q_current=q)
     np.testing.assert_allclose(filtered.centres_in_world, elsewhere)
     assert not S.sweep_collides(robot, q, kinematics.joints[WALL_GOAL], filtered).collides
-    assert S.sweep_collides(robot, q, kinematics.joints[WALL_GOAL], S.obstacles_from_centres(seen)).fraction == 0.0
+    assert (
+        S.sweep_collides(robot, q, kinematics.joints[WALL_GOAL], arm_clearance.obstacles_from_centres(seen)).fraction
+        == 0.0
+    )
 
 
 def test_the_camera_body_is_in_its_capsule_at_any_configuration(robot, arm):
@@ -400,15 +408,15 @@ def test_the_camera_body_is_in_its_capsule_at_any_configuration(robot, arm):
     convex)."""
     from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA
 
-    c = arm.capsules.links.index(S.CAMERA_BODY_LINK)
+    c = arm.capsules.links.index(arm_capsules.CAMERA_BODY_LINK)
     low, high = np.array(CAMERA_BODY_MIN_IN_CAMERA), np.array(CAMERA_BODY_MAX_IN_CAMERA)
     corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
     rng = np.random.default_rng(3)
     for q in rng.uniform(-math.pi, math.pi, (20, 6)):
         pose = robot.camera_pose(q)
         corners_in_world = corners @ pose[:3, :3].T + pose[:3, 3]
-        starts, ends = S.capsule_segments(arm, q[None])
-        distance = S.distance_to_capsules(corners_in_world, starts[0, c : c + 1], ends[0, c : c + 1])[:, 0]
+        starts, ends = arm_capsules.capsule_segments(arm, q[None])
+        distance = arm_clearance.distance_to_capsules(corners_in_world, starts[0, c : c + 1], ends[0, c : c + 1])[:, 0]
         assert np.all(distance <= arm.capsules.radius[c] + 1e-9)
     assert arm.capsules.radius[c] < 0.07  # tight: the box's half-diagonal across its section is 5.4 cm
 
@@ -419,14 +427,15 @@ def test_near_arm_is_the_distance_to_every_capsule(robot, arm, seed, padding):
     """The self-filter's per-capsule box prefilter drops nothing the plain distances keep."""
     rng = np.random.default_rng(seed)
     q = rng.uniform(-math.pi, math.pi, 6)
-    starts, ends = S.capsule_segments(arm, q[None])
+    starts, ends = arm_capsules.capsule_segments(arm, q[None])
     on_or_near = starts[0, rng.integers(0, arm.capsules.n_capsules, 300)] + rng.normal(0.0, 0.1, (300, 3))
     points = np.concatenate([on_or_near, rng.uniform(-1.5, 1.5, (300, 3))])
     expected = np.any(
-        S.distance_to_capsules(points, starts[0], ends[0]) <= np.asarray(arm.capsules.radius) + padding, axis=1
+        arm_clearance.distance_to_capsules(points, starts[0], ends[0]) <= np.asarray(arm.capsules.radius) + padding,
+        axis=1,
     )
-    np.testing.assert_array_equal(S.near_arm(points, robot, q, padding), expected)
-    assert S.near_arm(np.zeros((0, 3)), robot, q).shape == (0,)
+    np.testing.assert_array_equal(arm_clearance.near_arm(points, robot, q, padding), expected)
+    assert arm_clearance.near_arm(np.zeros((0, 3)), robot, q).shape == (0,)
 
 
 @settings(max_examples=30, deadline=None)
@@ -438,16 +447,18 @@ def test_near_motion_holds_every_point_near_the_arm_between_two_frames(robot, ar
     q_before = rng.uniform(-math.pi, math.pi, 6)
     q_now = q_before + rng.uniform(-step, step, 6)
     on_path = q_before + np.linspace(0.0, 1.0, 9)[:, None] * (q_now - q_before)
-    starts, ends = S.capsule_segments(arm, on_path)  # (9, C, 3)
+    starts, ends = arm_capsules.capsule_segments(arm, on_path)  # (9, C, 3)
     picks = rng.integers(0, arm.capsules.n_capsules, 400)
     at = rng.integers(0, len(on_path), 400)
     points = starts[at, picks] + rng.uniform(0, 1, (400, 1)) * (ends[at, picks] - starts[at, picks])
     points += rng.normal(0.0, 0.08, (400, 3))
     near_path = np.zeros(len(points), dtype=bool)
     for s_, e_ in zip(starts, ends, strict=True):
-        near_path |= np.any(S.distance_to_capsules(points, s_, e_) <= np.asarray(arm.capsules.radius) + padding, axis=1)
+        near_path |= np.any(
+            arm_clearance.distance_to_capsules(points, s_, e_) <= np.asarray(arm.capsules.radius) + padding, axis=1
+        )
     assert near_path.any()
-    kept = S.near_motion(points, robot, q_before, q_now, padding)
+    kept = arm_clearance.near_motion(points, robot, q_before, q_now, padding)
     assert np.all(kept[near_path])
 
 
@@ -456,13 +467,13 @@ def test_several_obstacle_sets_are_one_check_at_their_own_sizes(base_frame, robo
     wall, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.15)
     joints = base_frame.kinematics.joints
     path = M.time_path(joints[[WALL_START, WALL_GOAL]])
-    empty = S.obstacles_from_centres(np.zeros((0, 3)))
-    alone = S.trajectory_collides(robot, path, S.obstacles_from_centres(wall, 0.02))
-    both = S.trajectory_collides(robot, path, (empty, S.obstacles_from_centres(wall, 0.02)))
+    empty = arm_clearance.obstacles_from_centres(np.zeros((0, 3)))
+    alone = S.trajectory_collides(robot, path, arm_clearance.obstacles_from_centres(wall, 0.02))
+    both = S.trajectory_collides(robot, path, (empty, arm_clearance.obstacles_from_centres(wall, 0.02)))
     assert alone.collides and both == alone
     assert S.trajectory_collides(robot, path, ()).collides is False
     # Far from the path, a set of coarse voxels is free where it is free alone.
-    far = S.obstacles_from_centres(base_frame.dome.target_in_world + np.array([[2.0, 2.0, 2.0]]), 0.02)
+    far = arm_clearance.obstacles_from_centres(base_frame.dome.target_in_world + np.array([[2.0, 2.0, 2.0]]), 0.02)
     assert not S.trajectory_collides(robot, path, (far, empty)).collides
 
 
@@ -477,8 +488,8 @@ def test_a_free_move_stays_free_when_obstacles_are_removed(base_frame, robot, cl
     rng = np.random.default_rng(seed)
     a, b = rng.choice(np.flatnonzero(kinematics.reachable), 2, replace=False)
     offset = rng.uniform(-0.3, 0.3, 3)  # a different clutter each time
-    full = S.obstacles_from_centres(clutter + offset)
-    subset = S.obstacles_from_centres((clutter + offset)[rng.random(len(clutter)) < keep])
+    full = arm_clearance.obstacles_from_centres(clutter + offset)
+    subset = arm_clearance.obstacles_from_centres((clutter + offset)[rng.random(len(clutter)) < keep])
     q_from, q_to = kinematics.joints[a], kinematics.joints[b]
     with_all = S.sweep_collides(robot, q_from, q_to, full, stop_at_collision=False)
     with_fewer = S.sweep_collides(robot, q_from, q_to, subset, stop_at_collision=False)
@@ -494,15 +505,15 @@ def test_a_free_move_stays_free_when_obstacles_are_removed(base_frame, robot, cl
 # -- inputs and speed -----------------------------------------------------------------------
 def test_bad_inputs_are_rejected(base_frame, robot):
     q = base_frame.kinematics.joints[WALL_START]
-    empty = S.obstacles_from_centres(np.zeros((0, 3)))
+    empty = arm_clearance.obstacles_from_centres(np.zeros((0, 3)))
     with pytest.raises(ValueError, match="margin"):
         S.sweep_collides(robot, q, q, empty, margin=-0.01)
     with pytest.raises(ValueError, match="step_m"):
         S.sweep_collides(robot, q, q, empty, step_m=0.0)
     with pytest.raises(ValueError, match="centres_in_world"):
-        S.obstacles_from_centres([[0.0, np.nan, 0.0]])
+        arm_clearance.obstacles_from_centres([[0.0, np.nan, 0.0]])
     with pytest.raises(ValueError, match="fit_capsule"):
-        S.fit_capsule(np.zeros((0, 3)))
+        arm_capsules.fit_capsule(np.zeros((0, 3)))
 
 
 def test_benchmark(capsys):

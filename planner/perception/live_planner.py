@@ -75,7 +75,7 @@ class FrameOccupancy:
     The arm's own points (at ``SensorFrame.arm_joints``, within the datasets' 3 cm of its capsules
     plus half a voxel's diagonal) are left out of ``watch`` and ``beyond``; the cone is left
     as it is (the sweeps self-filter it at the arm's configuration,
-    `planner.cell.swept_volume.occupied_obstacles`)."""
+    `planner.cell.arm_clearance.occupied_obstacles`)."""
 
     counts: np.ndarray
     cone: np.ndarray
@@ -133,7 +133,7 @@ SWEEP_SLACK = 0.25  # m beyond the arm's furthest capsule point at a view: links
 def sweep_reach(robot, kinematics: ViewKinematics, centre: np.ndarray, slack: float = SWEEP_SLACK) -> float:
     """m: the radius about ``centre`` (3,) that holds every capsule of the arm (`planner.cell.swept_volume`) at
     every reachable view, plus ``slack``."""
-    from planner.cell.swept_volume import capsule_segments, swept_arm
+    from planner.cell.arm_capsules import capsule_segments, swept_arm
 
     arm = swept_arm(robot)
     joints = np.asarray(kinematics.joints)[np.asarray(kinematics.reachable, dtype=bool)]
@@ -314,8 +314,8 @@ class LivePlanner:
         from the point that made it)."""
         if frame.arm_joints is None or not len(voxels):
             return voxels
+        from planner.cell.arm_clearance import DEFAULT_SELF_PADDING, near_arm
         from planner.cell.robot import robot_for
-        from planner.cell.swept_volume import DEFAULT_SELF_PADDING, near_arm
 
         padding = DEFAULT_SELF_PADDING + 0.5 * math.sqrt(3.0) * voxel_size
         return voxels[~near_arm(voxels, robot_for(self.cell.scene.mount), frame.arm_joints, padding)]

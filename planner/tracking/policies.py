@@ -501,9 +501,9 @@ def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tu
 
 
 def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, sets=None) -> tuple:
-    """Frame k's `planner.cell.swept_volume.Obstacles` sets (`_voxel_sets`, or ``sets``), the arm at ``q_arm``
+    """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`_voxel_sets`, or ``sets``), the arm at ``q_arm``
     (6,) rad self-filtered."""
-    from planner.cell.swept_volume import occupied_obstacles
+    from planner.cell.arm_clearance import occupied_obstacles
 
     sets = _voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
     return tuple(
@@ -535,7 +535,8 @@ def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Se
     left can still meet a hand that came into its path since. Checked every frame of a move, a
     single frame's stray returns (a speck, gone the next frame) would stop the arm for nothing;
     a hand is there in both."""
-    from planner.cell.swept_volume import DEFAULT_MARGIN, near_motion, sweep_collides
+    from planner.cell.arm_clearance import near_motion
+    from planner.cell.swept_volume import DEFAULT_MARGIN, sweep_collides
     from planner.tracking.predict.fronts import fresh_voxels
 
     voxel = frame.grid.voxel_size

@@ -41,7 +41,7 @@ the bag has it) gives each frame the UR10's configuration while the sensors capt
 (`planner.perception.live_planner.SensorFrame.arm_joints`, URDF order; a joint name matches with a prefix too, e.g.
 ``ur10_elbow_joint``; other joints are ignored), linear between the messages around the frame's
 time, none beyond them by more than the tolerance. The live planner takes the arm's own points out
-of the watch region with it (`planner.cell.swept_volume.near_arm`): without it a moving arm reads as an
+of the watch region with it (`planner.cell.arm_clearance.near_arm`): without it a moving arm reads as an
 occluder coming, and a parked one as an obstacle of every sweep.
 
 Synchronisation. Message time = its header stamp (the bag's receive time where the stamp is 0).

@@ -162,7 +162,7 @@ def hazard_features(
     fronts: the frame's moving fronts (`planner.tracking.predict.fronts.FrontPredictor.fronts`); counts: (N,) m
     of the frame; occluded: (N,) bool, eq. 7 at m0; watch_voxels: (W, 3) world m (`planner.perception.watch_region`);
     neighbours: `neighbour_matrix(dome)` (computed if None)."""
-    from planner.cell.swept_volume import distance_to_capsules
+    from planner.cell.arm_clearance import distance_to_capsules
 
     views = np.arange(dome.n_views) if views is None else np.asarray(views, dtype=np.int64).reshape(-1)
     neighbours = neighbour_matrix(dome) if neighbours is None else neighbours
