@@ -33,7 +33,9 @@ from dnbv_viz import sources  # noqa: E402
 from dnbv_viz.app import Studio  # noqa: E402
 from dnbv_viz.controllers.planning import reachable_views  # noqa: E402
 from planner.base.checkout import load_benchmark  # noqa: E402
-from planner.io import datasets  # noqa: E402
+from planner.io import (
+    dataset_paths,  # noqa: E402
+)
 
 _median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False)
 
@@ -73,8 +75,8 @@ def _studio() -> tuple[Studio, str, list[str], str]:
 
 
 def _make_studio() -> tuple[Studio, str, list[str], str]:
-    names = datasets.list_scenes()
-    sequences = datasets.list_sequences()
+    names = dataset_paths.list_scenes()
+    sequences = dataset_paths.list_sequences()
     if len(names) >= 2 and sequences:
         studio = Studio(port=0, animate=True, preload=False, per_client=False)
         return studio, "[datasets]", names[:2], sequences[0]

@@ -23,7 +23,11 @@ if not __package__:  # run as a script from a checkout: make `planner` importabl
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planner.base.checkout import load_benchmark  # noqa: E402
-from planner.io import datasets  # noqa: E402
+from planner.io import (
+    dataset_build,
+    dataset_paths,  # noqa: E402
+    datasets,
+)
 from planner.io.synth.kinect_model import back_project, render_depth
 from planner.io.synth.kinect_simulator import simulate, workcell_primitives
 from planner.io.synth.primitives import make_raycaster, primitive_mesh
@@ -37,7 +41,7 @@ _median_ms = load_benchmark("timing").median_ms
 
 
 def run(repeats: int = 5) -> list[tuple[str, float]]:
-    specs = datasets.DEFAULT_DATASET_DIR / "specs"
+    specs = dataset_paths.DEFAULT_DATASET_DIR / "specs"
     spec = read_synth_spec(specs / "scene3.toml")
     meshes = [primitive_mesh(p) for _, p in workcell_primitives(spec.target)]
     meshes += [primitive_mesh(p) for _, parts in spec.obstacles for p in parts]
@@ -80,7 +84,7 @@ def run(repeats: int = 5) -> list[tuple[str, float]]:
         root = Path(folder)
         shutil.copytree(specs, root / "specs")
         started = time.perf_counter()
-        datasets.build_all(root, force=True)
+        dataset_build.build_all(root, force=True)
         build_ms = (time.perf_counter() - started) * 1e3
         size_mb = datasets.generated_size(root) / 1e6
         n_frames = datasets.load_sequence("dynamic", root).n_frames

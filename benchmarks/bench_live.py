@@ -101,11 +101,11 @@ def _open3d_tsdf_ms(scene, depths, repeats: int) -> float:
 def agreement(limit: int | None = None) -> tuple[float, float, int]:
     """(fraction of (frame, view) pairs with the same occluded/free flag, fraction with counts
     within ±1, pairs) of the projective path against the fused-cloud path on the built datasets."""
-    from planner.io import datasets
+    from planner.io import dataset_paths, datasets
     from planner.perception.live_planner import planner_for
 
-    scenes = [datasets.load_dataset_scene(n) for n in datasets.list_scenes()]
-    if "dynamic" in datasets.list_sequences():
+    scenes = [datasets.load_dataset_scene(n) for n in dataset_paths.list_scenes()]
+    if "dynamic" in dataset_paths.list_sequences():
         sequence = datasets.load_sequence("dynamic")
         scenes += [sequence.frame(k) for k in range(sequence.n_frames)]
     scenes = scenes[:limit] if limit else scenes
@@ -235,7 +235,7 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
     `PolicySettings.tracks`), per frame over the built dynamic sequence's frames fed in order. The
     cone's SEEN centres, which every policy's sweep checks need, are shown apart; the decision
     itself is `dnbv track --benchmark`'s plan ms."""
-    from planner.io import datasets
+    from planner.io import dataset_paths, datasets
     from planner.perception.live_planner import planner_for, sequence_sensor_frame
     from planner.tracking.policies import PolicySettings, prediction_times
     from planner.tracking.predict.cluster_tracks import OcclusionPredictor
@@ -258,7 +258,7 @@ def predictive_rows(live: LivePlanner, frame: SensorFrame, repeats: int) -> list
             beyond_ms,
         ),
     ]
-    if "dynamic" not in datasets.list_sequences():
+    if "dynamic" not in dataset_paths.list_sequences():
         return out
     sequence = datasets.load_sequence("dynamic")
     planner = planner_for(sequence.frame(0))
@@ -352,11 +352,11 @@ def tracker_rows(repeats: int) -> list[tuple[str, float]]:
     in transit (the arm's motion checked against each frame, the same for every policy), then the
     median over ``repeats`` runs; predictive's excess over paper at rest is the issue's "adds ≤ 5 ms
     of planning per frame on top of the frame pipeline"."""
-    from planner.io import datasets
+    from planner.io import dataset_paths, datasets
     from planner.perception.live_planner import sequence_sensor_frame
     from planner.tracking.live_tracker import LiveTracker
 
-    if "dynamic" not in datasets.list_sequences():
+    if "dynamic" not in dataset_paths.list_sequences():
         return []
     sequence = datasets.load_sequence("dynamic")
     cell = sequence.frame(0)

@@ -20,7 +20,7 @@ from planner.cell.robot import default_mount, robot_for, solve_views  # noqa: E4
 from planner.cell.scene_spec import DomeSettings  # noqa: E402
 from planner.cell.swept_volume import sweep_collides  # noqa: E402
 from planner.core.dome import build_dome  # noqa: E402
-from planner.io.synth.kinect_simulator import DEFAULT_TARGET  # noqa: E402
+from planner.io.synth.workcell import DEFAULT_TARGET  # noqa: E402
 
 
 def benchmark_obstacles(target_in_world, n_obstacles: int = 5000, voxel_size: float = 0.01, seed: int = 0):

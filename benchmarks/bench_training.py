@@ -33,9 +33,10 @@ def scenes() -> tuple[str, list]:
     """('datasets' | 'demo variants', 8 prepared frames)."""
     try:
         import planner.io.datasets as datasets
+        from planner.io import dataset_paths
 
-        names = datasets.list_scenes()
-        if len(names) >= 8 and all(datasets.status(n) == "built" for n in names[:8]):
+        names = dataset_paths.list_scenes()
+        if len(names) >= 8 and all(dataset_paths.status(n) == "built" for n in names[:8]):
             return "datasets", [prepare_frame(datasets.load_dataset_scene(n)) for n in names[:8]]
     except ImportError:
         pass

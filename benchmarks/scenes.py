@@ -6,9 +6,9 @@ from __future__ import annotations
 
 def frame_30():
     """(tag, scene) — frame 30 of the dataset's sequence, else the demo scene."""
-    from planner.io import datasets
+    from planner.io import dataset_paths, datasets
 
-    if "dynamic" in datasets.list_sequences():
+    if "dynamic" in dataset_paths.list_sequences():
         try:
             sequence = datasets.load_sequence("dynamic")
             return "dynamic frame 30", sequence.frame(min(30, sequence.n_frames - 1))

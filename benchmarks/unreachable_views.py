@@ -33,7 +33,7 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 
 from planner.cell import robot as R  # noqa: E402
 from planner.core.dome import build_dome  # noqa: E402
-from planner.io.synth.kinect_simulator import DEFAULT_TARGET  # noqa: E402
+from planner.io.synth.workcell import DEFAULT_TARGET  # noqa: E402
 
 TARGET_Z = DEFAULT_TARGET[2]
 DIAGONAL = (-0.10, -0.10, TARGET_Z)  # 0.14 m off the base's axis

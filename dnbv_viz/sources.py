@@ -32,7 +32,8 @@ from planner.base.checked_files import write_atomic  # noqa: F401  (re-exported 
 from planner.base.errors import InputError
 from planner.cell.robot import robot_for
 from planner.core.decision import Frame
-from planner.io.synth.kinect_simulator import look_at
+from planner.io import dataset_paths
+from planner.io.synth.workcell import look_at
 from planner.perception.frame_preparation import prepare_frame
 from planner.perception.live_planner import (
     LivePlanner,
@@ -76,7 +77,7 @@ class Prepared:
     frame: `planner.core.decision.Frame`.
     camera_poses: (N, 4, 4) world ← camera per view: the UR10's camera pose at the view's IK
         configuration where reachable (planner.cell.robot.UR10.camera_pose), else the look-at pose
-        (planner.io.synth.kinect_simulator.look_at) of the dome position towards the target.
+        (planner.io.synth.workcell.look_at) of the dome position towards the target.
     """
 
     frame: Frame
@@ -162,8 +163,8 @@ class Catalog:
         self.status = ""
         self.entries: list[Entry] = []
         try:
-            names = list(datasets.list_scenes(self.dataset_dir))
-            sequences = list(datasets.list_sequences(self.dataset_dir))
+            names = list(dataset_paths.list_scenes(self.dataset_dir))
+            sequences = list(dataset_paths.list_sequences(self.dataset_dir))
         except Exception as error:  # a broken dataset folder must not stop the app
             names, sequences = [], []
             self.status = f"datasets not usable: {describe_error(error)}"
@@ -172,7 +173,7 @@ class Catalog:
         for name in sequences:
             self.entries.append(Entry(name, "sequence", self._sequence_loader(name)))
         if not names and not self.status:
-            folder = self.dataset_dir if self.dataset_dir is not None else datasets.resolve_dataset_dir()
+            folder = self.dataset_dir if self.dataset_dir is not None else dataset_paths.resolve_dataset_dir()
             self.status = f"datasets not built: no scene spec in {folder}"
         for name, loader in (extra or {}).items():
             kind, loader = loader if isinstance(loader, tuple) else ("scene", loader)

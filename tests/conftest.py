@@ -6,9 +6,9 @@ import pytest
 @pytest.fixture(scope="session")
 def built_datasets():
     """planner.io.datasets with the shipped scenes and sequence built (on first use, as `dnbv` does)."""
-    from planner.io import datasets
+    from planner.io import dataset_build, datasets
 
-    datasets.build_all()
+    dataset_build.build_all()
     return datasets
 
 

@@ -305,7 +305,7 @@ def test_voxel_layers(demo):
 
 
 def test_scene_switching_and_a_broken_scene(demo):
-    assert "broken" in demo.library.catalog.names  # listed by planner.io.datasets.list_scenes, fails to load
+    assert "broken" in demo.library.catalog.names  # listed by planner.io.dataset_paths.list_scenes, fails to load
     dropdown = demo.panels.scene.scene
     dropdown.value = "broken"
     assert demo.state.inputs.scene == "demo" and dropdown.value == "demo"  # reverted, the shown scene kept

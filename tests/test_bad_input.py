@@ -589,11 +589,11 @@ def test_a_file_size_limit_keeps_the_old_demo_scene(capsys, tmp_path, quick_demo
 def test_a_file_size_limit_keeps_the_old_dataset(tmp_path):
     from test_datasets import small_spec
 
-    from planner.io import datasets
+    from planner.io import dataset_build, dataset_paths, datasets
 
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "one.toml").write_text(small_spec("one"))
-    datasets.build_all(tmp_path, workers=1)
+    dataset_build.build_all(tmp_path, workers=1)
     one = tmp_path / "generated" / "one"
     before = {p.name: p.read_bytes() for p in one.iterdir()}
     for workers in ("1", "2"):  # in-process and in the worker processes
@@ -601,7 +601,7 @@ def test_a_file_size_limit_keeps_the_old_dataset(tmp_path):
         line = assert_subprocess_error(result, "write failed: [Errno 27] File too large", str(one))
         assert ".tmp-" not in line  # the file the build was making, not its temporary copy
         assert {p.name: p.read_bytes() for p in one.iterdir()} == before
-        assert datasets.status("one", tmp_path) == "built"
+        assert dataset_paths.status("one", tmp_path) == "built"
         assert not [p for p in (tmp_path / "generated").iterdir() if p.name.startswith((".tmp-", ".old-"))]
     assert datasets.load_dataset_scene("one", tmp_path).name == "one"
 
@@ -645,7 +645,7 @@ def test_stale_label_temporaries_are_removed_by_the_next_write(tmp_path):
 def test_an_interrupted_build_is_cleaned_up_by_the_next(tmp_path):
     from test_datasets import small_spec
 
-    from planner.io import datasets
+    from planner.io import dataset_build, dataset_paths, datasets
 
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "one.toml").write_text(small_spec("one"))
@@ -663,9 +663,9 @@ def test_an_interrupted_build_is_cleaned_up_by_the_next(tmp_path):
     os.kill(build.pid, signal.SIGKILL)
     build.wait()
     assert [p.name for p in generated.iterdir() if p.name.startswith(".tmp-")]  # what a kill -9 leaves
-    assert datasets.status("one", tmp_path) != "built"
-    datasets.build_all(tmp_path, workers=1)
-    assert datasets.status("one", tmp_path) == "built"
+    assert dataset_paths.status("one", tmp_path) != "built"
+    dataset_build.build_all(tmp_path, workers=1)
+    assert dataset_paths.status("one", tmp_path) == "built"
     assert not [p.name for p in generated.iterdir() if p.name.startswith((".tmp-", ".old-"))]
     assert datasets.load_dataset_scene("one", tmp_path).name == "one"
 

@@ -13,7 +13,8 @@ import pytest
 
 from planner.base.errors import InputError
 from planner.cell.scene_spec import load_scene
-from planner.io import datasets
+from planner.core.decision import occluded_views
+from planner.io import dataset_build, dataset_paths, datasets
 from planner.perception.frame_preparation import prepare_frame
 
 REPO = Path(__file__).resolve().parents[1]
@@ -23,17 +24,17 @@ DNBV = [sys.executable, "-m", "planner.cli"]
 @pytest.fixture(scope="module")
 def built():
     """The default dataset folder, built if missing (the loaders would do the same on first use)."""
-    datasets.build_all()
-    return datasets.DEFAULT_DATASET_DIR
+    dataset_build.build_all()
+    return dataset_paths.DEFAULT_DATASET_DIR
 
 
 @pytest.fixture(scope="module")
 def frames(built):
-    return {name: prepare_frame(datasets.load_dataset_scene(name)) for name in datasets.SCENE_NAMES}
+    return {name: prepare_frame(datasets.load_dataset_scene(name)) for name in dataset_paths.SCENE_NAMES}
 
 
 def occluded(frame):
-    return datasets.occluded_views(frame, 3)
+    return occluded_views(frame, 3)
 
 
 def azimuth(frame):
@@ -58,20 +59,20 @@ def top_four(frame):
 
 
 def test_scene_names_and_kinds(built):
-    assert datasets.list_scenes() == list(datasets.SCENE_NAMES)
-    assert datasets.list_sequences() == ["dynamic"]
+    assert dataset_paths.list_scenes() == list(dataset_paths.SCENE_NAMES)
+    assert dataset_paths.list_sequences() == ["dynamic"]
     rows = {row["name"]: row for row in datasets.dataset_summary()}
     assert [rows[f"scene{i}"]["kind"] for i in range(1, 9)] == ["captured"] * 6 + ["simulated"] * 2
     assert all(rows[name]["status"] == "built" for name in rows)
 
 
-@pytest.mark.parametrize("name", datasets.SCENE_NAMES)
+@pytest.mark.parametrize("name", dataset_paths.SCENE_NAMES)
 def test_each_scene_matches_its_specs_intent(frames, name):
     from planner.io.synth.synth_spec import read_synth_spec
 
-    spec = read_synth_spec(datasets.spec_path(name))
+    spec = read_synth_spec(dataset_paths.spec_path(name))
     assert spec.intent, f"{name} declares no intent"
-    assert datasets.check_intent(frames[name], spec.intent) == []
+    assert dataset_build.check_intent(frames[name], spec.intent) == []
 
 
 def test_scene1_nothing_over_the_target(frames):
@@ -83,12 +84,12 @@ def test_scene2_one_arm_covers_low_views_on_the_plus_y_side_only(frames):
     occ = occluded(f)
     assert 1 <= occ.sum() <= 6
     assert np.all(np.abs(azimuth(f)[occ] - 90) < 45) and np.all(theta(f)[occ] > 30)
-    assert len(datasets.occluded_components(f.dome, occ)) == 1
+    assert len(dataset_build.occluded_components(f.dome, occ)) == 1
 
 
 def test_scene3_two_arms_make_two_separate_groups(frames):
     f = frames["scene3"]
-    groups = datasets.occluded_components(f.dome, occluded(f))
+    groups = dataset_build.occluded_components(f.dome, occluded(f))
     assert len(groups) == 2
     sides = sorted(np.sign(np.mean(f.dome.directions[np.array(g) - 1, 1])) for g in groups)
     assert sides == [-1, 1]  # one on each side of the x axis
@@ -98,7 +99,7 @@ def test_scene3_two_arms_make_two_separate_groups(frames):
 def test_scene4_symmetric_views_occluded_and_the_top_free(frames):
     f = frames["scene4"]
     occ = occluded(f)
-    mirror = datasets.mirror_views(f.dome)
+    mirror = dataset_build.mirror_views(f.dome)
     assert np.array_equal(occ, occ[mirror])  # symmetric in y -> -y about the target
     assert occ[32] and occ[37] and mirror[32] == 37  # views 33 and 38, a mirror pair
     y = f.dome.directions[occ, 1]
@@ -118,7 +119,7 @@ def test_scene6_tool_close_to_the_target(frames):
     occ = occluded(f)
     assert occ.sum() >= 2
     assert np.all(f.dome.directions[occ, 1] < 0)  # on the tool's (−y) side
-    with_tool = datasets.read_manifest(datasets.generated_dir() / "scene6")
+    with_tool = dataset_paths.read_manifest(dataset_paths.generated_dir() / "scene6")
     assert with_tool["intent_problems"] == []
 
 
@@ -163,7 +164,7 @@ def test_fused_table_plane_fits_z0_within_the_noise(built, name):
 
 
 def test_generated_scenes_use_the_scene_spec_and_per_sensor_clouds(built):
-    folder = datasets.generated_dir() / "scene2"
+    folder = dataset_paths.generated_dir() / "scene2"
     spec = json.loads((folder / "scene.json").read_text())
     assert spec["schema"] == "dnbv-scene/1"
     assert [c["sensor"] for c in spec["clouds"]] == [s["name"] for s in spec["sensors"]]
@@ -177,14 +178,14 @@ def test_generated_scenes_use_the_scene_spec_and_per_sensor_clouds(built):
         assert np.all((u > -2) & (u < sensor.width + 1))  # and in its field of view
         image = depth[cloud.sensor]
         assert image.shape == (424, 512) and (image > 0).mean() > 0.5
-    manifest = datasets.read_manifest(folder)
+    manifest = dataset_paths.read_manifest(folder)
     assert manifest["generator"].startswith("planner.io.synth@") and len(manifest["spec_sha256"]) == 64
 
 
 def test_simulated_scenes_force_their_views_through_the_spec(built):
-    spec = json.loads((datasets.generated_dir() / "scene8" / "scene.json").read_text())
+    spec = json.loads((dataset_paths.generated_dir() / "scene8" / "scene.json").read_text())
     assert len(spec["occlude"]) == 41
-    captured = json.loads((datasets.generated_dir() / "scene4" / "scene.json").read_text())
+    captured = json.loads((dataset_paths.generated_dir() / "scene4" / "scene.json").read_text())
     assert captured["occlude"] == []
 
 
@@ -223,7 +224,7 @@ def test_sequence_is_30hz_with_marked_keyframes(sequence):
 def test_sequence_moves_continuously():
     from planner.io.synth.synth_spec import read_synth_spec
 
-    spec = read_synth_spec(datasets.spec_path("dynamic"))
+    spec = read_synth_spec(dataset_paths.spec_path("dynamic"))
 
     def joints(k):
         return np.array([p for table in spec.frame_obstacle_tables(k) for p in table.get("right_arm", [])])
@@ -234,7 +235,7 @@ def test_sequence_moves_continuously():
 
 def test_keyframes_follow_the_papers_story(keyframes):
     a, b, c, d, e = (keyframes[k] for k in "abcde")
-    groups = {k: datasets.occluded_components(f.dome, occluded(f)) for k, f in keyframes.items()}
+    groups = {k: dataset_build.occluded_components(f.dome, occluded(f)) for k, f in keyframes.items()}
     # (a) an arm over the top
     assert occluded(a)[top_ring(a)].all() and len(groups["a"]) == 1
     # (b) the occlusion moves to the left (−x): one group, on the −x side, the top free again
@@ -253,7 +254,7 @@ def test_keyframes_follow_the_papers_story(keyframes):
 
 def test_paper_start_views_are_mapped_by_role(sequence, keyframes):
     assert sequence.paper_starts == (11, 3, 22)
-    assert sequence.starts == datasets.map_paper_starts(keyframes["a"], (11, 3, 22), ("free", "occluded", "free"))
+    assert sequence.starts == dataset_build.map_paper_starts(keyframes["a"], (11, 3, 22), ("free", "occluded", "free"))
     occ, reachable = occluded(keyframes["a"]), keyframes["a"].kinematics.reachable
     s11, s3, s22 = sequence.starts
     assert not occ[s11 - 1] and occ[s3 - 1] and not occ[s22 - 1]
@@ -265,7 +266,7 @@ def test_start_mapping_falls_back_to_the_nearest_view_with_the_role(keyframes):
     a = keyframes["a"]
     occ = occluded(a)
     assert occ[top_ring(a)].all()  # every top view is occluded at (a): asking for a *free* view 3 must move
-    (mapped,) = datasets.map_paper_starts(a, (3,), ("free",))
+    (mapped,) = dataset_build.map_paper_starts(a, (3,), ("free",))
     assert not occ[mapped - 1] and a.kinematics.reachable[mapped - 1]
     nearest = min((i for i in np.flatnonzero(~occ & a.kinematics.reachable)), key=lambda i: a.geodesic[2, i])
     assert a.geodesic[2, mapped - 1] == pytest.approx(a.geodesic[2, nearest])
@@ -337,7 +338,7 @@ def test_build_on_first_use_reports_progress(small):
     assert scene.name == "one" and len(scene.clouds) == 4
     fractions = [f for _, f in reports]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0 and all(0 <= f <= 1 for f in fractions)
-    assert datasets.status("one", small) == "built" and datasets.status("two", small) == "missing"
+    assert dataset_paths.status("one", small) == "built" and dataset_paths.status("two", small) == "missing"
     before = (small / "generated" / "one" / "build.json").read_text()
     datasets.load_dataset_scene("one", small)  # built: not rebuilt
     assert (small / "generated" / "one" / "build.json").read_text() == before
@@ -346,9 +347,9 @@ def test_build_on_first_use_reports_progress(small):
 def test_a_changed_spec_is_rebuilt(small):
     datasets.load_dataset_scene("one", small)
     (small / "specs" / "one.toml").write_text(small_spec("one", seed=2))
-    assert datasets.status("one", small) == "stale"
+    assert dataset_paths.status("one", small) == "stale"
     datasets.load_dataset_scene("one", small)
-    assert datasets.read_manifest(small / "generated" / "one")["seed"] == 2
+    assert dataset_paths.read_manifest(small / "generated" / "one")["seed"] == 2
 
 
 def test_two_threads_build_a_missing_scene_once(small):
@@ -371,7 +372,7 @@ def test_two_threads_build_a_missing_scene_once(small):
 
 
 def test_a_failed_build_leaves_the_earlier_data_intact(small):
-    datasets.build_all(small, workers=1)
+    dataset_build.build_all(small, workers=1)
     one = small / "generated" / "one"
     before = {p.name: p.read_bytes() for p in one.iterdir()}
     (small / "specs" / "one.toml").write_text(small_spec("one", seed=5))  # stale now ...
@@ -389,7 +390,7 @@ def test_a_failed_build_leaves_the_earlier_data_intact(small):
     assert lines[-1].startswith("dnbv: error: ") and "sensor 'k0' sees nothing" in lines[-1] and "two.toml" in lines[-1]
     assert {p.name: p.read_bytes() for p in one.iterdir()} == before  # one's old data untouched
     assert not list((small / "generated").glob(".tmp-*")) and not list((small / "generated").glob(".old-*"))
-    assert datasets.status("one", small) == "stale"
+    assert dataset_paths.status("one", small) == "stale"
 
 
 @pytest.mark.parametrize(
@@ -432,7 +433,7 @@ def test_corrupt_generated_data_is_an_input_error(small):
 
 
 def test_cli_list_and_label_rule_on_a_small_dataset(small):
-    datasets.build_all(small, workers=1)
+    dataset_build.build_all(small, workers=1)
     listed = subprocess.run(
         DNBV + ["datasets", "list", "--dir", str(small), "--json"], capture_output=True, text=True, cwd=REPO
     )

@@ -50,9 +50,9 @@ def test_a_benchmark_frame_builds_like_the_datasets(tmp_path):
     assert {c.sensor for c in capture.scene.clouds} == {"kinect_1", "kinect_2", "kinect_3", "kinect_4"}
     paths = bench.write_benchmark(tmp_path, seeds=(0, 1))
     assert [p.name for p in paths] == ["bench00.json", "bench01.json"]
-    from planner.io import datasets
+    from planner.io import dataset_paths
 
-    assert datasets.list_sequences(tmp_path) == ["bench00", "bench01"]
+    assert dataset_paths.list_sequences(tmp_path) == ["bench00", "bench01"]
 
 
 def test_dnbv_track_benchmark_builds_and_tracks_a_seed(tmp_path):

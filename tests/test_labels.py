@@ -377,11 +377,11 @@ def test_shipped_rule_labels_have_provenance_and_one_label_per_case():
 
 @pytest.fixture(scope="module")
 def rule_frames():
-    from planner.io import datasets
+    from planner.io import dataset_build, dataset_paths, datasets
     from planner.perception.frame_preparation import prepare_frame
 
-    datasets.build_all()
-    return {name: prepare_frame(datasets.load_dataset_scene(name)) for name in datasets.SCENE_NAMES}
+    dataset_build.build_all()
+    return {name: prepare_frame(datasets.load_dataset_scene(name)) for name in dataset_paths.SCENE_NAMES}
 
 
 def test_shipped_labels_are_the_rule_on_the_current_data_without_the_planner(rule_frames, monkeypatch):

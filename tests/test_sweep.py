@@ -51,7 +51,7 @@ def wall_voxels(grid, centre, normal, half: float) -> np.ndarray:
     """(M, 3) m: the centres of the grid's voxels holding a square plate (side 2·half m, normal
     ``normal``, centred at ``centre``), i.e. the SEEN voxels of a dense cloud on it."""
     normal = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
-    u, v = S._perpendicular_basis(normal)
+    u, v = arm_capsules.perpendicular_basis(normal)
     offsets = np.arange(-half, half + 1e-9, 0.25 * grid.voxel_size)
     uu, vv = np.meshgrid(offsets, offsets, indexing="ij")
     points = np.asarray(centre) + uu.reshape(-1, 1) * u + vv.reshape(-1, 1) * v
@@ -208,7 +208,7 @@ def test_a_wall_across_the_move_collides_and_moved_away_it_does_not(base_frame, 
     side = (path - centre) @ normal
     assert side[0] < -0.1 and side[-1] > 0.1
     crossing = path[np.flatnonzero(np.diff(np.sign(side)))[0]]
-    u, v = S._perpendicular_basis(normal)
+    u, v = arm_capsules.perpendicular_basis(normal)
     assert abs((crossing - centre) @ u) < half - 0.05 and abs((crossing - centre) @ v) < half - 0.05
     # Neither end is blocked: the sweep is.
     for q in (q_from, q_to):

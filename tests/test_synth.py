@@ -14,9 +14,10 @@ from planner.base.errors import InputError
 from planner.cell.scene_spec import Sensor
 from planner.core.voxel_grid import VoxelGrid, seen_voxel_indices
 from planner.io.synth.kinect_model import KinectNoise, axial_sigma, back_project, render_depth
-from planner.io.synth.kinect_simulator import demo_scene, look_at, simulate
+from planner.io.synth.kinect_simulator import demo_scene, simulate
 from planner.io.synth.primitives import Box, Capsule, Sphere, box_mesh, make_raycaster, primitive_bounds, primitive_mesh
 from planner.io.synth.synth_spec import obstacle_primitives, parse_sequence_spec, parse_synth_spec
+from planner.io.synth.workcell import look_at
 from planner.perception.fusion import FusionSettings, fuse, grid_downsample, grid_neighbour_counts
 
 FX = 365.0

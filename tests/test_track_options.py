@@ -27,7 +27,7 @@ import pytest
 from planner.cli import main as cli
 from planner.cli import track_command
 from planner.io import benchmark_scenes as dynamic_benchmark
-from planner.io import datasets
+from planner.io import dataset_paths, datasets
 from planner.io.ros import replay
 from planner.io.synth import kinect_simulator as synth
 from planner.io.synth import synth_spec
@@ -85,7 +85,7 @@ def world(built_datasets, tmp_path_factory):
     manifest = {"schema": "dnbv-build/1", "kind": "sequence", "name": "tiny"}
     manifest |= {"spec_sha256": synth_spec.spec_digest(spec), "generator": synth.generator_id()}
     (folder / "build.json").write_text(json.dumps(manifest))
-    assert datasets.status("tiny", dataset) == "built"
+    assert dataset_paths.status("tiny", dataset) == "built"
 
     dynamic = built_datasets.load_sequence("dynamic")
     scenes = {k: dynamic.frame(k) for k in FRAMES}

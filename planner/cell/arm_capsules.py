@@ -17,7 +17,6 @@ from planner.cell.robot import (
     UR10,
     ur10_urdf_path,
 )
-from planner.cell.swept_volume import ARMS
 
 #: Capsules per link for the long links (others: one). Upper arm and forearm: joint housing, tube, housing.
 DEFAULT_PIECES: tuple[tuple[str, int], ...] = (("upper_arm_link", 3), ("forearm_link", 3))
@@ -30,6 +29,9 @@ CUT_GRID = 12  # steps of the grid the cut positions of a multi-piece link are c
 
 
 _ROUNDING = 1e-6  # m, added to fitted radii
+
+
+ARMS: dict[bytes, SweptArm] = {}
 
 
 @dataclass(frozen=True, eq=False)

@@ -170,9 +170,6 @@ BLOCK = 8  # samples per block of the coarse pass of a capsule's sweep
 # -- vectorised kinematics ------------------------------------------------------------------------
 
 
-ARMS: dict[bytes, SweptArm] = {}
-
-
 # -- sampling -------------------------------------------------------------------------------------
 
 

@@ -15,21 +15,22 @@ from planner.cli.options import CommandParser, ranges
 def command_datasets(args) -> int:
     import time
 
-    from planner.io import datasets
+    from planner.io import dataset_build, dataset_paths, datasets
 
     directory = Path(args.dir) if args.dir else None
-    if not datasets.list_scenes(directory) and not datasets.list_sequences(directory):
+    if not dataset_paths.list_scenes(directory) and not dataset_paths.list_sequences(directory):
         raise InputError(
-            f"{datasets.resolve_dataset_dir(directory) / 'specs'}: no scene or sequence specs (*.toml, *.json) found"
+            f"{dataset_paths.resolve_dataset_dir(directory) / 'specs'}: "
+            "no scene or sequence specs (*.toml, *.json) found"
         )
     if args.action == "build":
         if args.workers is not None and args.workers < 1:
             raise InputError(f"--workers: expected an integer ≥ 1, got {args.workers}")
         started = time.perf_counter()
         with ProgressBar("datasets") as bar:
-            datasets.build_all(directory, progress=bar, force=args.force, workers=args.workers)
+            dataset_build.build_all(directory, progress=bar, force=args.force, workers=args.workers)
         print(
-            f"datasets in {datasets.generated_dir(directory)}: {time.perf_counter() - started:.1f} s, "
+            f"datasets in {dataset_paths.generated_dir(directory)}: {time.perf_counter() - started:.1f} s, "
             f"{datasets.generated_size(directory) / 1e6:.1f} MB generated"
         )
         return 0

@@ -49,14 +49,14 @@ def command_label_agreement(args) -> int:
 def _sequence_frame_loader(dataset_dir, source: str):
     """(sequence, k) → the planner Frame of the dataset sequence's frame k, as `dnbv track`
     prepares it; an unknown sequence is an InputError naming ``source``."""
-    from planner.io import datasets
+    from planner.io import dataset_paths, datasets
     from planner.perception.frame_preparation import prepare_frame
 
     loaded: dict = {}
 
     def frame_of(name: str, k: int):
         if name not in loaded:
-            known = datasets.list_sequences(dataset_dir)
+            known = dataset_paths.list_sequences(dataset_dir)
             if name not in known:
                 raise InputError(f"{source}: label for unknown sequence {name!r} (known: {', '.join(known) or 'none'})")
             loaded[name] = datasets.load_sequence(name, dataset_dir)

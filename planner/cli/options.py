@@ -60,9 +60,9 @@ def load_scene_argument(name: str, clean: bool = False):
     from planner.cell.scene_spec import load_scene
 
     if not Path(name).exists() and "/" not in name:
-        from planner.io import datasets
+        from planner.io import dataset_paths, datasets
 
-        if name in datasets.list_scenes() or name in datasets.list_sequences():  # a sequence: its one line
+        if name in dataset_paths.list_scenes() or name in dataset_paths.list_sequences():  # a sequence: its one line
             with ProgressBar(f"building {name}") as bar:
                 return datasets.load_dataset_scene(name, progress=bar)
 

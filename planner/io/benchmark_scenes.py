@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from planner.base.checked_files import write_atomic
-from planner.io.synth.kinect_simulator import DEFAULT_TARGET
 from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
+from planner.io.synth.workcell import DEFAULT_TARGET
 
 SEEDS = tuple(range(25))
 HELD_OUT = 5  # the last seeds: never tuned on

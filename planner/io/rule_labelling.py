@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
-from planner.io.datasets import list_scenes, load_dataset_scene
+from planner.io.dataset_paths import list_scenes
+from planner.io.datasets import load_dataset_scene
 from planner.learning.labels import LabelFile, rule_labels_for_frames
 from planner.perception.frame_preparation import prepare_frame
 
 
 def make_rule_labels(dataset_dir=None, scenes=None, progress=None) -> LabelFile:
-    """Rule labels for the dataset's scenes (default: all of `planner.io.datasets.list_scenes`),
+    """Rule labels for the dataset's scenes (default: all of `planner.io.dataset_paths.list_scenes`),
     building missing scenes first."""
 
     names = list(scenes) if scenes is not None else list_scenes(dataset_dir)

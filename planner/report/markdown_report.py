@@ -749,7 +749,9 @@ def dataset_scene_names(dataset_dir: Path | None = None) -> list[str]:
             "the datasets (planner.io.datasets) are not available in this checkout; "
             "pass --scenes with spec files or 'demo'"
         )
-    return list(datasets.list_scenes(dataset_dir))
+    from planner.io import dataset_paths
+
+    return list(dataset_paths.list_scenes(dataset_dir))
 
 
 def known_scene_names(dataset_dir: Path | None = None) -> set[str]:

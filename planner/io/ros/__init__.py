@@ -89,7 +89,7 @@ geometry: built without its clouds' cost).
 ``frame_NNNN/scene.json`` (``dnbv-scene/1``, notes: frame, stamp, dropped, stale, held, arm_joints, and
 ``cell``: the cell spec used) with per-sensor
 ``cloud_<sensor>.ply`` and ``depth_<sensor>.png`` + ``notes.depth_images`` by
-`planner.io.datasets.write_capture` (the datasets' writer) — a cloud sensor's PLY is its points in
+`planner.io.dataset_build.write_capture` (the datasets' writer) — a cloud sensor's PLY is its points in
 the workcell; a depth sensor's PNG is its image in mm and its PLY its back-projection fused as
 the live raycast labeller fuses it — and ``sequence.json`` (``dnbv-sequence/1``: rate_hz,
 frames; notes: the bag, sensors and topics, stamps, the per-frame report of offsets, dropped,

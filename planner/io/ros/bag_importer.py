@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class _DepthImage:
-    """What `planner.io.datasets.write_capture` takes of a depth frame: the sensor and its uint16 mm image."""
+    """What `planner.io.dataset_build.write_capture` takes of a depth frame: the sensor and its uint16 mm image."""
 
     sensor: Sensor
     image_mm: np.ndarray
@@ -99,7 +99,8 @@ def import_bag(
     folder renamed at the end: ``out`` is never half-written. Every frame has every sensor's data
     (held where not fresh: `hold`, noted per frame); a frame with no point inside the workcell is
     left out and marked "skipped" in the report. Returns the summary."""
-    from planner.io.datasets import SEQUENCE_SCHEMA, write_capture
+    from planner.io.dataset_build import write_capture
+    from planner.io.dataset_paths import SEQUENCE_SCHEMA
 
     out = Path(out)
     if out.exists() and not force:

@@ -76,7 +76,7 @@ origin under the robot base; * = required)
                   joints are noted in the scene: notes.arm_joints, rad)
     intent        {occluded [], free [], min_occluded, max_occluded, symmetric false,
                    components}  what the occlusion (m0 = 3) must look like; checked by the
-                  tests (`planner.io.datasets.check_intent`), reported by `dnbv datasets list`
+                  tests (`planner.io.dataset_build.check_intent`), reported by `dnbv datasets list`
     obstacles     [{kind*, name*, ...}] (names unique), kinds:
         arm       points* [[shoulder], [elbow], [wrist], [fingertips]] (2–5 points), radii
                   (one per segment; default 0.05 upper arm, 0.04 forearm, 0.035 hand)
@@ -111,65 +111,19 @@ import numpy as np
 
 from planner.base.errors import InputError
 from planner.cell.robot import default_mount
-from planner.cell.scene_spec import Cloud, DomeSettings, Scene, Sensor
+from planner.cell.scene_spec import Cloud, DomeSettings, Scene
 from planner.core.occluder_projection import ProjectionSettings
 from planner.io.synth.kinect_model import DepthFrame, back_project, render_depth
 from planner.io.synth.parked_robot import parked_joints, robot_meshes, robot_raycaster
 from planner.io.synth.primitives import Box, Capsule, box_mesh, capsule_mesh, capture, make_raycaster, primitive_mesh
 from planner.io.synth.synth_spec import SynthSpec
+from planner.io.synth.workcell import DEFAULT_TARGET, FLOOR_Z, POST_XY, corner_sensors
 from planner.perception.fusion import fuse
 
-DEFAULT_TARGET = (0.25, 0.05, 0.03)
-DEFAULT_WORKCELL_MIN = (-0.95, -0.75, -0.02)
-DEFAULT_WORKCELL_MAX = (0.95, 0.75, 1.0)
 TABLE_MIN, TABLE_MAX = (-0.8, -0.6, -0.05), (0.8, 0.6, 0.0)
-FLOOR_Z = -0.75
-POST_XY = (1.0, 0.8)  # the structure's corner posts; the sensors hang just inside them
-
-
-def look_at(eye_in_world, target_in_world, up_in_world=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """(4, 4) world ← sensor for a sensor at ``eye`` looking at ``target`` (OpenCV axes:
-    +z optical axis, +x right, +y down in the image)."""
-    eye, target = np.asarray(eye_in_world, float), np.asarray(target_in_world, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up_in_world, float))
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    pose = np.eye(4)
-    pose[:3, :3] = np.column_stack([x, y, z])
-    pose[:3, 3] = eye
-    return pose
 
 
 # ---------------------------------------------------------------- primitives
-
-
-def corner_sensors(
-    target_in_world, half_x: float = 0.95, half_y: float = 0.75, height: float = 1.3, stride: int = 1
-) -> tuple[Sensor, ...]:
-    """Four Kinect V2-like sensors (512 × 424 px, fx = fy = 365 px) on the workcell's corners,
-    looking at the target. ``stride`` > 1 keeps every stride-th pixel (fewer points)."""
-    target = np.asarray(target_in_world, float)
-    sensors = []
-    for k, (sx, sy) in enumerate([(1, 1), (-1, 1), (-1, -1), (1, -1)], start=1):
-        eye = np.array([sx * half_x, sy * half_y, height])  # the structure's corners, table-centred
-        w, h = 512 // stride, 424 // stride
-        sensors.append(
-            Sensor(
-                name=f"kinect_{k}",
-                transform_sensor_to_world=look_at(eye, target),
-                width=w,
-                height=h,
-                fx=365.0 / stride,
-                fy=365.0 / stride,
-                cx=(w - 1) / 2,
-                cy=(h - 1) / 2,
-            )
-        )
-    return tuple(sensors)
 
 
 def demo_scene(stride: int = 1) -> Scene:
@@ -249,9 +203,6 @@ def workcell_primitives(target) -> list[tuple[str, object]]:
         ("frame", Box((-0.06, -py, 1.42), (0.06, py, 1.5))),  # the beam the UR10 hangs from
     ]
     return parts
-
-
-PARKED: dict = {}  # (mount key, target, park height) -> [(world vertices, faces)], small
 
 
 # ---------------------------------------------------------------- obstacles

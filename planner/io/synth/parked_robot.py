@@ -12,7 +12,6 @@ import numpy as np
 
 from planner.base.errors import InputError
 from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA, RobotMount
-from planner.io.synth.kinect_simulator import PARKED
 from planner.io.synth.primitives import make_raycaster
 
 
@@ -25,6 +24,9 @@ def _stl_vertices_faces(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 _PARK_LOCK = threading.Lock()
+
+
+PARKED: dict = {}  # (mount key, target, park height) -> [(world vertices, faces)], small
 
 
 def _parked_robot(mount: RobotMount):

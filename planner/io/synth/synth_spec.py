@@ -15,7 +15,8 @@ from planner.base.errors import InputError
 from planner.cell.robot import RobotMount, default_mount
 from planner.cell.scene_spec import Fields, Sensor, read_spec_file, read_workcell
 from planner.io.synth.kinect_model import KinectNoise
-from planner.io.synth.kinect_simulator import (
+from planner.io.synth.primitives import Box, Capsule, Sphere, primitive_bounds
+from planner.io.synth.workcell import (
     DEFAULT_TARGET,
     DEFAULT_WORKCELL_MAX,
     DEFAULT_WORKCELL_MIN,
@@ -23,7 +24,6 @@ from planner.io.synth.kinect_simulator import (
     corner_sensors,
     look_at,
 )
-from planner.io.synth.primitives import Box, Capsule, Sphere, primitive_bounds
 from planner.perception.fusion import FusionSettings
 
 SYNTH_SCHEMA = "dnbv-synth/1"
