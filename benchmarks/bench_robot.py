@@ -17,7 +17,11 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from planner.base.checkout import load_benchmark  # noqa: E402
-from planner.cell import robot as R  # noqa: E402
+from planner.cell import robot as R
+from planner.cell import (
+    robot_mount,
+    view_kinematics,  # noqa: E402
+)
 from planner.core.dome import build_dome  # noqa: E402
 
 TARGET = np.array([0.25, 0.05, 0.0])
@@ -34,37 +38,37 @@ _median_ms = functools.partial(load_benchmark("timing").median_ms, warm_up=False
 
 def run(repeats: int = 5) -> list[tuple[str, float]]:
     """Median wall times (ms) of the robot module's hot paths."""
-    mount = R.default_mount()
+    mount = robot_mount.default_mount()
     positions = dome_positions(2)
     results: list[tuple[str, float]] = []
 
     def cold_with_model():
-        R.clear_caches()
-        R.solve_views(positions, TARGET, mount)
+        view_kinematics.clear_caches()
+        view_kinematics.solve_views(positions, TARGET, mount)
 
     results.append(("UR10 model + meshes build (UR10(mount))", _median_ms(lambda: R.UR10(mount), repeats)))
     results.append(
         ("solve_views 44 views, all caches cleared (incl. model build)", _median_ms(cold_with_model, repeats))
     )
 
-    R.robot_for(mount)
+    view_kinematics.robot_for(mount)
 
     def cold():
-        R.clear_caches(keep_robots=True)
-        R.solve_views(positions, TARGET, mount)
+        view_kinematics.clear_caches(keep_robots=True)
+        view_kinematics.solve_views(positions, TARGET, mount)
 
     results.append(("solve_views 44 views, cold (solution cache cleared)", _median_ms(cold, repeats)))
-    R.solve_views(positions, TARGET, mount)
+    view_kinematics.solve_views(positions, TARGET, mount)
     results.append(
         (
             "solve_views 44 views, cached lookup",
-            _median_ms(lambda: R.solve_views(positions, TARGET, mount), max(repeats, 50)),
+            _median_ms(lambda: view_kinematics.solve_views(positions, TARGET, mount), max(repeats, 50)),
         )
     )
 
     # One DLS solve per view, warm-started from the nearest other reachable view (as in the sweep).
-    views = R.solve_views(positions, TARGET, mount)
-    robot = R.robot_for(mount)
+    views = view_kinematics.solve_views(positions, TARGET, mount)
+    robot = view_kinematics.robot_for(mount)
     reachable = np.flatnonzero(views.reachable)
     spacing = np.linalg.norm(positions[reachable][:, None] - positions[reachable][None], axis=2)
     np.fill_diagonal(spacing, np.inf)
@@ -102,11 +106,11 @@ def run(repeats: int = 5) -> list[tuple[str, float]]:
         level_positions = dome_positions(level)
 
         def cold_level(level_positions=level_positions):
-            R.clear_caches(keep_robots=True)
-            R.solve_views(level_positions, TARGET, mount)
+            view_kinematics.clear_caches(keep_robots=True)
+            view_kinematics.solve_views(level_positions, TARGET, mount)
 
         elapsed = _median_ms(cold_level, repeats if len(level_positions) < 100 else max(1, repeats // 2))
-        level_views = R.solve_views(level_positions, TARGET, mount)
+        level_views = view_kinematics.solve_views(level_positions, TARGET, mount)
         n, unreachable = len(level_positions), int((~level_views.reachable).sum())
         results.append((f"solve_views level {level}: {n} views ({unreachable} unreachable), cold", elapsed))
         results.append((f"solve_views level {level}: per view", elapsed / n))

@@ -16,9 +16,10 @@ if not __package__:  # run as a script from a checkout: make `planner` importabl
 
 from planner.cell.arm_capsules import perpendicular_basis, swept_arm
 from planner.cell.arm_clearance import occupied_obstacles
-from planner.cell.robot import default_mount, robot_for, solve_views  # noqa: E402
+from planner.cell.robot_mount import default_mount
 from planner.cell.scene_spec import DomeSettings  # noqa: E402
 from planner.cell.swept_volume import sweep_collides  # noqa: E402
+from planner.cell.view_kinematics import robot_for, solve_views  # noqa: E402
 from planner.core.dome import build_dome  # noqa: E402
 from planner.io.synth.workcell import DEFAULT_TARGET  # noqa: E402
 

@@ -24,7 +24,7 @@ def _row(label: str, value_ms: float, target_ms: float | None = None) -> str:
 
 
 def planner_rows(repeats: int) -> list[str]:
-    from planner.cell.robot import clear_caches, solve_views
+    from planner.cell.view_kinematics import clear_caches, solve_views
     from planner.core.decision import next_view
     from planner.core.dome import build_dome
     from planner.core.objective import Weights

@@ -2,7 +2,7 @@
 
 The paper's three unreachable views (6, 7, 8) are a group near the top of the dome; ours (8, 17,
 30, with the datasets' target 0.255 m off the base's axis) are spread over three rings. This
-script runs the real IK (`planner.cell.robot.solve_views`, the default mount: base 1.4 m above the
+script runs the real IK (`planner.cell.view_kinematics.solve_views`, the default mount: base 1.4 m above the
 table centre, z down) for target placements on a grid around the base's axis and prints:
 
 * every placement with exactly three unreachable views, all in the top two rings (θ ≤ 21°) and
@@ -31,7 +31,10 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from planner.cell import robot as R  # noqa: E402
+from planner.cell import (
+    robot_mount,
+    view_kinematics,  # noqa: E402
+)
 from planner.core.dome import build_dome  # noqa: E402
 from planner.io.synth.workcell import DEFAULT_TARGET  # noqa: E402
 
@@ -42,17 +45,17 @@ TOP_RINGS_DEG = 21.0
 ADJACENT_RAD = 0.25  # neighbouring facet centres are 0.14–0.19 rad apart on this dome
 
 
-def mount_at(height: float) -> R.RobotMount:
+def mount_at(height: float) -> robot_mount.RobotMount:
     transform = np.diag([1.0, -1.0, -1.0, 1.0])  # z down, as the default mount
     transform[:3, 3] = (0.0, 0.0, height)
-    return R.RobotMount(transform_base_to_world=transform)
+    return robot_mount.RobotMount(transform_base_to_world=transform)
 
 
-def unreachable(target, mount: R.RobotMount):
+def unreachable(target, mount: robot_mount.RobotMount):
     """(dome, 0-based unreachable views) for a target point (m, world)."""
     target = np.asarray(target, dtype=np.float64)
     dome = build_dome(target_in_world=target)
-    kin = R.solve_views(dome.positions_in_world, target, mount)
+    kin = view_kinematics.solve_views(dome.positions_in_world, target, mount)
     return dome, np.flatnonzero(~kin.reachable), kin
 
 
@@ -65,7 +68,7 @@ def is_group(dome, views: np.ndarray) -> bool:
     return bool(linked.any(axis=1).all() and linked.sum() >= 4)  # 2 edges of 3 at least
 
 
-def describe(name: str, target, mount: R.RobotMount, base_xy=(0.0, 0.0)) -> None:
+def describe(name: str, target, mount: robot_mount.RobotMount, base_xy=(0.0, 0.0)) -> None:
     dome, views, kin = unreachable(target, mount)
     positions = dome.positions_in_world
     axes = np.asarray(target) - positions

@@ -24,9 +24,9 @@ def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = _HEIGHT_S
 
 
 def height_colours(points_in_world: np.ndarray, mount=None, top: float = 0.6) -> np.ndarray:
-    """Cloud colours by height (m) above the table plane of ``mount`` (a `planner.cell.robot.RobotMount`;
+    """Cloud colours by height (m) above the table plane of ``mount`` (a `planner.cell.robot_mount.RobotMount`;
     default: the default mount's, z = 0), as the paper's figures."""
-    from planner.cell.robot import default_mount
+    from planner.cell.robot_mount import default_mount
 
     return ramp((default_mount() if mount is None else mount).height_above_table(points_in_world), 0.0, top)
 

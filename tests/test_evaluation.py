@@ -326,7 +326,7 @@ def test_cli_train_bad_input_is_one_line_exit_2(spec_files, capsys, argv, messag
 
 
 def test_cli_scene_with_fewer_than_two_reachable_views(scene, tmp_path, capsys):
-    from planner.cell.robot import RobotMount
+    from planner.cell.robot_mount import RobotMount
     from planner.cell.scene_spec import write_scene
 
     far = np.array(scene.mount.transform_base_to_world, copy=True)

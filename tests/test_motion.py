@@ -14,7 +14,8 @@ from rosbags.typesys.stores.ros2_humble import trajectory_msgs__msg__JointTrajec
 
 from planner.base.errors import InputError
 from planner.cell import motion_timing as M
-from planner.cell.robot import WRAPPED_JOINTS, joint_distance, robot_for
+from planner.cell.robot import WRAPPED_JOINTS, joint_distance
+from planner.cell.view_kinematics import robot_for
 
 LIMITS = M.UR10_LIMITS
 TWO_PI = 2.0 * np.pi

@@ -161,7 +161,7 @@ def test_dnbv_track_policy_prints_the_metrics(built_datasets):
 def test_moves_through_an_occupied_voxel_are_counted_for_paper_and_avoided_by_the_others(base_frame):
     """A blob of SEEN voxels where the camera passes half-way from a to b, while a is occluded:
     paper makes the move and counts the collision; hysteresis detours or waits: 0 collisions."""
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
 
     views = reachable(base_frame)
     a = views[0]
@@ -221,7 +221,7 @@ def test_moves_through_occupied_space_beyond_the_cone_are_counted_and_avoided(ba
     nobody sees it."""
     from planner.cell.arm_capsules import capsule_segments, swept_arm
     from planner.cell.motion_timing import move_delta
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
     from planner.tracking.policies import Occupancy
 
     views = reachable(base_frame)
@@ -255,7 +255,7 @@ def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_g
     the oracle, knowing the future, avoids. The same blob for one frame only (a speck) is no
     contact: a transit contact needs the voxels in the frame before too."""
     from planner.cell.motion_timing import move_delta
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
     from planner.tracking.policies import transits_for
 
     views = reachable(base_frame)

@@ -73,7 +73,7 @@ def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recor
     assert all(np.array_equal(a, b.beyond) for a, b in zip(occupied.beyond, own, strict=True))
     # the bag's /joint_states: the parked arm the built frames note, filtered out of its watch region
     from planner.cell.arm_clearance import near_arm
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
 
     parked = np.asarray(built_datasets.load_sequence("dynamic").frame(0).notes["arm_joints"])
     np.testing.assert_allclose(bag.sensor_frame(4).arm_joints, parked, atol=1e-12)

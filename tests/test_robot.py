@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.cell import robot as R
+from planner.cell import robot_mount, view_kinematics
 from planner.core.dome import build_dome
 
 DOME_RADIUS = 0.7
@@ -32,7 +33,7 @@ def polar_azimuth_deg(directions: np.ndarray) -> np.ndarray:
     )
 
 
-def outside_wrist_cylinder(positions, target, mount: R.RobotMount) -> np.ndarray:
+def outside_wrist_cylinder(positions, target, mount: robot_mount.RobotMount) -> np.ndarray:
     """Analytic necessary condition for the UR (camera on the flange axis): the wrist_3 origin,
     D6 behind the camera along the optical axis, must be ≥ D4 from the base z axis."""
     axes = target - positions
@@ -50,13 +51,13 @@ def wrapped_equal(q_a, q_b, atol) -> bool:
 
 @pytest.fixture(scope="module")
 def robot() -> R.UR10:
-    return R.robot_for(R.default_mount())
+    return view_kinematics.robot_for(robot_mount.default_mount())
 
 
 @pytest.fixture(scope="module")
-def demo() -> tuple[np.ndarray, R.ViewKinematics]:
+def demo() -> tuple[np.ndarray, view_kinematics.ViewKinematics]:
     positions = dome_positions(DEMO_TARGET)
-    return positions, R.solve_views(positions, DEMO_TARGET, R.default_mount())
+    return positions, view_kinematics.solve_views(positions, DEMO_TARGET, robot_mount.default_mount())
 
 
 # -- model ----------------------------------------------------------------------------------
@@ -84,7 +85,7 @@ def test_forward_kinematics_matches_ur_analytic_ik(robot):
 def test_camera_pose_applies_mount_and_camera_offset():
     camera_to_tool = np.eye(4)
     camera_to_tool[:3, 3] = (0.03, -0.02, 0.05)
-    mount = R.RobotMount(transform_camera_to_tool=camera_to_tool)
+    mount = robot_mount.RobotMount(transform_camera_to_tool=camera_to_tool)
     robot = R.UR10(mount)
     q = np.array([0.3, -0.4, -1.9, -2.5, -1.4, 0.7])
     tool_in_base = np.diag([-1.0, -1.0, 1.0, 1.0]) @ ur_analytic_ik.ur10.forward_kinematics(*q)  # base_link ← tool0
@@ -150,7 +151,7 @@ def test_demo_has_three_unreachable_views_in_the_wrist_cylinder(demo):
     unreachable = np.flatnonzero(~views.reachable)
     assert len(positions) == 44 and len(unreachable) == 3
     assert all(views.reasons[i] == "ik" for i in unreachable)
-    predicted = ~outside_wrist_cylinder(positions, DEMO_TARGET, R.default_mount())
+    predicted = ~outside_wrist_cylinder(positions, DEMO_TARGET, robot_mount.default_mount())
     np.testing.assert_array_equal(~views.reachable, predicted)
     # Views 8, 17, 30 of planner/dome.py's spiral numbering: (θ, azimuth) in degrees.
     assert (unreachable + 1).tolist() == [8, 17, 30]
@@ -162,11 +163,13 @@ def test_demo_has_three_unreachable_views_in_the_wrist_cylinder(demo):
 def test_target_below_the_base_no_view_tilted_less_than_12_degrees():
     target = np.zeros(3)
     positions = dome_positions(target)
-    views = R.solve_views(positions, target)
+    views = view_kinematics.solve_views(positions, target)
     theta = polar_azimuth_deg((positions - target) / DOME_RADIUS)[:, 0]
     np.testing.assert_array_equal(views.reachable, theta > 12.0)
     assert set(views.reasons[i] for i in np.flatnonzero(~views.reachable)) == {"ik"}
-    np.testing.assert_array_equal(views.reachable, outside_wrist_cylinder(positions, target, R.default_mount()))
+    np.testing.assert_array_equal(
+        views.reachable, outside_wrist_cylinder(positions, target, robot_mount.default_mount())
+    )
 
 
 @pytest.mark.parametrize(
@@ -178,11 +181,13 @@ def test_a_target_0_17_m_off_the_axis_diagonally_leaves_a_group_near_the_top_lik
     # one azimuth across three rings as for the demo's target 0.255 m off the axis (issue 12)
     target = np.array(target)
     positions = dome_positions(target)
-    views = R.solve_views(positions, target)
+    views = view_kinematics.solve_views(positions, target)
     assert (np.flatnonzero(~views.reachable) + 1).tolist() == group
     theta = polar_azimuth_deg((positions - target) / DOME_RADIUS)[:, 0]
     assert theta[np.array(group) - 1].max() < 21.0
-    np.testing.assert_array_equal(views.reachable, outside_wrist_cylinder(positions, target, R.default_mount()))
+    np.testing.assert_array_equal(
+        views.reachable, outside_wrist_cylinder(positions, target, robot_mount.default_mount())
+    )
 
 
 def test_one_consistent_branch_along_the_sweep(demo):
@@ -200,7 +205,7 @@ def test_one_consistent_branch_along_the_sweep(demo):
 
 def test_far_view_is_ik_failure_and_view_under_the_table_is_unreachable():
     positions = np.array([[3.0, 0.0, 0.5], [0.3, 0.0, -0.1]])
-    views = R.solve_views(positions, np.array([0.0, 0.0, 0.0]))
+    views = view_kinematics.solve_views(positions, np.array([0.0, 0.0, 0.0]))
     assert not views.reachable.any()
     assert views.reasons[0] == "ik" and views.position_error[0] > 1.0
     assert views.reasons[1] in ("ik", "collision")
@@ -210,11 +215,11 @@ def test_far_view_is_ik_failure_and_view_under_the_table_is_unreachable():
 
 def test_view_under_a_raised_table_is_in_collision():
     # Table top 1.0 m below the base: the camera 10 cm under it is within reach, through the table.
-    mount = R.RobotMount(table_centre=(0.0, 0.0, 0.4))
-    views = R.solve_views(np.array([[0.4, 0.0, 0.3], [0.4, 0.0, 0.9]]), np.array([0.4, 0.0, 0.0]), mount)
+    mount = robot_mount.RobotMount(table_centre=(0.0, 0.0, 0.4))
+    views = view_kinematics.solve_views(np.array([[0.4, 0.0, 0.3], [0.4, 0.0, 0.9]]), np.array([0.4, 0.0, 0.0]), mount)
     assert views.reasons == ("collision", "")
     assert views.position_error[0] < R.POSITION_TOLERANCE  # the IK itself converged
-    robot = R.robot_for(mount)
+    robot = view_kinematics.robot_for(mount)
     q = robot.solve_view([0.4, 0.0, 0.3], [0.4, 0.0, 0.0], R.HOME_CONFIGURATION)[0]
     assert any(R.TABLE_GEOMETRY in pair for pair in robot.colliding_pairs(q))
 
@@ -233,13 +238,13 @@ def test_solve_view_reports_errors(robot):
 def test_given_order_still_gives_valid_solutions(robot, demo):
     positions, views = demo
     reverse = np.arange(len(positions))[::-1]
-    views_reversed = R.solve_views(positions, DEMO_TARGET, order=reverse)
+    views_reversed = view_kinematics.solve_views(positions, DEMO_TARGET, order=reverse)
     np.testing.assert_array_equal(views_reversed.reachable, views.reachable)
     for i in np.flatnonzero(views_reversed.reachable):
         camera = robot.camera_pose(views_reversed.joints[i])
         assert np.linalg.norm(camera[:3, 3] - positions[i]) < 1e-5
     with pytest.raises(ValueError, match="order"):
-        R.solve_views(positions, DEMO_TARGET, order=np.zeros(len(positions), dtype=int))
+        view_kinematics.solve_views(positions, DEMO_TARGET, order=np.zeros(len(positions), dtype=int))
 
 
 def test_limit_representative(robot):
@@ -252,18 +257,18 @@ def test_limit_representative(robot):
         robot.limit_representative(np.array([4.0, 0, 0, 0, 0, 0]), np.zeros(6))[0], 4.0 - 2 * np.pi
     )
     np.testing.assert_allclose(robot.limit_representative(np.array([4.0, 0, 0, 0, 0, 0]), np.full(6, 3.0))[0], 4.0)
-    narrow = R.UR10(R.default_mount())
+    narrow = R.UR10(robot_mount.default_mount())
     narrow.lower_limits[:] = -1.0
     narrow.upper_limits[:] = 1.0
     assert narrow.limit_representative(np.array([2.0, 0, 0, 0, 0, 0]), np.zeros(6)) is None
 
 
 def test_joint_limits_reason_when_limits_are_narrower():
-    narrow = R.UR10(R.default_mount())
+    narrow = R.UR10(robot_mount.default_mount())
     narrow.lower_limits[0], narrow.upper_limits[0] = -0.1, 0.1  # pan nearly fixed
     position_in_base, axis_in_base = narrow._look_at_in_base(np.array([-0.5, 0.3, 0.6]), DEMO_TARGET)
     seed = narrow.home_towards([-0.5, 0.3, 0.6])
-    q, reason, _, _ = R._attempt(narrow, position_in_base, axis_in_base, seed)
+    q, reason, _, _ = view_kinematics._attempt(narrow, position_in_base, axis_in_base, seed)
     assert q is None and reason == "joint_limits"
 
 
@@ -374,17 +379,17 @@ def test_view_kinematics_distances_and_sigma(demo):
 # -- cache ----------------------------------------------------------------------------------
 def test_results_are_cached_per_mount_and_read_only(demo):
     positions, views = demo
-    assert R.solve_views(positions.copy(), DEMO_TARGET.copy(), R.default_mount()) is views
+    assert view_kinematics.solve_views(positions.copy(), DEMO_TARGET.copy(), robot_mount.default_mount()) is views
     with pytest.raises(ValueError):
         views.joints[0, 0] = 1.0
-    other = R.RobotMount(table_centre=(0.0, 0.0, -0.01))
-    assert other.key() != R.default_mount().key()
-    assert R.default_mount().key() == R.default_mount().key()
-    assert R.solve_views(positions, DEMO_TARGET, other) is not views
+    other = robot_mount.RobotMount(table_centre=(0.0, 0.0, -0.01))
+    assert other.key() != robot_mount.default_mount().key()
+    assert robot_mount.default_mount().key() == robot_mount.default_mount().key()
+    assert view_kinematics.solve_views(positions, DEMO_TARGET, other) is not views
     with pytest.raises(AttributeError):
-        R.default_mount().table_centre = np.ones(3)  # frozen
+        robot_mount.default_mount().table_centre = np.ones(3)  # frozen
     with pytest.raises(ValueError):
-        R.default_mount().table_normal[0] = 1.0  # read-only
+        robot_mount.default_mount().table_normal[0] = 1.0  # read-only
 
 
 # -- bad input ------------------------------------------------------------------------------
@@ -401,22 +406,22 @@ def test_results_are_cached_per_mount_and_read_only(demo):
 )
 def test_non_rigid_base_pose_is_rejected_naming_the_field(transform):
     with pytest.raises(ValueError, match=r"^transform_base_to_world: expected a rigid 4x4 transform"):
-        R.RobotMount(transform_base_to_world=transform)
+        robot_mount.RobotMount(transform_base_to_world=transform)
 
 
 def test_other_bad_input():
     with pytest.raises(ValueError, match=r"^transform_camera_to_tool: expected a rigid 4x4 transform"):
-        R.RobotMount(transform_camera_to_tool=np.diag([1.0, 1.0, 1.0, 2.0]))
+        robot_mount.RobotMount(transform_camera_to_tool=np.diag([1.0, 1.0, 1.0, 2.0]))
     with pytest.raises(ValueError, match="table_half_extents_xy"):
-        R.RobotMount(table_half_extents_xy=(0.8, -0.6))
+        robot_mount.RobotMount(table_half_extents_xy=(0.8, -0.6))
     with pytest.raises(ValueError, match="table_centre"):
-        R.RobotMount(table_centre=(0.0, 0.0, float("nan")))
+        robot_mount.RobotMount(table_centre=(0.0, 0.0, float("nan")))
     with pytest.raises(ValueError, match="table_normal"):
-        R.RobotMount(table_normal=(0.0, 0.0, 0.0))
+        robot_mount.RobotMount(table_normal=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="positions_in_world"):
-        R.solve_views(np.zeros((4, 2)), DEMO_TARGET)
+        view_kinematics.solve_views(np.zeros((4, 2)), DEMO_TARGET)
     with pytest.raises(ValueError, match="target_in_world"):
-        R.solve_views(np.zeros((4, 3)), [0.0, np.inf, 0.0])
+        view_kinematics.solve_views(np.zeros((4, 3)), [0.0, np.inf, 0.0])
     with pytest.raises(ValueError, match="joint_distance"):
         R.joint_distance(np.zeros(5), np.zeros(5))
-    R.validate_rigid(R.default_mount().transform_base_to_world, "ok")  # no raise
+    robot_mount.validate_rigid(robot_mount.default_mount().transform_base_to_world, "ok")  # no raise

@@ -216,7 +216,7 @@ def test_tracked_trajectory_parses_back_puts_the_camera_on_the_views_and_keeps_t
     import sys
 
     from planner.cell import motion_timing as motion
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
     from planner.tracking.sequence_tracking import sequence_frames, track, track_trajectory
 
     sequence = built_datasets.load_sequence("dynamic")

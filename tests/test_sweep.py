@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from planner.cell import arm_capsules, arm_clearance
 from planner.cell import motion_timing as M
 from planner.cell import swept_volume as S
-from planner.cell.robot import robot_for
+from planner.cell.view_kinematics import robot_for
 from planner.core.occluder_projection import project_to_views
 from planner.core.voxel_grid import seen_voxel_indices
 

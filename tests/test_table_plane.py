@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 
 from planner.base.checked_files import ply_bytes, write_atomic
 from planner.base.errors import InputError
-from planner.cell import robot as R
+from planner.cell import robot_mount, view_kinematics
 from planner.cell.scene_spec import load_scene, read_cloud_file, scene_from_spec
 from planner.core.decision import next_view
 from planner.core.dome import build_dome, rotation_z_to
@@ -145,9 +145,9 @@ def test_the_occupied_space_above_the_table_is_the_same_in_both_frames(scene_and
 
 
 def test_the_sweep_starts_at_the_highest_view_above_the_table_in_any_frame():
-    world = R.highest_first(DEMO_DOME.positions_in_world, DEMO_TARGET, (0.0, 0.0, 1.0))
+    world = view_kinematics.highest_first(DEMO_DOME.positions_in_world, DEMO_TARGET, (0.0, 0.0, 1.0))
     assert world[:4].tolist() == [0, 1, 2, 3]  # the top ring (θ 9.9°), ties by index
-    camera = R.highest_first(
+    camera = view_kinematics.highest_first(
         moved(WORLD_TO_LEVEL_CAMERA, DEMO_DOME.positions_in_world),
         moved(WORLD_TO_LEVEL_CAMERA, DEMO_TARGET),
         WORLD_TO_LEVEL_CAMERA[:3, :3] @ [0.0, 0.0, 1.0],
@@ -173,8 +173,8 @@ def test_a_scene_needs_one_table_plane(scene_and_moved):
 
 DEMO_TARGET = np.array([0.25, 0.05, 0.03])
 DEMO_DOME = build_dome(DEMO_TARGET, (0.0, 0.0, 1.0), 0.7, np.radians(45.0), 2)
-DEMO_VIEWS = R.solve_views(DEMO_DOME.positions_in_world, DEMO_TARGET, R.default_mount())
-DEMO_ORDER = R.highest_first(DEMO_DOME.positions_in_world, DEMO_TARGET, (0.0, 0.0, 1.0))
+DEMO_VIEWS = view_kinematics.solve_views(DEMO_DOME.positions_in_world, DEMO_TARGET, robot_mount.default_mount())
+DEMO_ORDER = view_kinematics.highest_first(DEMO_DOME.positions_in_world, DEMO_TARGET, (0.0, 0.0, 1.0))
 
 unit_normals = (
     st.tuples(*[st.floats(-1.0, 1.0, allow_nan=False)] * 3)
@@ -195,7 +195,7 @@ def frame_of(normal: np.ndarray, translation: np.ndarray) -> np.ndarray:
     return transform
 
 
-def mount_in_frame(mount: R.RobotMount, transform: np.ndarray) -> R.RobotMount:
+def mount_in_frame(mount: robot_mount.RobotMount, transform: np.ndarray) -> robot_mount.RobotMount:
     return replace(
         mount,
         transform_base_to_world=transform @ mount.transform_base_to_world,
@@ -211,8 +211,10 @@ def test_the_arms_views_do_not_depend_on_the_frame(normal, translation):
     target = moved(transform, DEMO_TARGET)
     dome = build_dome(target, normal, 0.7, np.radians(45.0), 2)
     assert np.allclose(dome.positions_in_world, moved(transform, DEMO_DOME.positions_in_world), atol=1e-9)
-    assert np.array_equal(R.highest_first(dome.positions_in_world, target, normal), DEMO_ORDER)
-    views = R.solve_views(dome.positions_in_world, target, mount_in_frame(R.default_mount(), transform))
+    assert np.array_equal(view_kinematics.highest_first(dome.positions_in_world, target, normal), DEMO_ORDER)
+    views = view_kinematics.solve_views(
+        dome.positions_in_world, target, mount_in_frame(robot_mount.default_mount(), transform)
+    )
     assert views.reasons == DEMO_VIEWS.reasons
     np.testing.assert_allclose(views.joints, DEMO_VIEWS.joints, atol=1e-4)
 

@@ -92,7 +92,7 @@ def test_a_live_tracker_makes_the_moves_the_simulation_makes(tracked):
 
 
 def test_a_move_leaves_with_its_joint_trajectory_and_the_steps_follow_it(tracked, dynamic):
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
 
     sequence, frames, _ = dynamic
     kinematics = frames.frames[0].kinematics

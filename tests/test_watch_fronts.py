@@ -174,7 +174,7 @@ def test_the_parked_arm_the_sensors_see_is_filtered_out_of_the_watch_region(buil
     watch region loses the voxels on that arm's capsules (its camera body, 0.8 m over the target,
     is in the region) and keeps everything else."""
     from planner.cell.arm_clearance import near_arm
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
     from planner.io.synth.parked_robot import parked_joints
     from planner.perception.live_planner import planner_for, sequence_sensor_frame
 
@@ -251,7 +251,7 @@ def test_the_sweep_region_holds_the_arm_at_every_view(base_frame, scene):
     """The ball the sweeps' obstacles beyond the cone come from holds every capsule of the arm at
     every reachable view with the slack to spare, and is larger than the watch region."""
     from planner.cell.arm_capsules import capsule_segments, swept_arm
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
     from planner.perception.live_planner import SWEEP_SLACK, Cell
 
     cell = Cell(scene)

@@ -11,9 +11,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from planner.cell.arm_capsules import SweptArm, capsule_segments, swept_arm
-from planner.cell.robot import (
-    UR10,
-)
+from planner.cell.robot import UR10
 from planner.core.occluder_projection import DEFAULT_TARGET_CLEARANCE
 
 DEFAULT_SELF_PADDING = 0.03  # m, around the arm's capsules at its current configuration (self-filter)

@@ -109,16 +109,16 @@ Method notes
 
 from __future__ import annotations
 
-import collections
 import math
 import pathlib
-from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
 # scipy.linalg.lapack star-imports its wrappers from a compiled module, which pyright cannot see into
 from scipy.linalg.lapack import dposv as _dposv  # pyright: ignore[reportAttributeAccessIssue]
+
+from planner.cell.robot_mount import RobotMount, default_mount
 
 URDF_NAME = "ur10_robot.urdf"
 TOOL_FRAME = "tool0"
@@ -177,8 +177,6 @@ TABLE_COLLISION_LINKS: tuple[str, ...] = (
 )
 TABLE_GEOMETRY = "table"
 
-_RIGID_MESSAGE = "expected a rigid 4x4 transform (orthonormal rotation, det +1, last row 0 0 0 1)"
-
 
 def ur10_urdf_path() -> pathlib.Path:
     """Path of example-robot-data's ``ur10_robot.urdf`` (joint limits ±2π, elbow ±π)."""
@@ -197,133 +195,6 @@ def _package_dirs(urdf_path: pathlib.Path) -> list[str]:
         if (parent / "example-robot-data").is_dir():
             return [str(parent)]
     raise FileNotFoundError(f"no 'example-robot-data' share folder above {urdf_path}")
-
-
-def validate_rigid(transform, name: str, atol: float = 1e-6) -> None:
-    """Raise ValueError naming ``name`` unless ``transform`` is a finite rigid (4, 4) transform.
-
-    Rigid: rotation block orthonormal (‖RᵀR − I‖∞ ≤ atol), det R = +1 and last row 0 0 0 1,
-    both within atol. The message starts with "<name>: expected a rigid 4x4 transform ...".
-    """
-    try:
-        matrix = np.asarray(transform, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: {_RIGID_MESSAGE}; got a non-numeric value") from None
-    if matrix.shape != (4, 4):
-        raise ValueError(f"{name}: {_RIGID_MESSAGE}; got shape {matrix.shape}")
-    if not np.all(np.isfinite(matrix)):
-        raise ValueError(f"{name}: {_RIGID_MESSAGE}; got non-finite entries")
-    rotation = matrix[:3, :3]
-    if np.abs(rotation.T @ rotation - np.eye(3)).max() > atol:
-        raise ValueError(f"{name}: {_RIGID_MESSAGE}; rotation is not orthonormal")
-    if abs(np.linalg.det(rotation) - 1.0) > atol:
-        raise ValueError(f"{name}: {_RIGID_MESSAGE}; det = {np.linalg.det(rotation):+.6f}")
-    if np.abs(matrix[3] - np.array([0.0, 0.0, 0.0, 1.0])).max() > atol:
-        raise ValueError(f"{name}: {_RIGID_MESSAGE}; last row = {matrix[3].tolist()}")
-
-
-def _default_transform_base_to_world() -> np.ndarray:
-    # Top-down mount: base_link 1.4 m above the table, its z axis pointing down (R_x(π)).
-    transform = np.diag([1.0, -1.0, -1.0, 1.0])
-    transform[:3, 3] = (0.0, 0.0, 1.4)
-    return transform
-
-
-def _float_pair(value, name: str, positive: bool) -> tuple[float, float]:
-    try:
-        pair = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected two numbers, got {value!r}") from None
-    if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or (positive and min(pair) <= 0.0):
-        kind = "two positive finite numbers (m)" if positive else "two finite numbers (m)"
-        raise ValueError(f"{name}: expected {kind}, got {value!r}")
-    return pair
-
-
-def _read_only_vector(value, name: str, unit: bool) -> np.ndarray:
-    """(3,) float64 read-only copy of ``value``; ``unit``: non-zero, scaled to length 1. Else ValueError."""
-    try:
-        vector = np.array(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        vector = np.zeros(0)
-    length = float(np.linalg.norm(vector)) if vector.shape == (3,) else 0.0
-    if vector.shape != (3,) or not np.all(np.isfinite(vector)) or (unit and not length > 1e-9):
-        kind = "a non-zero finite 3-vector" if unit else "a finite 3-vector (m)"
-        raise ValueError(f"{name}: expected {kind}, got {value!r}")
-    if unit:
-        vector = vector / length
-    vector.setflags(write=False)
-    return vector
-
-
-@dataclass(frozen=True, eq=False)
-class RobotMount:
-    """Where the arm, the camera and the table are (world frame, m).
-
-    transform_base_to_world: (4, 4) world ← base_link. Default: base 1.4 m above the table
-        centre, z down (translation (0, 0, 1.4), rotation R_x(π)).
-    transform_camera_to_tool: (4, 4) tool0 ← camera; optical axis = camera +z. Default identity
-        (camera on the flange axis, looking out of the flange).
-    table_centre: (3,) world m, the centre of the table top; the table plane passes through it.
-    table_normal: (3,) world, the table plane's normal (stored scaled to unit length), pointing
-        to the side the arm and the dome are on. The arm's table obstacle follows this plane (not
-        world z = 0): see `transform_table_to_world`.
-    table_half_extents_xy: (m) half sizes of the table box (5 cm thick, below the plane) along the
-        table frame's x, y (`transform_table_to_world`).
-    """
-
-    transform_base_to_world: np.ndarray = field(default_factory=_default_transform_base_to_world)
-    transform_camera_to_tool: np.ndarray = field(default_factory=lambda: np.eye(4))
-    table_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    table_normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
-    table_half_extents_xy: tuple[float, float] = (0.8, 0.6)
-
-    def __post_init__(self) -> None:
-        for name in ("transform_base_to_world", "transform_camera_to_tool"):
-            validate_rigid(getattr(self, name), name)
-            matrix = np.array(getattr(self, name), dtype=np.float64)  # private read-only copy
-            matrix.setflags(write=False)
-            object.__setattr__(self, name, matrix)
-        object.__setattr__(self, "table_centre", _read_only_vector(self.table_centre, "table_centre", unit=False))
-        object.__setattr__(self, "table_normal", _read_only_vector(self.table_normal, "table_normal", unit=True))
-        object.__setattr__(
-            self, "table_half_extents_xy", _float_pair(self.table_half_extents_xy, "table_half_extents_xy", True)
-        )
-
-    def key(self) -> bytes:
-        """Bytes identifying this mount exactly (cache key)."""
-        return b"".join(
-            (
-                self.transform_base_to_world.tobytes(),
-                self.transform_camera_to_tool.tobytes(),
-                self.table_centre.tobytes(),
-                self.table_normal.tobytes(),
-                np.array(self.table_half_extents_xy).tobytes(),
-            )
-        )
-
-    @property
-    def transform_table_to_world(self) -> np.ndarray:
-        """(4, 4) world ← table: origin at ``table_centre`` (the top face's centre), +z along
-        ``table_normal``, x and y the dome frame's (`planner.core.dome.rotation_z_to`: the smallest
-        rotation taking +z onto the normal, so world x, y for a +z normal). The box spans
-        ±``table_half_extents_xy`` in x, y and z in [−`TABLE_THICKNESS`, 0] of this frame."""
-        from planner.core.dome import rotation_z_to
-
-        transform = np.eye(4)
-        transform[:3, :3] = rotation_z_to(self.table_normal)
-        transform[:3, 3] = self.table_centre
-        return transform
-
-    def height_above_table(self, points_in_world) -> np.ndarray:
-        """(N,) m: signed distance of points (N, 3) world from the table plane, + on the normal's side."""
-        points = np.asarray(points_in_world, dtype=np.float64).reshape(-1, 3)
-        return (points - self.table_centre) @ self.table_normal
-
-
-def default_mount() -> RobotMount:
-    """The paper's setup: UR10 top-mounted 1.4 m above the table centre, camera on the flange."""
-    return RobotMount()
 
 
 def _wrap_to_pi(angles: np.ndarray) -> np.ndarray:
@@ -365,7 +236,7 @@ def sigma_jt(joint_distances: np.ndarray, reachable: np.ndarray) -> float:
     return float(np.sqrt(np.var(pairs)))
 
 
-def _as_point(value, name: str) -> np.ndarray:
+def as_point(value, name: str) -> np.ndarray:
     point = np.asarray(value, dtype=np.float64).reshape(-1)
     if point.shape != (3,) or not np.all(np.isfinite(point)):
         raise ValueError(f"{name}: expected a finite 3-vector (m), got {value!r}")
@@ -506,7 +377,7 @@ class UR10:
         iterate (not wrapped, not limit- or collision-checked; see `solve_views`).
         """
         position_in_base, axis_in_base = self._look_at_in_base(
-            _as_point(position_in_world, "position_in_world"), _as_point(target_in_world, "target_in_world")
+            as_point(position_in_world, "position_in_world"), as_point(target_in_world, "target_in_world")
         )
         q = np.array(q_seed, dtype=np.float64).reshape(6)
         return self._solve(position_in_base, axis_in_base, q)
@@ -574,7 +445,7 @@ class UR10:
     def home_towards(self, position_in_world) -> np.ndarray:
         """HOME_CONFIGURATION with the pan turned so the arm faces ``position_in_world`` (m, world)."""
         position_in_base = (
-            self._transform_world_to_base[:3, :3] @ _as_point(position_in_world, "position_in_world")
+            self._transform_world_to_base[:3, :3] @ as_point(position_in_world, "position_in_world")
             + self._transform_world_to_base[:3, 3]
         )
         q = HOME_CONFIGURATION.copy()
@@ -626,249 +497,4 @@ def derive_self_collision_pairs(n_samples: int = 20_000, seed: int = 0) -> tuple
         ever |= in_contact(q)
     return tuple(
         (links[i], links[j]) for (i, j), home, seen in zip(candidates, at_home, ever, strict=True) if seen and not home
-    )
-
-
-@dataclass(frozen=True, eq=False)
-class ViewKinematics:
-    """One arm configuration per dome view, and what the paper needs from them (sec. 5.4).
-
-    joints: (N, 6) float64 rad, NaN rows where unreachable.
-    reachable: (N,) bool.
-    reasons: per view "" if reachable, else "ik" (did not converge), "joint_limits" or "collision".
-    position_error: (N,) m, of the best attempt (also for unreachable views).
-    axis_error: (N,) rad, of the best attempt.
-    joint_distances: (N, N) rad, wrap-aware (`joint_distance`), NaN where either view is unreachable.
-    sigma_jt: rad, σ_jt of eq. 12 (`sigma_jt`), Σ = σ_jt² I.
-    """
-
-    joints: np.ndarray
-    reachable: np.ndarray
-    reasons: tuple[str, ...]
-    position_error: np.ndarray
-    axis_error: np.ndarray
-    joint_distances: np.ndarray
-    sigma_jt: float
-
-    @property
-    def n_views(self) -> int:
-        return len(self.reachable)
-
-    def joint_distance_from(self, index0: int | np.integer) -> np.ndarray:
-        """(N,) rad: joint distance from view ``index0`` (0-based) to every view (NaN if unreachable)."""
-        return self.joint_distances[int(index0)].copy()
-
-
-class _LRU:
-    """A small explicit least-recently-used cache."""
-
-    def __init__(self, maxsize: int):
-        self.maxsize = maxsize
-        self._items: collections.OrderedDict = collections.OrderedDict()
-
-    def get(self, key):
-        value = self._items.get(key)
-        if value is not None:
-            self._items.move_to_end(key)
-        return value
-
-    def put(self, key, value) -> None:
-        self._items[key] = value
-        self._items.move_to_end(key)
-        while len(self._items) > self.maxsize:
-            self._items.popitem(last=False)
-
-    def clear(self) -> None:
-        self._items.clear()
-
-    def __len__(self) -> int:
-        return len(self._items)
-
-
-_ROBOTS = _LRU(maxsize=4)  # UR10 per mount.key(): building it loads meshes (~40 ms)
-_VIEW_KINEMATICS = _LRU(maxsize=32)  # ViewKinematics per (mount, positions, target, order)
-
-
-def clear_caches(keep_robots: bool = False) -> None:
-    """Forget cached view solutions and, unless ``keep_robots``, the built robots (benchmarks, tests)."""
-    if not keep_robots:
-        _ROBOTS.clear()
-    _VIEW_KINEMATICS.clear()
-
-
-def robot_for(mount: RobotMount) -> UR10:
-    """The UR10 of ``mount``, built once per mount key."""
-    robot = _ROBOTS.get(mount.key())
-    if robot is None:
-        robot = UR10(mount)
-        _ROBOTS.put(mount.key(), robot)
-    return robot
-
-
-def _wrist_flipped(q: np.ndarray) -> np.ndarray:
-    """The other wrist branch as a seed: (q4 + π, -q5, q6 + π) (exact for a spherical wrist)."""
-    flipped = q.copy()
-    flipped[3] += np.pi if flipped[3] < 0.0 else -np.pi  # stay inside ±2π
-    flipped[4] = -flipped[4]
-    flipped[5] += np.pi if flipped[5] < 0.0 else -np.pi
-    return flipped
-
-
-_REASON_RANK = {"ik": 0, "joint_limits": 1, "collision": 2}  # report the failure that got furthest
-
-
-def _seeds(robot: UR10, joints: np.ndarray, neighbours: list[int], position_in_world: np.ndarray):
-    """Seeds in the order tried (lazily: most views succeed from the first).
-
-    The nearest reachable view (warm start, same branch), its wrist flip (views only reachable
-    with the wrist on the other side of its q5 = 0 singularity), the home turned towards the
-    view, then the next two nearest reachable views. A seed within ``SEED_SPACING`` of one already
-    tried is skipped: from there the DLS would only fall into the same local minimum again.
-    """
-
-    def candidates():
-        if neighbours:
-            yield joints[neighbours[0]]
-            yield _wrist_flipped(joints[neighbours[0]])
-        yield robot.home_towards(position_in_world)
-        for neighbour in neighbours[1:]:
-            yield joints[neighbour]
-
-    tried: list[np.ndarray] = []
-    for seed in candidates():
-        if all(joint_distance(seed, other) >= SEED_SPACING for other in tried):
-            tried.append(seed)
-            yield seed
-
-
-def _attempt(robot: UR10, position_in_base, axis_in_base, seed):
-    """One IK attempt: (q or None, reason, position error, axis error)."""
-    q, converged, position_error, axis_error = robot._solve(position_in_base, axis_in_base, seed.copy())
-    if not converged:
-        return None, "ik", position_error, axis_error
-    q = robot.limit_representative(q, seed)
-    if q is None:
-        return None, "joint_limits", position_error, axis_error
-    if robot.in_collision(q):
-        return None, "collision", position_error, axis_error
-    return q, "", position_error, axis_error
-
-
-def solve_views(
-    positions_in_world: np.ndarray,
-    target_in_world: np.ndarray,
-    mount: RobotMount | None = None,
-    order: np.ndarray | None = None,
-) -> ViewKinematics:
-    """One IK configuration per view, reachability, joint distances and σ_jt (sec. 5.4).
-
-    positions_in_world: (N, 3) m, camera positions (dome view centres), world frame.
-    target_in_world: (3,) m, the point every view looks at.
-    mount: the arm's mount (default `default_mount`).
-    order: optional (N,) permutation, the sweep order; default: nearest-neighbour sweep from the
-        highest view (see "Method notes").
-    Reachable = DLS converged (1e-6 m, 1e-6 rad) and within joint limits and collision-free.
-    Cached per (mount.key(), positions bytes, target bytes, order bytes); arrays are read-only.
-    """
-    mount = default_mount() if mount is None else mount
-    positions = np.ascontiguousarray(positions_in_world, dtype=np.float64)
-    if positions.ndim != 2 or positions.shape[1] != 3 or not np.all(np.isfinite(positions)):
-        raise ValueError(f"positions_in_world: expected a finite (N, 3) array (m), got shape {positions.shape}")
-    target = _as_point(target_in_world, "target_in_world")
-    n_views = len(positions)
-    if order is not None:
-        order = np.asarray(order, dtype=np.int64).reshape(-1)
-        if not np.array_equal(np.sort(order), np.arange(n_views)):
-            raise ValueError(f"order: expected a permutation of 0..{n_views - 1}")
-    key = (
-        mount.key(),
-        positions.shape,
-        positions.tobytes(),
-        target.tobytes(),
-        None if order is None else order.tobytes(),
-    )
-    cached = _VIEW_KINEMATICS.get(key)
-    if cached is not None:
-        return cached
-    result = _solve_views(robot_for(mount), positions, target, order)
-    _VIEW_KINEMATICS.put(key, result)
-    return result
-
-
-#: Elevations (cosines) equal to 12 decimals tie (then the lower index goes first), so the rounding
-#: of another rigid frame cannot reorder views that are level in this one.
-ELEVATION_DECIMALS = 12
-
-
-def highest_first(positions: np.ndarray, target: np.ndarray, table_normal: np.ndarray) -> np.ndarray:
-    """(N,) int64: the views (positions (N, 3) m) by decreasing elevation above ``target`` (3,)
-    along the unit ``table_normal`` (3,): the cosine of the angle between (view − target) and the
-    normal, rounded to `ELEVATION_DECIMALS`; ties by index. The table plane's normal, not world +z,
-    so a scene in any rigid frame starts its sweep at the same view."""
-    offsets = np.asarray(positions, dtype=np.float64) - np.asarray(target, dtype=np.float64)
-    elevation = (offsets @ np.asarray(table_normal, dtype=np.float64)) / np.maximum(
-        np.linalg.norm(offsets, axis=1), 1e-12
-    )
-    return np.lexsort((np.arange(len(offsets)), -np.round(elevation, ELEVATION_DECIMALS)))
-
-
-def _solve_views(robot: UR10, positions: np.ndarray, target: np.ndarray, order: np.ndarray | None) -> ViewKinematics:
-    n_views = len(positions)
-    joints = np.full((n_views, 6), np.nan)
-    reachable = np.zeros(n_views, dtype=bool)
-    reasons = [""] * n_views
-    position_error = np.full(n_views, np.nan)
-    axis_error = np.full(n_views, np.nan)
-    by_height = highest_first(positions, target, robot.mount.table_normal)
-
-    # Prim's sweep: nearest[j] = distance from view j to the closest reachable solved view.
-    nearest = np.full(n_views, np.inf)
-    visited = np.zeros(n_views, dtype=bool)
-    solved: list[int] = []
-    for step in range(n_views):
-        if order is not None:
-            view = int(order[step])
-        elif np.isfinite(nearest[~visited]).any():
-            candidates = np.flatnonzero(~visited)
-            view = int(candidates[np.argmin(nearest[candidates])])
-        else:  # nothing reachable yet: the highest unvisited view, from home
-            view = int(by_height[~visited[by_height]][0])
-        visited[view] = True
-        position_in_base, axis_in_base = robot._look_at_in_base(positions[view], target)
-        neighbours: list[int] = []
-        if solved:
-            distances = np.linalg.norm(positions[solved] - positions[view], axis=1)
-            neighbours = [solved[i] for i in np.argsort(distances, kind="stable")[:3]]
-        best = None
-        for seed in _seeds(robot, joints, neighbours, positions[view]):
-            q, reason, p_err, a_err = _attempt(robot, position_in_base, axis_in_base, seed)
-            if q is not None:
-                best = (q, reason, p_err, a_err)
-                break
-            if (
-                best is None
-                or _REASON_RANK[reason] > _REASON_RANK[best[1]]
-                or (reason == best[1] and p_err + a_err < best[2] + best[3])
-            ):
-                best = (q, reason, p_err, a_err)
-        assert best is not None  # _seeds always yields at least the home seed
-        q, reasons[view], position_error[view], axis_error[view] = best
-        if q is not None:
-            joints[view] = q
-            reachable[view] = True
-            solved.append(view)
-            distance = np.linalg.norm(positions - positions[view], axis=1)
-            np.minimum(nearest, distance, out=nearest)
-
-    joint_distances = np.asarray(joint_distance(joints[:, None, :], joints[None, :, :]))  # (N, N): an array
-    for array in (joints, reachable, position_error, axis_error, joint_distances):
-        array.setflags(write=False)
-    return ViewKinematics(
-        joints=joints,
-        reachable=reachable,
-        reasons=tuple(reasons),
-        position_error=position_error,
-        axis_error=axis_error,
-        joint_distances=joint_distances,
-        sigma_jt=sigma_jt(joint_distances, reachable),
     )

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.cell.robot import RobotMount, default_mount, validate_rigid
+from planner.cell.robot_mount import RobotMount, default_mount, validate_rigid
 from planner.core.occluder_projection import DEFAULT_ORIGIN_HEIGHT, DEFAULT_TARGET_CLEARANCE, ProjectionSettings
 
 SCHEMA = "dnbv-scene/1"

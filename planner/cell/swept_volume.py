@@ -150,10 +150,8 @@ import numpy as np
 from planner.cell.arm_capsules import SweptArm, capsule_segments, swept_arm
 from planner.cell.arm_clearance import Obstacles, segment_distances
 from planner.cell.motion_timing import UR10_LIMITS, JointLimits, Trajectory, move_delta, time_path
-from planner.cell.robot import (
-    UR10,
-    ViewKinematics,
-)
+from planner.cell.robot import UR10
+from planner.cell.view_kinematics import ViewKinematics
 
 DEFAULT_MARGIN = 0.02  # m, required clearance between a link capsule and an obstacle ball
 DEFAULT_STEP = 0.01  # m, the largest displacement of any link point between two samples

@@ -20,8 +20,8 @@ from planner.core.objective import Terms, Weights, argmax_view, occluded, score
 from planner.core.voxel_grid import VoxelGrid
 
 if TYPE_CHECKING:  # a frame holds the cell's scene and arm: types only, the core never calls into the cell
-    from planner.cell.robot import ViewKinematics
     from planner.cell.scene_spec import Scene
+    from planner.cell.view_kinematics import ViewKinematics
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,8 @@ UR10's configuration per view (`prepare_frame`); `planner.core.decision.next_vie
 from __future__ import annotations
 
 from planner.base import validate
-from planner.cell.robot import solve_views
 from planner.cell.scene_spec import Scene
+from planner.cell.view_kinematics import solve_views
 from planner.core.decision import Frame, dome_of
 from planner.core.voxel_grid import VoxelGrid
 from planner.perception.raycast_labeller import occluder_counts

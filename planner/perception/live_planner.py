@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.cell.robot import ViewKinematics, solve_views
 from planner.cell.scene_spec import Cloud, Scene, Sensor, read_spec_file
+from planner.cell.view_kinematics import ViewKinematics, solve_views
 from planner.core.decision import Decision, Frame, dome_of, next_view
 from planner.core.objective import Weights
 from planner.core.occluder_projection import projection_origin
@@ -168,7 +168,7 @@ class Cell:
         the watch region (`planner.perception.watch_region`: 2 cm voxels, every 3rd pixel, above the table) whose
         ball holds the arm at every view with `SWEEP_SLACK` to spare (`sweep_reach`), built on
         first use."""
-        from planner.cell.robot import robot_for
+        from planner.cell.view_kinematics import robot_for
 
         reach = sweep_reach(
             robot_for(self.scene.mount), self.kinematics, projection_origin(self.dome, self.scene.projection)
@@ -315,7 +315,7 @@ class LivePlanner:
         if frame.arm_joints is None or not len(voxels):
             return voxels
         from planner.cell.arm_clearance import DEFAULT_SELF_PADDING, near_arm
-        from planner.cell.robot import robot_for
+        from planner.cell.view_kinematics import robot_for
 
         padding = DEFAULT_SELF_PADDING + 0.5 * math.sqrt(3.0) * voxel_size
         return voxels[~near_arm(voxels, robot_for(self.cell.scene.mount), frame.arm_joints, padding)]

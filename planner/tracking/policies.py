@@ -328,7 +328,7 @@ _TRANSITS: dict[tuple, Transits] = {}
 def transits_for(frames: SequenceFrames, limits: JointLimits) -> Transits:
     """The `Transits` of the sequence's cell at its rate (kept for the process: the benchmark's
     sequences share one cell)."""
-    from planner.cell.robot import robot_for
+    from planner.cell.view_kinematics import robot_for
 
     first = frames.frames[0]
     kin, dome = first.kinematics, first.dome

@@ -119,7 +119,7 @@ class BagSource:
         self.tolerance_s = float(tolerance_s)
         self.base_frame = frame_name(base_frame) if base_frame else None
         if isinstance(calibration, Mapping):
-            from planner.cell.robot import validate_rigid
+            from planner.cell.robot_mount import validate_rigid
 
             poses = {}
             for frame, value in calibration.items():

@@ -138,7 +138,7 @@ def add_tf_message(tree: TfTree, message, topic: str, path: Path) -> None:
 
 def read_calibration(path) -> dict[str, np.ndarray]:
     """frame id → 4×4 world ← frame of a calibration JSON file (module docstring)."""
-    from planner.cell.robot import validate_rigid
+    from planner.cell.robot_mount import validate_rigid
 
     path = Path(path)
     if not path.is_file():

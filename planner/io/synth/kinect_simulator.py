@@ -110,7 +110,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.cell.robot import default_mount
+from planner.cell.robot_mount import default_mount
 from planner.cell.scene_spec import Cloud, DomeSettings, Scene
 from planner.core.occluder_projection import ProjectionSettings
 from planner.io.synth.kinect_model import DepthFrame, back_project, render_depth

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA, RobotMount
+from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA
+from planner.cell.robot_mount import RobotMount
 from planner.io.synth.primitives import make_raycaster
 
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.cell.robot import RobotMount, default_mount
+from planner.cell.robot_mount import RobotMount, default_mount
 from planner.cell.scene_spec import Fields, Sensor, read_spec_file, read_workcell
 from planner.io.synth.kinect_model import KinectNoise
 from planner.io.synth.primitives import Box, Capsule, Sphere, primitive_bounds
