@@ -28,7 +28,8 @@ sys.path.insert(0, str(ROOT))
 from planner.cell.motion_timing import UR10_LIMITS  # noqa: E402
 from planner.core.decision import occluded_views  # noqa: E402
 from planner.io.benchmark_scenes import SEEDS, benchmark_sequence, held_out  # noqa: E402
-from planner.tracking.policies import PolicySettings, run_policy, simulate, transits_for  # noqa: E402
+from planner.tracking.arm_stepper import transits_for  # noqa: E402
+from planner.tracking.policies import PolicySettings, run_policy, simulate  # noqa: E402
 
 
 def told_chooser(frames, settings: PolicySettings, lead: int, settle: int):

@@ -114,7 +114,8 @@ def test_predictive_leaves_a_view_a_still_hand_lies_beside(base_frame):
     from test_policies import frames_with, reachable
 
     from planner.core.occluder_projection import count_occluders
-    from planner.tracking.policies import Occupancy, PolicySettings, run_policy
+    from planner.tracking.arm_stepper import Occupancy
+    from planner.tracking.policies import PolicySettings, run_policy
 
     dome, projection = base_frame.dome, base_frame.scene.projection
     a = max(reachable(base_frame), key=lambda v: dome.directions[v] @ dome.normal_in_world)  # near the pole

@@ -11,7 +11,8 @@ import pytest
 
 from planner.base.errors import InputError
 from planner.cell.motion_timing import move_duration
-from planner.tracking.policies import POLICIES, PolicySettings, nearest_facet, run_policy, simulate
+from planner.tracking.arm_stepper import nearest_facet
+from planner.tracking.policies import POLICIES, PolicySettings, run_policy, simulate
 from planner.tracking.sequence_tracking import SequenceFrames
 
 RATE = 30.0
@@ -90,7 +91,7 @@ def test_the_oracle_is_a_lower_bound_in_the_simulation(base_frame):
     the nearest facet): replayed, it has the occluded frames it planned, and no policy has a lower
     occluded frames + λ · moves."""
     from planner.core.decision import occluded_views
-    from planner.tracking.policies import transits_for
+    from planner.tracking.arm_stepper import transits_for
     from planner.tracking.predict.cluster_tracks import evaluate_path, move_count_cost
 
     views = reachable(base_frame)
@@ -191,7 +192,7 @@ def test_predictive_leaves_before_an_occluder_arrives_when_it_watches_around_the
     with the watch region leaves before (a block heading for the target shadows a growing patch
     around the view, which the slow start of the move does not clear: no fewer frames lost here)."""
     from planner.core.occluder_projection import count_occluders, projection_origin
-    from planner.tracking.policies import Occupancy
+    from planner.tracking.arm_stepper import Occupancy
 
     dome, projection = base_frame.dome, base_frame.scene.projection
     a = max(reachable(base_frame), key=lambda v: dome.directions[v] @ dome.normal_in_world)  # near the pole
@@ -222,7 +223,7 @@ def test_moves_through_occupied_space_beyond_the_cone_are_counted_and_avoided(ba
     from planner.cell.arm_capsules import capsule_segments, swept_arm
     from planner.cell.motion_timing import move_delta
     from planner.cell.view_kinematics import robot_for
-    from planner.tracking.policies import Occupancy
+    from planner.tracking.arm_stepper import Occupancy
 
     views = reachable(base_frame)
     a = views[0]
@@ -256,7 +257,7 @@ def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_g
     contact: a transit contact needs the voxels in the frame before too."""
     from planner.cell.motion_timing import move_delta
     from planner.cell.view_kinematics import robot_for
-    from planner.tracking.policies import transits_for
+    from planner.tracking.arm_stepper import transits_for
 
     views = reachable(base_frame)
     a = views[0]

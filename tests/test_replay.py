@@ -55,7 +55,8 @@ def test_a_bag_is_a_sequence_of_the_recorded_cell(recording):
 
 
 def test_the_policies_run_on_a_bag_with_the_occluders_read_with_its_frames(recording, built_datasets):
-    from planner.tracking.policies import Occupancy, PolicySettings, occluding_voxels, run_policy
+    from planner.tracking.arm_stepper import Occupancy
+    from planner.tracking.policies import PolicySettings, occluding_voxels, run_policy
 
     path, _ = recording
     read: list = []

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from planner.base.errors import InputError
 from planner.perception.live_planner import planner_for, sequence_sensor_frame
+from planner.tracking.arm_stepper import Occupancy
 from planner.tracking.live_tracker import LIVE_POLICIES, LiveTracker, RecentFrames, frame_timing
-from planner.tracking.policies import Occupancy, PolicySettings, run_policy
+from planner.tracking.policies import PolicySettings, run_policy
 from planner.tracking.sequence_tracking import SequenceFrames
 
 STARTS = (10, 2, 21)  # 0-based: the paper's starts 11, 3, 22

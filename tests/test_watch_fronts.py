@@ -16,7 +16,7 @@ from planner.core.dome import build_dome
 from planner.core.occluder_projection import ProjectionSettings, count_occluders, projection_origin
 from planner.perception.projective_labeller import back_project
 from planner.perception.watch_region import WatchRegion
-from planner.tracking.policies import Occupancy
+from planner.tracking.arm_stepper import Occupancy
 from planner.tracking.predict.fronts import FrontPredictor, FrontSettings, lattice_keys, moving_fronts
 
 TARGET = np.array([0.1, -0.2, 0.03])

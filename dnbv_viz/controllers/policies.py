@@ -14,7 +14,8 @@ from dnbv_viz.controllers.context import Context
 from dnbv_viz.sources import describe_error
 from dnbv_viz.state import AppState
 from planner.base.errors import InputError
-from planner.tracking.policies import POLICIES, Occupancy, PolicySettings, occluding_voxels, run_policy
+from planner.tracking.arm_stepper import Occupancy
+from planner.tracking.policies import POLICIES, PolicySettings, occluding_voxels, run_policy
 from planner.tracking.sequence_tracking import SequenceFrames
 
 

@@ -187,7 +187,7 @@ def command_track(args) -> int:
         with ProgressBar(f"planning {sequence.name}") as bar:
             frames = bag_sequence_frames(sequence, bar, bag_read)
         if bag_read is not None:
-            from planner.tracking.policies import Occupancy
+            from planner.tracking.arm_stepper import Occupancy
 
             bag_occluders = Occupancy.of_frames(bag_read)
     else:

@@ -5,14 +5,14 @@ at a time and must answer before the next. `LiveTracker.step` takes a `planner.p
 (four depth images, the arm's joint state) and returns the arm's state at that frame
 (`TrackerStep`): at rest it has chosen under the policy, and a move that leaves now comes with
 its joint trajectory (`planner.cell.motion_timing.Trajectory`, the UR10's limits) for the robot's driver.
-The same choosers and the same `planner.tracking.policies.ArmStepper` as the offline runs, so a tracker
+The same choosers and the same `planner.tracking.arm_stepper.ArmStepper` as the offline runs, so a tracker
 fed a sequence's frames makes the moves `simulate` makes (tested).
 
 Per frame it reads only what the policy needs: the cone's counts and SEEN voxels (every policy:
 eq. 15, and the sweep checks), the watch region (predictive only: the fronts and the hazard);
 the sweep region beyond the cone (`planner.perception.live_planner.LivePlanner.obstacles_beyond_cone`) is read only
 on a frame where a move is checked or the arm is moving (its motion since the last frame checked
-against what the sensors see now and saw then: `planner.tracking.policies.transit_contact`). Memory is
+against what the sensors see now and saw then: `planner.tracking.arm_stepper.transit_contact`). Memory is
 bounded: the per-frame inputs are kept for the last few moves' worth of frames (a policy reads
 the current frame and catches up over a transit's frames, `planner.tracking.policies.predictive_chooser`),
 not for the whole run.
@@ -41,16 +41,8 @@ from planner.cell.motion_timing import Trajectory, time_path
 from planner.cell.scene_spec import Scene
 from planner.core.decision import occluded_views
 from planner.perception.live_planner import FrameOccupancy, LivePlanner, SensorFrame
-from planner.tracking.policies import (
-    ArmStep,
-    ArmStepper,
-    Occupancy,
-    PolicySettings,
-    Run,
-    avoids_collisions,
-    causal_chooser,
-    transits_for,
-)
+from planner.tracking.arm_stepper import ArmStep, ArmStepper, Occupancy, transits_for
+from planner.tracking.policies import PolicySettings, Run, avoids_collisions, causal_chooser
 from planner.tracking.sequence_tracking import SequenceFrames
 
 LIVE_POLICIES = ("paper", "hysteresis", "predictive")
@@ -119,7 +111,7 @@ class Sensed:
 
 @dataclass(frozen=True, eq=False)
 class TrackerStep:
-    """The arm at one frame. arm: its state (`planner.tracking.policies.ArmStep`: held view, −1 in
+    """The arm at one frame. arm: its state (`planner.tracking.arm_stepper.ArmStep`: held view, −1 in
     transit; the facet under the camera; the camera's position, world m; joints, rad; the plan's
     ms; the move that left here); occluded: the target occluded in the camera (that facet at m0,
     eq. 7); counts: m_t (N,); sense_ms: ms reading the frame (labelling, counting, the watch

@@ -113,7 +113,7 @@ def bag_sequence_frames(sequence: BagSequence, progress=None, occupied: list | N
     """Every frame of the bag planned by the live planner, as `SequenceFrames` ("full" mode): one
     streaming read, the frames' counts on the cell's geometry. occupied: a list to append each
     frame's `planner.perception.live_planner.FrameOccupancy` to, from the same depth images (the tracking policies'
-    input: `planner.tracking.policies.Occupancy.of_frames`)."""
+    input: `planner.tracking.arm_stepper.Occupancy.of_frames`)."""
     planner = planner_for(sequence.cell)
     frames = []
     for k, (frame, _) in enumerate(sequence.source.frames()):

@@ -1,0 +1,382 @@
+"""The arm in real time, one frame at a time: a chosen move leaves at once and takes its timed duration
+at the UR10's limits, the camera at the trajectory's pose each frame, the swept volume checked when
+a move leaves and on the way; the frames' occupied space it is checked against."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.cell.motion_timing import JointLimits, Trajectory, move_delta, move_duration, time_path
+from planner.perception.watch_region import WATCH_VOXEL
+from planner.tracking.sequence_tracking import SequenceFrames
+
+Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
+
+
+@dataclass(frozen=True)
+class WatchingChooser:
+    """A chooser that also watches every frame (``observe(k)``, called by `ArmStepper` at each
+    frame before any choice): its predictors kept up to date in transit too, so a live frame never
+    pays for a whole transit's catching up."""
+
+    choose: Chooser
+    observe: Callable[[int], None]
+
+    def __call__(self, k: int, held: int, rested: float) -> int:
+        return self.choose(k, held, rested)
+
+
+@dataclass(frozen=True, eq=False)
+class Occupancy(Sequence[np.ndarray]):
+    """The occupied space of a sequence's frames, as the policies read it.
+
+    cone: per frame the SEEN voxel centres of the dome's cone (M_k, 3) world m — what the
+    occluder tracks follow (`planner.tracking.predict.cluster_tracks`) and the swept-volume checks avoid; watch: per
+    frame the watch region's occupied voxel centres (W_k, 3) world m (`planner.perception.watch_region`) — what the
+    fronts are read from (`planner.tracking.predict.fronts`), or None; beyond: per frame the watch voxels not
+    wholly in the cone (B_k, 3) world m, ``beyond_voxel_size`` m (`planner.perception.live_planner.FrameOccupancy`) —
+    the sweeps' obstacles besides the cone's, or None (the cone alone). Indexing gives a frame's
+    cone voxels, so a plain list of them serves where no watch region was read."""
+
+    cone: Sequence[np.ndarray]  # a tuple offline; the live tracker's recent frames (`planner.tracking.live_tracker`)
+    watch: Sequence[np.ndarray] | None = None
+    beyond: Sequence[np.ndarray] | None = None
+    beyond_voxel_size: float = WATCH_VOXEL  # m, the watch region's lattice
+
+    def __post_init__(self) -> None:
+        for name in ("watch", "beyond"):
+            frames = getattr(self, name)
+            if frames is not None and len(frames) != len(self.cone):
+                raise ValueError(f"Occupancy: {len(frames)} {name} frames for {len(self.cone)} cone frames")
+
+    @classmethod
+    def of_frames(cls, read: Sequence) -> Occupancy:
+        """From `planner.perception.live_planner.FrameOccupancy` of each frame, in order."""
+        return cls(tuple(r.cone for r in read), tuple(r.watch for r in read), tuple(r.beyond for r in read))
+
+    def __len__(self) -> int:
+        return len(self.cone)
+
+    def __getitem__(self, k):  # type: ignore[override]
+        return self.cone[k]
+
+    def obstacle_voxels(self, k: int, cone_voxel_size: float) -> list[tuple[np.ndarray, float]]:
+        """Frame k's occupied voxels a move must not sweep through, as (centres (M, 3) world m,
+        voxel size m) sets: the cone's, and where read the watch region's beyond it."""
+        sets = [(self.cone[k], float(cone_voxel_size))]
+        if self.beyond is not None and len(self.beyond[k]):
+            sets.append((self.beyond[k], self.beyond_voxel_size))
+        return sets
+
+
+@dataclass(frozen=True, eq=False)
+class Move:
+    """One rest-to-rest move i → j of the arm (`planner.cell.motion_timing`'s synchronised trapezoids).
+
+    duration: s; delta: (6,) rad, the joint motion (short way round); profile: its timing from 0
+    to delta; facets: (d,) int64, d = ceil(duration · rate), the view the camera is judged on at
+    each frame of the move — the frame of departure on i, then the facet nearest the camera's
+    actual direction, interpolated along the joint trajectory; positions_in_world: (d, 3) m, the
+    camera's actual position at those frames (FK); path_m: m the camera travels; offsets: (d, 6)
+    rad, the joints' motion from i at those frames (the profile sampled)."""
+
+    duration: float
+    delta: np.ndarray
+    profile: Trajectory
+    facets: np.ndarray
+    positions_in_world: np.ndarray
+    path_m: float
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+
+
+class Transits:
+    """Every move's timing and the facets its camera passes over, for one cell (robot, views,
+    dome) at one frame rate; each move computed once, on first use. The one model of a moving
+    camera: `simulate` replays it and the oracle plans with it (`tables`)."""
+
+    def __init__(self, robot, kinematics, dome, limits: JointLimits, rate_hz: float):
+        self.robot, self.kinematics, self.dome = robot, kinematics, dome
+        self.limits, self.rate_hz = limits, float(rate_hz)
+        self._moves: dict[tuple[int, int], Move] = {}
+
+    def move(self, i: int, j: int) -> Move:
+        if (i, j) not in self._moves:
+            q_from, q_to = self.kinematics.joints[i], self.kinematics.joints[j]
+            duration = move_duration(q_from, q_to, self.limits)
+            delta = move_delta(q_from, q_to, self.limits)
+            profile = time_path(np.stack([np.zeros(6), delta]), self.limits)
+            n_frames = int(np.ceil(duration * self.rate_hz - 1e-9)) if duration > 0 else 0
+            offsets = profile.sample_many(np.arange(max(n_frames, 1)) / self.rate_hz)
+            q = np.asarray(q_from, float) + offsets
+            positions = np.array([self.robot.camera_pose(qk)[:3, 3] for qk in q]).reshape(-1, 3)[:n_frames]
+            facets = np.concatenate([[i], nearest_facets(self.dome, positions[1:])]).astype(np.int64)[:n_frames]
+            path = camera_path_length(self.robot, np.asarray(q_from, float), delta)
+            self._moves[i, j] = Move(duration, delta, profile, facets, positions, path, offsets[:n_frames])
+        return self._moves[i, j]
+
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """The moves over the reachable views in `planner.tracking.predict.cluster_tracks.oracle_path`'s terms: (transit
+        frames (N, N) int64, transit views (N, N, D) int64, −1 past each move's end).
+
+        A move of d frames here is a frame at rest on i (when it is decided: ``facets[0]``), then
+        d − 1 frames in transit: the DP's move of d − 1 transit frames over ``facets[1:]``, which
+        the DP dates at its first transit frame, one after the simulation's decision."""
+        n = self.dome.n_views
+        reachable = np.flatnonzero(self.kinematics.reachable)
+        moves = {(i, j): self.move(int(i), int(j)) for i in reachable for j in reachable if i != j}
+        depth = max((len(m.facets) - 1 for m in moves.values()), default=1)
+        frames = np.zeros((n, n), dtype=np.int64)
+        views = np.full((n, n, max(depth, 1)), -1, dtype=np.int64)
+        for (i, j), m in moves.items():
+            frames[i, j] = len(m.facets) - 1
+            views[i, j, : frames[i, j]] = m.facets[1:]
+        return frames, views
+
+
+def transits_for(frames: SequenceFrames, limits: JointLimits) -> Transits:
+    """The `Transits` of the sequence's cell at its rate (kept for the process: the benchmark's
+    sequences share one cell)."""
+    from planner.cell.view_kinematics import robot_for
+
+    first = frames.frames[0]
+    kin, dome = first.kinematics, first.dome
+    key = (
+        first.scene.mount.key(),
+        kin.joints.tobytes(),
+        dome.directions.tobytes(),
+        np.asarray(dome.target_in_world, float).tobytes(),
+        repr(limits),
+        float(frames.rate_hz),
+    )
+    if key not in TRANSITS:
+        if len(TRANSITS) >= 8:
+            TRANSITS.pop(next(iter(TRANSITS)))
+        TRANSITS[key] = Transits(robot_for(first.scene.mount), kin, dome, limits, frames.rate_hz)
+    return TRANSITS[key]
+
+
+@dataclass(frozen=True, eq=False)
+class ArmStep:
+    """One frame of the arm under a policy (`ArmStepper.step`). held: the view it is at rest on, −1
+    in transit; camera_view: the facet nearest the camera's actual direction (the view its
+    occlusion is judged on); camera_position_in_world: (3,) m; joints: (6,) rad, the arm's
+    configuration at the frame (the joint trajectory sampled in transit); plan_ms: ms the policy
+    took at the frame — choosing at rest, watching in transit (`WatchingChooser`; NaN if it does
+    not); started: (from, to, the move) when a move left at this frame, else None (to: a
+    detour's first view); collided: the move made here sweeps through the frame's voxels
+    (``avoid`` off only); chosen: the policy's choice at rest before the sweep check, −1 in transit;
+    contact: the arm's motion since the previous frame met this frame's occupied voxels (in transit,
+    or arriving: a hand came into the path of a move checked free when it left)."""
+
+    k: int
+    held: int
+    camera_view: int
+    camera_position_in_world: np.ndarray
+    joints: np.ndarray
+    plan_ms: float
+    started: tuple[int, int, Move] | None = None
+    collided: bool = False
+    chosen: int = -1
+    contact: bool = False
+
+
+class ArmStepper:
+    """The arm moving in real time under a policy, one frame at a time: at rest, the chooser picks
+    the target; a move leaves at once and takes `move_duration`; each frame the camera is at the
+    joint trajectory's pose (`Move.facets`: the departure frame on the held view, then the facet
+    nearest the camera). The one model of a moving camera's frames: `simulate` over a whole
+    sequence, `planner.tracking.live_tracker.LiveTracker` frame by frame.
+
+    occupied: per frame the occupied voxels (`Occupancy`, or a list of SEEN cone centres (M, 3)),
+    indexed by frame, or None (no sweep checks): a chosen move's swept volume is checked against
+    the deciding frame's (`planner.cell.swept_volume`: the links' capsules, 2 cm margin), and in transit each
+    frame's motion against that frame's (`transit_contact`: counted in ``contacts``, frames). avoid:
+    a colliding move is detoured through the first free intermediate view (the arm goes there
+    first), or not made; else it is made. ``collisions``: the moves that met occupied voxels, when
+    they left (``avoid`` off) or on the way."""
+
+    def __init__(
+        self,
+        transits: Transits,
+        frame,
+        start: int,
+        rate_hz: float,
+        occupied: Sequence[np.ndarray] | None = None,
+        avoid: bool = True,
+    ):
+        self.transits, self.frame, self.rate_hz = transits, frame, float(rate_hz)
+        self.occupied, self.avoid = occupied, avoid
+        self.at, self.rest_since = int(start), -np.inf  # at rest since before frame 0: no dwell to wait out
+        self.move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
+        self.moves: list[tuple[int, int, int, float]] = []
+        self.path_m, self.joint_rad, self.collisions = 0.0, 0.0, 0
+        self.contacts = 0  # frames in transit whose arm motion met that frame's occupied voxels
+        self._met = False  # the move under way has met occupied voxels (counted once in collisions)
+
+    def step(self, k: int, choose: Chooser) -> ArmStep:
+        """Frame k (0, 1, … in order): the arm's motion since the last frame checked against this
+        frame's voxels, arrive if the move is over, choose at rest, report the pose."""
+        t = k / self.rate_hz
+        contact = False
+        if self.move is not None and self.occupied is not None and k > self.move[1]:
+            contact = transit_contact(
+                self.transits.robot, self.joints_at(k - 1), self.joints_at(k), self.occupied, k, self.frame
+            )
+            self.contacts += contact
+            if contact and not self._met:
+                self.collisions, self._met = self.collisions + 1, True
+        if self.move is not None and k - self.move[1] >= len(self.move[0].facets):
+            arrived, left, target = self.move
+            self.at, self.rest_since, self.move = target, left / self.rate_hz + arrived.duration, None
+        plan_ms, started, collided, chosen = math.nan, None, False, -1
+        clock = time.perf_counter()
+        if isinstance(choose, WatchingChooser):
+            choose.observe(k)  # every frame, at rest or not: no frame pays for a transit's catching up
+            plan_ms = (time.perf_counter() - clock) * 1e3
+        if self.move is None:
+            target = chosen = int(choose(k, self.at, t - self.rest_since))
+            plan_ms = (time.perf_counter() - clock) * 1e3
+            if target != self.at and self.occupied is not None:
+                kin = self.frame.kinematics
+                target, collided = _safe_target(
+                    self.transits.robot, kin, self.at, target, self.occupied, k, self.frame, self.avoid
+                )
+                self.collisions += collided
+            if target != self.at:
+                made = self.transits.move(self.at, target)
+                self.moves.append((k, self.at, target, made.duration))
+                self.path_m += made.path_m
+                self.joint_rad += float(np.linalg.norm(made.delta))
+                self.move = (made, k, target)
+                started = (self.at, target, made)
+                self._met = bool(collided)
+        joints = self.joints_at(k)
+        if self.move is None or k == self.move[1]:  # at rest, or at the frame the move leaves
+            position = self.frame.dome.positions_in_world[self.at]
+            return ArmStep(k, self.at, self.at, position, joints, plan_ms, started, bool(collided), chosen, contact)
+        under_way, left, _ = self.move
+        step = k - left
+        position = under_way.positions_in_world[step]
+        return ArmStep(k, -1, int(under_way.facets[step]), position, joints, plan_ms, contact=contact)
+
+    def joints_at(self, k: int) -> np.ndarray:
+        """(6,) rad: the arm's configuration at frame k (≥ the last stepped frame): the joint
+        trajectory of the move under way sampled there (its end once over), else the held view's."""
+        q_at = np.asarray(self.frame.kinematics.joints[self.at], dtype=np.float64)
+        if self.move is None:
+            return q_at
+        chosen, left, _ = self.move
+        return q_at + chosen.profile.sample(min((k - left) / self.rate_hz, chosen.duration))
+
+
+def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
+    """Frame k's (centres (M, 3) world m, voxel size m) sets: the cone's SEEN voxels (a plain list
+    of them: those alone) and the space beyond the cone (`Occupancy.obstacle_voxels`)."""
+    return occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
+
+
+def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, sets=None) -> tuple:
+    """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`_voxel_sets`, or ``sets``), the arm at ``q_arm``
+    (6,) rad self-filtered."""
+    from planner.cell.arm_clearance import occupied_obstacles
+
+    sets = _voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
+    return tuple(
+        occupied_obstacles(
+            centres,
+            frame.dome.target_in_world,
+            size,
+            frame.scene.projection.target_clearance,
+            robot,
+            q_arm,
+        )
+        for centres, size in sets
+    )
+
+
+def move_collides(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame) -> bool:
+    """Whether the move at → target's swept volume (the links' capsules) meets frame k's occupied
+    voxels (`_obstacles`)."""
+    from planner.cell.swept_volume import sweep_collides
+
+    obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)
+    return sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides
+
+
+def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame):
+    """Whether the arm's motion from ``q_before`` (frame k − 1's configuration, rad) to ``q_now``
+    (frame k's) meets frame k's occupied voxels that frame k − 1 had too (the voxel or a face
+    neighbour: `planner.tracking.predict.fronts.fresh_voxels`), self-filtered at q_now: a move checked safe when it
+    left can still meet a hand that came into its path since. Checked every frame of a move, a
+    single frame's stray returns (a speck, gone the next frame) would stop the arm for nothing;
+    a hand is there in both."""
+    from planner.cell.arm_clearance import near_motion
+    from planner.cell.swept_volume import DEFAULT_MARGIN, sweep_collides
+    from planner.tracking.predict.fronts import fresh_voxels
+
+    voxel = frame.grid.voxel_size
+    before = {size: centres for centres, size in (_voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
+    lasting = [
+        (centres[~fresh_voxels(centres, before.get(size, np.zeros((0, 3))), size)], size)
+        for centres, size in _voxel_sets(occupied, k, voxel)
+    ]
+    # only what the arm could reach in one frame's motion: the obstacles' trees stay small
+    reach = DEFAULT_MARGIN + 0.5 * math.sqrt(3.0) * max((size for _, size in lasting), default=voxel)
+    together = np.concatenate([c for c, _ in lasting]) if lasting else np.zeros((0, 3))
+    within = np.split(
+        near_motion(together, robot, q_before, q_now, reach), np.cumsum([len(c) for c, _ in lasting])[:-1]
+    )
+    nearby = [(c[keep], size) for (c, size), keep in zip(lasting, within, strict=True) if keep.any()]
+    if not nearby:
+        return False  # nothing lasting within reach: no trees to build, no sweep
+    obstacles = _obstacles(robot, q_now, occupied, k, frame, nearby)
+    return sweep_collides(robot, q_before, q_now, obstacles).collides
+
+
+def transit_meets(robot, kinematics, move: Move, i: int, k: int, occupied: Sequence[np.ndarray], frame) -> bool:
+    """Whether the move from view i (``move``, leaving at frame k) meets, on some frame up to its
+    arrival (over the frames ``occupied`` holds), that frame's occupied voxels (`transit_contact`):
+    what `ArmStepper` would count in ``contacts`` for it."""
+    q = np.asarray(kinematics.joints[i], dtype=np.float64) + np.vstack([move.offsets, move.delta])  # + the end
+    last = min(len(move.facets), len(occupied) - 1 - k)  # the arrival frame, k + d, included
+    return any(transit_contact(robot, q[step - 1], q[step], occupied, k + step, frame) for step in range(1, last + 1))
+
+
+def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):
+    """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0)."""
+    from planner.cell.swept_volume import detour, sweep_collides
+
+    obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
+    if not sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides:
+        return target, 0
+    if not avoid:
+        return target, 1
+    way = detour(robot, at, target, kinematics, obstacles, max_vias=8)
+    return (at if way is None else way.views[1]), 0
+
+
+def camera_path_length(robot, q_from: np.ndarray, delta: np.ndarray, samples: int = 24) -> float:
+    """m the camera travels along the straight joint-space move (sampled FK)."""
+    positions = np.array([robot.camera_pose(q_from + s * delta)[:3, 3] for s in np.linspace(0.0, 1.0, samples)])
+    return float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum())
+
+
+def nearest_facets(dome, positions_in_world: np.ndarray) -> np.ndarray:
+    """(M,) int64: per camera position (M, 3), world, the 0-based view whose direction is nearest
+    the camera's direction from the target."""
+    directions = np.asarray(positions_in_world, dtype=np.float64).reshape(-1, 3) - dome.target_in_world
+    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
+    return np.argmax(directions @ dome.directions.T, axis=1).astype(np.int64)
+
+
+def nearest_facet(dome, position_in_world: np.ndarray) -> int:
+    """0-based view whose direction is nearest the camera's direction from the target."""
+    return int(nearest_facets(dome, position_in_world)[0])
+
+
+TRANSITS: dict[tuple, Transits] = {}
