@@ -27,11 +27,10 @@ import pytest
 from planner.cli import main as cli
 from planner.cli import track_command
 from planner.io import benchmark_scenes as dynamic_benchmark
-from planner.io import dataset_paths, datasets
+from planner.io import dataset_paths, datasets, scene_inputs
 from planner.io.ros import replay
 from planner.io.synth import kinect_simulator as synth
 from planner.io.synth import synth_spec
-from planner.report import markdown_report as report
 from planner.tracking import live_tracker as tracker
 from planner.tracking import policies, sequence_tracking
 
@@ -179,7 +178,7 @@ def no_work(monkeypatch):
         raise AssertionError("the work began before the options were checked")
 
     for module, name in (
-        (report, "load_sequence_frames"),
+        (scene_inputs, "load_sequence_frames"),
         (datasets, "load_sequence"),
         (replay, "open_bag"),
         (dynamic_benchmark, "run_benchmark"),
@@ -283,7 +282,7 @@ def spies(monkeypatch):
 
         monkeypatch.setattr(module, name, recorded)
 
-    spy(report, "load_sequence_frames")
+    spy(scene_inputs, "load_sequence_frames")
     spy(datasets, "load_sequence")
     spy(replay, "open_bag")
     spy(sequence_tracking, "track_frames")

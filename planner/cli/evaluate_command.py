@@ -23,8 +23,8 @@ from planner.cli.report_command import write_report
 def command_label_agreement(args) -> int:
     """`dnbv evaluate --labels A --against B`: percent agreement and Cohen's κ of two label files
     (A defaults to the shipped rule labels); no scenes are loaded and no planner runs."""
+    from planner.io import scene_inputs
     from planner.learning import evaluation
-    from planner.report import markdown_report as report
 
     for option, given in (
         ("--scenes", args.scenes),
@@ -37,7 +37,7 @@ def command_label_agreement(args) -> int:
             raise InputError(f"{option}: not used with --against (it compares two label files, no planner)")
     dataset_dir = Path(args.dataset_dir) if args.dataset_dir else None
     labels_a, path_a = labels_argument(args, dataset_dir, required=True)
-    labels_b, path_b = report.read_label_file(args.against, dataset_dir)
+    labels_b, path_b = scene_inputs.read_label_file(args.against, dataset_dir)
     result = evaluation.label_agreement(labels_a, labels_b)
     if args.json:
         print(json.dumps({"labels": str(path_a), "against": str(path_b), **result.to_json()}))
@@ -72,6 +72,7 @@ def command_evaluate(args) -> int:
     import time
     from dataclasses import replace
 
+    from planner.io import scene_inputs
     from planner.learning import evaluation
     from planner.learning import weight_training as training
     from planner.report import markdown_report as report
@@ -91,7 +92,7 @@ def command_evaluate(args) -> int:
     labels, label_path = labels_argument(args, dataset_dir, required=True)
     arrays = training.as_arrays(frames, args.m0)
     weights, origin = weights_or_fit(args, arrays)
-    known = report.known_scene_names(dataset_dir) | {a.name for a in arrays}
+    known = scene_inputs.known_scene_names(dataset_dir) | {a.name for a in arrays}
     start = time.perf_counter()
     result = evaluation.evaluate(arrays, labels, weights, args.m0, str(label_path), known)
     if labels.sequence_labels:

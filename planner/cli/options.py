@@ -83,28 +83,28 @@ def float_list(text: str, what: str, count: int | None = None) -> list[float]:
 
 def training_inputs(args, bar_label: str = "scenes"):
     """Frames of --scenes (default: the dataset's), the label file if any, and the known scene names."""
-    from planner.report import markdown_report as report
+    from planner.io import scene_inputs
 
     dataset_dir = Path(args.dataset_dir) if getattr(args, "dataset_dir", None) else None
     if args.m0 < 1:
         raise InputError(f"--m0: expected an integer ≥ 1, got {args.m0}")
     with ProgressBar(bar_label) as bar:
-        scenes = report.load_scenes(args.scenes, dataset_dir, getattr(args, "clean", False))
-        frames = report.prepare_frames(scenes, bar, args.labeller)
+        scenes = scene_inputs.load_scenes(args.scenes, dataset_dir, getattr(args, "clean", False))
+        frames = scene_inputs.prepare_frames(scenes, bar, args.labeller)
     return frames, dataset_dir
 
 
 def labels_argument(args, dataset_dir, required: bool):
     """(LabelFile or None, path or None): --labels, else the shipped rule labels (if ``required``
     or they exist)."""
-    from planner.report import markdown_report as report
+    from planner.io import scene_inputs
 
     if args.labels is None and not required:
         try:
-            return report.read_label_file(None, dataset_dir)
+            return scene_inputs.read_label_file(None, dataset_dir)
         except InputError:
             return None, None
-    return report.read_label_file(args.labels, dataset_dir)
+    return scene_inputs.read_label_file(args.labels, dataset_dir)
 
 
 def reading_argument(args):

@@ -14,10 +14,11 @@ from planner.cli.options import POLICY_NAMES, add_training_options, labels_argum
 def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
     import subprocess
 
+    from planner.io import scene_inputs
     from planner.report import markdown_report as report
 
     modes = {"both": ("keyframes", "full"), "none": ()}.get(args.tracking, (args.tracking,))
-    if modes and report._datasets() is None:
+    if modes and scene_inputs._datasets() is None:
         print("dnbv: note: no tracking in the report: the dynamic sequence needs planner.io.datasets", file=sys.stderr)
         modes = ()
     benchmark = None
@@ -28,7 +29,7 @@ def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
     sequences = {}
     for mode in modes:
         with ProgressBar(f"sequence {mode}") as bar:
-            sequences[mode] = report.load_sequence_frames(args.sequence, mode, dataset_dir, bar, args.labeller)
+            sequences[mode] = scene_inputs.load_sequence_frames(args.sequence, mode, dataset_dir, bar, args.labeller)
     runs = _report_policy_runs(args, sequences.get("full"), dataset_dir)
     with ProgressBar("training") as bar:
         data = report.compute_report(
@@ -37,7 +38,7 @@ def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
             label_path,
             args.m0,
             sequences,
-            report.known_scene_names(dataset_dir) | {f.scene.name for f in frames},
+            scene_inputs.known_scene_names(dataset_dir) | {f.scene.name for f in frames},
             bar,
             runs,
             benchmark,

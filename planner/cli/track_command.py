@@ -161,7 +161,7 @@ def check_track_outputs(args) -> None:
 
 
 def command_track(args) -> int:
-    from planner.report import markdown_report as report
+    from planner.io import scene_inputs
     from planner.tracking import sequence_tracking
 
     mode = check_track_options(args)  # before anything else: the options the mode does not use
@@ -192,7 +192,7 @@ def command_track(args) -> int:
             bag_occluders = Occupancy.of_frames(bag_read)
     else:
         with ProgressBar(f"{args.mode} frames") as bar:
-            frames = report.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar, args.labeller)
+            frames = scene_inputs.load_sequence_frames(args.sequence, args.mode, dataset_dir, bar, args.labeller)
     starts = given if given is not None else list(frames.starts)
     if not starts:
         raise InputError("--starts: expected at least one view")

@@ -1,0 +1,122 @@
+"""What the CLI and the report read: scenes by dataset name, spec file or 'demo', their prepared
+frames, a label file (the shipped rule labels by default), a sequence's frames for tracking."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from planner.core.decision import Frame
+from planner.report.markdown_report import Progress
+from planner.tracking.sequence_tracking import SequenceFrames
+
+if TYPE_CHECKING:
+    pass
+
+
+def _datasets():
+    try:
+        import planner.io.datasets as datasets
+    except ImportError:
+        return None
+    return datasets
+
+
+def dataset_scene_names(dataset_dir: Path | None = None) -> list[str]:
+    datasets = _datasets()
+    if datasets is None:
+        from planner.base.errors import InputError
+
+        raise InputError(
+            "the datasets (planner.io.datasets) are not available in this checkout; "
+            "pass --scenes with spec files or 'demo'"
+        )
+    from planner.io import dataset_paths
+
+    return list(dataset_paths.list_scenes(dataset_dir))
+
+
+def known_scene_names(dataset_dir: Path | None = None) -> set[str]:
+    datasets = _datasets()
+    return set(getattr(datasets, "SCENE_NAMES", ())) if datasets else set()
+
+
+def load_scenes(
+    spec: str | None, dataset_dir: Path | None = None, clean: bool = False, progress: Progress | None = None
+) -> list:
+    """Scenes named by a comma-separated list: dataset scene names, spec files, or 'demo'.
+    None: every scene of the dataset."""
+    from planner.base.errors import InputError
+
+    names = dataset_scene_names(dataset_dir) if spec is None else [p.strip() for p in spec.split(",") if p.strip()]
+    if not names:
+        raise InputError("--scenes: expected at least one scene")
+    scenes = []
+    for k, name in enumerate(names):
+        if name == "demo":
+            from planner.io.synth.kinect_simulator import demo_scene
+
+            scenes.append(demo_scene())
+        elif Path(name).suffix.lower() in (".json", ".toml") or Path(name).is_file():
+            from planner.cell.scene_spec import load_scene
+
+            scenes.append(load_scene(Path(name), clean=clean or None))
+        else:
+            datasets = _datasets()
+            if datasets is None:
+                raise InputError(
+                    f"scene {name!r}: not a spec file, and the datasets (planner.io.datasets) are not "
+                    "available in this checkout"
+                )
+            scenes.append(datasets.load_dataset_scene(name, dataset_dir))
+        if progress:
+            progress(f"loaded {scenes[-1].name}", (k + 1) / len(names))
+    return scenes
+
+
+def prepare_frames(scenes, progress: Progress | None = None, labeller: str = "projective") -> list[Frame]:
+    from planner.perception.frame_preparation import prepare_frame
+
+    frames = []
+    for k, scene in enumerate(scenes):
+        frames.append(prepare_frame(scene, labeller))
+        if progress:
+            progress(f"voxel map + IK {scene.name}", (k + 1) / len(scenes))
+    return frames
+
+
+def read_label_file(path: str | Path | None, dataset_dir: Path | None = None):
+    """(LabelFile, path) — the shipped rule labels when ``path`` is None."""
+    from planner.base.errors import InputError
+
+    try:
+        import planner.learning.labels as labels
+    except ImportError:
+        raise InputError("label files need planner.learning.labels, which is not available in this checkout") from None
+    if path is None:
+        path = getattr(labels, "RULE_LABELS_PATH", None)
+        if dataset_dir is not None:
+            path = Path(dataset_dir) / "labels" / "rule.json"
+        if path is None or not Path(path).is_file():
+            raise InputError(f"no label file given and the rule labels {path} do not exist")
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: label file not found")
+    return labels.require_labels(labels.read_labels(path), path), path
+
+
+def load_sequence_frames(
+    name: str,
+    mode: str,
+    dataset_dir: Path | None = None,
+    progress: Progress | None = None,
+    labeller: str = "projective",
+) -> SequenceFrames:
+    from planner.base.errors import InputError
+    from planner.tracking.sequence_tracking import sequence_frames
+
+    datasets = _datasets()
+    if datasets is None:
+        raise InputError("the dynamic sequence needs planner.io.datasets, which is not available in this checkout")
+    sequence = datasets.load_sequence(name, dataset_dir)
+    return sequence_frames(sequence, mode, progress, labeller)
