@@ -4,14 +4,10 @@ frames, a label file (the shipped rule labels by default), a sequence's frames f
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from planner.core.decision import Frame
-from planner.report.markdown_report import Progress
+from planner.io.dataset_paths import Progress
 from planner.tracking.sequence_tracking import SequenceFrames
-
-if TYPE_CHECKING:
-    pass
 
 
 def _datasets():
