@@ -84,7 +84,9 @@ def forced_views(frame: Frame, occlude=()) -> np.ndarray:
     extra = list(validate.indices(occlude, "occluded", n))
     for view in frame.scene.forced_occlusions:
         if not 1 <= int(view) <= n:
-            raise InputError(f"scene {frame.scene.name}: forced occlusion {view}: expected a view in 1..{n}")
+            raise InputError(
+                f"scene {frame.scene.name}: field 'occlude': occluded view {view}: expected a view in 1..{n}"
+            )
     return np.array([int(v) - 1 for v in frame.scene.forced_occlusions] + extra, dtype=np.int64)
 
 
