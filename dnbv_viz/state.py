@@ -31,11 +31,10 @@ from typing import Any
 import numpy as np
 
 from planner.core.decision import Frame
-from planner.core.objective import Weights
+from planner.core.objective import PAPER_M0, Weights
 from planner.learning.labels import Case
 from planner.learning.weight_training import DEFAULT_READING, PAPER_ALPHAS, Reading
 
-PAPER_M0 = 3
 TOPICS = ("inputs", "shown", "playback", "labelling", "selection", "display", "fit", "status")
 EMPTY: Mapping = MappingProxyType({})
 

@@ -1,4 +1,4 @@
-"""The tracking policies in the app (issue 11): every policy of `planner.tracking.policies` through the shown
+"""The tracking policies in the app: every policy of `planner.tracking.policies` through the shown
 sequence from the input start, the arm moving in real time — the timelines of the Dynamic folder
 and the chosen policy's camera path over the dome. The same `planner.tracking.policies.run_policy` as
 `dnbv track --policy`; nothing is decided here."""

@@ -1,7 +1,7 @@
 """UR10 joint trajectories between dome views: limits, movej-like timing, CSV and ROS 2 bag export.
 
-One module for both consumers: the ROS-bag trajectory export (issue 10) and real-time tracking
-(issue 11). The camera follows the arm, so a plan of views becomes a UR10 joint trajectory: the
+One module for both consumers: the ROS-bag trajectory export and real-time tracking. The camera
+follows the arm, so a plan of views becomes a UR10 joint trajectory: the
 views' configurations (``ViewKinematics.joints``, (N, 6) rad, URDF joint order) are the
 waypoints, and this module times the moves between them.
 
@@ -94,7 +94,7 @@ import numpy as np
 
 from planner.base.checked_files import write_atomic, write_failed
 from planner.base.errors import InputError
-from planner.cell.robot import WRAPPED_JOINTS
+from planner.cell.robot import WRAPPED_JOINTS, wrap_to_pi
 
 #: URDF joint names, in the order of every (…, 6) joint array.
 JOINT_NAMES: tuple[str, ...] = (
@@ -119,7 +119,7 @@ UR10_POSITION_UPPER = np.full(6, 2.0 * np.pi)
 UR10_POSITION_UPPER.setflags(write=False)
 
 #: Default sampling rate (Hz): the CB3 real-time interface rate.
-DEFAULT_RATE_HZ = 125.0
+TRAJECTORY_RATE_HZ = 125.0
 DEFAULT_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
 TRAJECTORY_MSGTYPE = "trajectory_msgs/msg/JointTrajectory"
 BAG_VERSION = 8  # rosbag2 metadata version (rosbags 0.11.9 writes 8 or 9)
@@ -197,11 +197,6 @@ class JointLimits:
 UR10_LIMITS = JointLimits(UR10_MAX_JOINT_SPEED, UR10_JOINT_ACCELERATION, UR10_POSITION_LOWER, UR10_POSITION_UPPER)
 
 
-def _wrap_to_pi(angles: np.ndarray) -> np.ndarray:
-    """Angles (rad) wrapped to (-π, π], the same formula as planner.cell.robot.joint_distance."""
-    return np.pi - np.mod(np.pi - angles, 2.0 * np.pi)
-
-
 def _configuration(q, name: str, limits: JointLimits) -> np.ndarray:
     """A finite (6,) float64 copy of q (rad), checked against the position limits."""
     vector = np.array(_joint_vector(q, name))
@@ -224,7 +219,7 @@ def move_delta(q_from, q_to, limits: JointLimits = UR10_LIMITS) -> np.ndarray:
 
 def _move_delta(q_a: np.ndarray, q_b: np.ndarray, limits: JointLimits) -> np.ndarray:
     delta = q_b - q_a
-    delta = np.where(WRAPPED_JOINTS, _wrap_to_pi(delta), delta)
+    delta = np.where(WRAPPED_JOINTS, wrap_to_pi(delta), delta)
     end = q_a + delta
     outside = (end > limits.upper + _POSITION_SLACK) | (end < limits.lower - _POSITION_SLACK)
     # Only a wrapped joint can end outside (the elbow ends at q_b): turn it the other way round.
@@ -415,7 +410,7 @@ def time_path(waypoints, limits: JointLimits = UR10_LIMITS, dwell_s: float = 0.0
     return Trajectory(times=times, positions=positions, departures=departures, accel_times=accel_times)
 
 
-def sample(trajectory: Trajectory, rate_hz: float = DEFAULT_RATE_HZ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample(trajectory: Trajectory, rate_hz: float = TRAJECTORY_RATE_HZ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample a trajectory at ``rate_hz`` (Hz, > 0): (times (M,) s, q (M, 6) rad, qd (M, 6) rad/s).
 
     times = 0, 1/rate, 2/rate, … ≤ duration, plus the duration itself when it is more than 1 µs
@@ -456,7 +451,7 @@ def _check_parent(path: Path, what: str) -> None:
             return
 
 
-def write_csv(path: Path | str, trajectory: Trajectory, rate_hz: float = DEFAULT_RATE_HZ) -> None:
+def write_csv(path: Path | str, trajectory: Trajectory, rate_hz: float = TRAJECTORY_RATE_HZ) -> None:
     """Write the samples of `sample` (trajectory, rate_hz) to a CSV file, atomically.
 
     Line 1: a ``#`` comment with the units; line 2: the header ``time_s``, the six joint names
@@ -486,7 +481,7 @@ def _duration_msg(seconds: float):
     return Duration(sec=sec, nanosec=nanosec)
 
 
-def trajectory_message(trajectory: Trajectory, rate_hz: float = DEFAULT_RATE_HZ):
+def trajectory_message(trajectory: Trajectory, rate_hz: float = TRAJECTORY_RATE_HZ):
     """The ``trajectory_msgs/msg/JointTrajectory`` (rosbags ROS 2 Humble class) of the samples.
 
     Header stamp 0 ("start now"), frame_id empty, ``JOINT_NAMES``, one point per sample of
@@ -575,7 +570,7 @@ def write_ros2_bag(
     path: Path | str,
     trajectory: Trajectory,
     topic: str = DEFAULT_TOPIC,
-    rate_hz: float = DEFAULT_RATE_HZ,
+    rate_hz: float = TRAJECTORY_RATE_HZ,
     overwrite: bool = False,
     timestamp_ns: int | None = None,
 ) -> None:

@@ -197,7 +197,7 @@ def _package_dirs(urdf_path: pathlib.Path) -> list[str]:
     raise FileNotFoundError(f"no 'example-robot-data' share folder above {urdf_path}")
 
 
-def _wrap_to_pi(angles: np.ndarray) -> np.ndarray:
+def wrap_to_pi(angles: np.ndarray) -> np.ndarray:
     """Wrap angles (rad) to (-π, π]."""
     return np.pi - np.mod(np.pi - angles, 2.0 * np.pi)
 
@@ -213,7 +213,7 @@ def joint_distance(q_a, q_b) -> float | np.ndarray:
     delta = np.asarray(q_a, dtype=np.float64) - np.asarray(q_b, dtype=np.float64)
     if delta.shape[-1:] != (6,):
         raise ValueError(f"joint_distance: expected (..., 6) configurations, got shape {delta.shape}")
-    delta = np.where(WRAPPED_JOINTS, _wrap_to_pi(delta), delta)
+    delta = np.where(WRAPPED_JOINTS, wrap_to_pi(delta), delta)
     distance = np.sqrt(np.sum(delta * delta, axis=-1))
     return float(distance) if distance.ndim == 0 else distance
 

@@ -1,4 +1,4 @@
-"""Safe motions: the UR10's swept volume along a joint path against a frame's SEEN voxels (issue 11).
+"""Safe motions: the UR10's swept volume along a joint path against a frame's SEEN voxels.
 
 The camera arm moves between dome views along straight joint-space moves (`planner.cell.motion_timing`: movej,
 wrapped joints the short way). Its links sweep through the space where people's hands and tools

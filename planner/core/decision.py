@@ -16,7 +16,7 @@ import numpy as np
 from planner.base import validate
 from planner.base.errors import InputError
 from planner.core.dome import Dome, build_dome
-from planner.core.objective import Terms, Weights, argmax_view, occluded, score
+from planner.core.objective import PAPER_M0, Terms, Weights, argmax_view, occluded, score
 from planner.core.voxel_grid import VoxelGrid
 
 if TYPE_CHECKING:  # a frame holds the cell's scene and arm: types only, the core never calls into the cell
@@ -97,14 +97,14 @@ def frame_counts(frame: Frame, m0: int, occluders: np.ndarray | None = None, occ
     return forced_counts(base, forced_views(frame, occlude), int(m0))
 
 
-def occluded_views(frame: Frame, m0: int = 3, occluders: np.ndarray | None = None) -> np.ndarray:
+def occluded_views(frame: Frame, m0: int = PAPER_M0, occluders: np.ndarray | None = None) -> np.ndarray:
     """(N,) bool: the views occluded in ``frame`` (counts ≥ m0, forced views included): the
     observation `next_view` plans from."""
     return occluded(frame_counts(frame, m0, occluders), int(m0))
 
 
 def next_view(
-    frame: Frame, start: int, weights: Weights = Weights.paper(), m0: int = 3, occlude: tuple[int, ...] = ()
+    frame: Frame, start: int, weights: Weights = Weights.paper(), m0: int = PAPER_M0, occlude: tuple[int, ...] = ()
 ) -> Decision:
     """s*_{t+1} = argmax P_total(s_{t+1} | s_t) over the reachable views (eq. 15).
 

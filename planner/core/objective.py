@@ -36,6 +36,8 @@ import numpy as np
 from planner.base import validate
 from planner.base.errors import InputError
 
+PAPER_M0 = 3  # the paper's occlusion threshold m0 (eq. 7, sec. 7.1): a view with m >= m0 occluders is occluded
+
 WEIGHT_NAMES = ("nocc", "vis", "dist", "jt")
 # The paper's weights, printed to three decimals, sum to 0.999: four values each rounded by at most
 # 0.0005 can miss 1 by 0.002, so that much is accepted as "summing to 1".

@@ -1,4 +1,4 @@
-"""A seeded benchmark of dynamic scenes for the tracking policies (issue 11): simulator specs.
+"""A seeded benchmark of dynamic scenes for the tracking policies: simulator specs.
 
 `benchmark_spec(seed)` makes one ``dnbv-synth-sequence/1`` spec (`planner.io.synth.kinect_simulator`) in the datasets'
 workcell: one or two people at the table's long sides reach in with their right hand — over and

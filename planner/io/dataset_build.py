@@ -29,6 +29,7 @@ from planner.base.checkout import REPO_DIR
 from planner.base.errors import InputError
 from planner.cell.scene_spec import DomeSettings, check_sizes, load_scene, scene_to_spec
 from planner.core.decision import occluded_views
+from planner.core.objective import PAPER_M0
 from planner.io.dataset_paths import (
     BUILD_SCHEMA,
     SEQUENCE_SCHEMA,
@@ -42,7 +43,7 @@ from planner.io.dataset_paths import (
     utc_timestamp,
 )
 
-M0 = 3  # the paper's occlusion threshold (sec. 7.1)
+M0 = PAPER_M0
 
 
 def mirror_views(dome) -> np.ndarray:

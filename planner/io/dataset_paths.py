@@ -6,13 +6,13 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import json
-import re
 from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 
 from planner.base.checkout import REPO_DIR
 from planner.base.errors import InputError
+from planner.base.natural_order import natural_key
 from planner.cell.scene_spec import read_spec_file
 
 DEFAULT_DATASET_DIR: Path = REPO_DIR / "datasets"
@@ -55,10 +55,6 @@ def spec_files(dataset_dir=None) -> dict[str, Path]:
     return found
 
 
-def _natural_key(name: str):
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
-
-
 def spec_schema(path: Path) -> str | None:
     try:
         spec = read_spec_file(path)
@@ -73,21 +69,21 @@ def list_scenes(dataset_dir: Path | None = None) -> list[str]:
     from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
 
     names = [name for name, path in spec_files(dataset_dir).items() if spec_schema(path) != SEQUENCE_SPEC_SCHEMA]
-    return sorted(names, key=_natural_key)
+    return sorted(names, key=natural_key)
 
 
 def list_sequences(dataset_dir: Path | None = None) -> list[str]:
     from planner.io.synth.synth_spec import SEQUENCE_SPEC_SCHEMA
 
     names = [name for name, path in spec_files(dataset_dir).items() if spec_schema(path) == SEQUENCE_SPEC_SCHEMA]
-    return sorted(names, key=_natural_key)
+    return sorted(names, key=natural_key)
 
 
 def spec_path(name: str, dataset_dir=None) -> Path:
     """The spec file of a scene or sequence name; InputError listing the known names."""
     files = spec_files(dataset_dir)
     if not isinstance(name, str) or name not in files:
-        known = ", ".join(sorted(files, key=_natural_key)) or "none"
+        known = ", ".join(sorted(files, key=natural_key)) or "none"
         raise InputError(f"unknown dataset '{name}' (known in {resolve_dataset_dir(dataset_dir) / 'specs'}: {known})")
     return files[name]
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.core.objective import WEIGHT_NAMES, Weights
+from planner.core.objective import PAPER_M0, WEIGHT_NAMES, Weights
 from planner.learning.weight_solvers import solve_weights
 from planner.learning.weight_training import (
     ALPHA_GRID,
@@ -205,7 +205,7 @@ def _cv_core(arrays: list[SceneArrays], alpha_matrix: np.ndarray, labels, splits
 def cross_validate(
     frames: Sequence,
     alphas=PAPER_ALPHAS,
-    m0: int = 3,
+    m0: int = PAPER_M0,
     labels: Mapping[tuple[str, int], int] | None = None,
     train_size: int | None = None,
     progress: Progress | None = None,
@@ -334,7 +334,7 @@ def alpha_grid(values: Sequence[float] = ALPHA_GRID) -> list[tuple[float, float,
 def alpha_sweep(
     frames: Sequence,
     grid: Sequence[tuple[float, float, float]] | None = None,
-    m0: int = 3,
+    m0: int = PAPER_M0,
     labels: Mapping[tuple[str, int], int] | None = None,
     train_size: int | None = None,
     progress: Progress | None = None,

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.core.objective import Weights
+from planner.core.objective import PAPER_M0, Weights
 from planner.learning.cross_validation import AlphaSweep, alpha_sweep
 from planner.learning.evaluation import Evaluation, evaluate
 from planner.learning.weight_training import (
@@ -182,7 +182,7 @@ class Comparison:
 def compare_readings(
     frames: Sequence,
     labels: Mapping[tuple[str, int], int] | None = None,
-    m0: int = 3,
+    m0: int = PAPER_M0,
     sequences: Mapping[str, SequenceFrames] | None = None,
     readings: Sequence[Reading] = COMPARED,
     known_scenes=None,

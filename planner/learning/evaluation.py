@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -44,7 +43,8 @@ import numpy as np
 
 from planner.base import validate
 from planner.base.errors import InputError
-from planner.core.objective import WEIGHT_NAMES, Weights
+from planner.base.natural_order import natural_key
+from planner.core.objective import PAPER_M0, WEIGHT_NAMES, Weights
 from planner.learning.weight_training import (
     ARGMAX_TOLERANCE,
     Behaviour,
@@ -293,7 +293,7 @@ def evaluate(
     frames: Sequence,
     labels=None,
     weights: Weights = Weights.paper(),
-    m0: int = 3,
+    m0: int = PAPER_M0,
     source: str = "labels",
     known_scenes: Iterable[str] | None = None,
 ) -> Evaluation:
@@ -332,7 +332,7 @@ def evaluate_sequence_labels(
     labels,
     frame_of: Callable[[str, int], object],
     weights: Weights = Weights.paper(),
-    m0: int = 3,
+    m0: int = PAPER_M0,
     source: str = "labels",
 ) -> tuple[SequenceEvaluation, ...]:
     """The planner against the sequence labels of ``labels`` (a `planner.learning.labels.LabelFile`): for
@@ -445,11 +445,6 @@ def format_text(evaluation: Evaluation, limit: int | None = 40) -> str:
 # ---------------------------------------------------------------- agreement between two label files
 
 
-def _natural_key(scene: str) -> list:
-    """Sort key ordering "scene2" before "scene10" (digit runs compared as numbers)."""
-    return [(0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", scene)]
-
-
 @dataclass(frozen=True)
 class LabelAgreement:
     """Agreement of two label files A and B over the (scene, start) cases both label (views 1-based).
@@ -525,7 +520,7 @@ def label_agreement(a, b) -> LabelAgreement:
     send every common case to the same single view, so then p_o = 1 too and κ = 1.0 (perfect
     agreement); with no common case, percent, p_o, p_e and κ are NaN."""
     left, right = a.lookup(), b.lookup()
-    common = sorted(set(left) & set(right), key=lambda key: (_natural_key(key[0]), key[1]))
+    common = sorted(set(left) & set(right), key=lambda key: (natural_key(key[0]), key[1]))
     n = len(common)
     next_a = [left[key] for key in common]
     next_b = [right[key] for key in common]

@@ -36,14 +36,16 @@ import numpy as np
 from planner.base.checked_files import write_atomic
 from planner.base.checkout import REPO_DIR
 from planner.base.errors import InputError
+from planner.base.natural_order import natural_key
 from planner.base.validate import parse_json
+from planner.core.objective import PAPER_M0
 
 LABEL_SCHEMA = "dnbv-labels/1"
 KINDS = ("rule", "person")
 _REPO_DIR = REPO_DIR
 RULE_LABELS_PATH = _REPO_DIR / "datasets" / "labels" / "rule.json"
 RULE_LABELLER = "rule-nearest-free-v1"
-RULE_M0 = 3
+RULE_M0 = PAPER_M0  # the rule judges occlusion as the paper does
 RULE_TEXT = (
     "Follows the supervisor of Maniatis et al. 2017, sec. 7.3, as an explicit rule. For every reachable start "
     "view s of every scene: if s is free (fewer than m0 = 3 occluding voxels project onto its facet and the "
@@ -275,14 +277,10 @@ def require_labels(label_file: LabelFile, where) -> LabelFile:
     return label_file
 
 
-def _natural(name: str):
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
-
-
 def _document(label_file: LabelFile) -> dict:
-    labels = sorted(label_file.labels, key=lambda label: (_natural(label.scene), label.start))
+    labels = sorted(label_file.labels, key=lambda label: (natural_key(label.scene), label.start))
     sequence_labels = sorted(
-        label_file.sequence_labels, key=lambda label: (_natural(label.sequence), label.frame, label.start)
+        label_file.sequence_labels, key=lambda label: (natural_key(label.sequence), label.frame, label.start)
     )
     return {
         "schema": LABEL_SCHEMA,
@@ -474,7 +472,9 @@ def same_labels(a: LabelFile, b: LabelFile) -> list[str]:
     left = {label.case: label.next for label in (*a.labels, *a.sequence_labels)}
     right = {label.case: label.next for label in (*b.labels, *b.sequence_labels)}
     out = []
-    for case in sorted(set(left) | set(right), key=lambda c: (c.is_sequence, _natural(c.name), c.frame or 0, c.start)):
+    for case in sorted(
+        set(left) | set(right), key=lambda c: (c.is_sequence, natural_key(c.name), c.frame or 0, c.start)
+    ):
         if left.get(case) != right.get(case):
             out.append(f"({case.describe()}): {left.get(case)} vs {right.get(case)}")
     return out

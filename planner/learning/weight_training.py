@@ -63,7 +63,7 @@ import numpy as np
 
 from planner.base.errors import InputError
 from planner.core.decision import Frame, frame_counts
-from planner.core.objective import WEIGHT_NAMES, Weights, score
+from planner.core.objective import PAPER_M0, WEIGHT_NAMES, Weights, score
 from planner.learning.weight_solvers import FITS, best_scale_offset, solve_simplex_slsqp, solve_weights
 
 PAPER_ALPHAS = (0.5, 1.0, 2.0)
@@ -238,7 +238,7 @@ def check_m0(m0) -> int:
 
 
 def scene_arrays(
-    frame: Frame, m0: int = 3, occluders: np.ndarray | None = None, theta: str = DEFAULT_READING.theta
+    frame: Frame, m0: int = PAPER_M0, occluders: np.ndarray | None = None, theta: str = DEFAULT_READING.theta
 ) -> SceneArrays:
     """Precompute the per-scene arrays of training and evaluation (see `SceneArrays`); ``theta``
     is eq. 13's reading of θ (`Reading.theta`).
@@ -316,7 +316,7 @@ def score_parts(
 
 
 def as_arrays(
-    scenes, m0: int = 3, progress: Progress | None = None, theta: str = DEFAULT_READING.theta
+    scenes, m0: int = PAPER_M0, progress: Progress | None = None, theta: str = DEFAULT_READING.theta
 ) -> list[SceneArrays]:
     """Frames or SceneArrays → SceneArrays with eq. 13's θ read as ``theta`` (frames are
     precomputed at ``m0``; arrays of the other θ are switched, their terms reused)."""
@@ -341,7 +341,10 @@ def as_arrays(
 
 
 def prescribed_score(
-    frame: Frame, alphas: tuple[float, float, float] = PAPER_ALPHAS, m0: int = 3, theta: str = DEFAULT_READING.theta
+    frame: Frame,
+    alphas: tuple[float, float, float] = PAPER_ALPHAS,
+    m0: int = PAPER_M0,
+    theta: str = DEFAULT_READING.theta,
 ) -> np.ndarray:
     """(N, N) P̃[i, j] of eq. 13 for next view i and current view j (0-based):
     α_s Ω_{t+1} + α_d e^{−d_{t+1,t}} + α_θ e^{−θ}, d in metres, θ in rad: θ_{t+1} of view i
@@ -488,7 +491,7 @@ def check_reading(reading) -> Reading:
 def fit_weights(
     frames: Sequence,
     alphas=PAPER_ALPHAS,
-    m0: int = 3,
+    m0: int = PAPER_M0,
     method: str = "exact",
     progress: Progress | None = None,
     seed: int | None = 0,
@@ -562,7 +565,7 @@ class FitCheck:
 def check_fit(
     frames: Sequence,
     alphas=PAPER_ALPHAS,
-    m0: int = 3,
+    m0: int = PAPER_M0,
     reading: Reading = DEFAULT_READING,
     seeds: Iterable[int] = range(5),
     samples: int = 100_000,

@@ -8,12 +8,8 @@ from planner.cell.scene_spec import Scene
 from planner.cell.view_kinematics import solve_views
 from planner.core.decision import Frame, dome_of
 from planner.core.voxel_grid import VoxelGrid
+from planner.perception.live_planner import DEFAULT_LABELLER, LABELLERS
 from planner.perception.raycast_labeller import occluder_counts
-
-LABELLERS = ("projective", "raycast")
-
-
-DEFAULT_LABELLER = "projective"
 
 
 def prepare_frame(scene: Scene, labeller: str = DEFAULT_LABELLER) -> Frame:

@@ -29,7 +29,7 @@ from planner.base.errors import InputError
 from planner.cell.scene_spec import Cloud, Scene, Sensor, read_spec_file
 from planner.cell.view_kinematics import ViewKinematics, solve_views
 from planner.core.decision import Decision, Frame, dome_of, next_view
-from planner.core.objective import Weights
+from planner.core.objective import PAPER_M0, Weights
 from planner.core.occluder_projection import projection_origin
 from planner.core.voxel_grid import VoxelGrid, seen_voxel_indices
 from planner.perception.fusion import FusionSettings, fuse
@@ -45,7 +45,8 @@ from planner.perception.projective_labeller import (
 from planner.perception.raycast_labeller import occluder_counts
 from planner.perception.watch_region import WatchRegion, isolated_voxels
 
-LABELLERS = ("projective", "raycast")
+LABELLERS = ("projective", "raycast")  # the live path's, and the reference
+DEFAULT_LABELLER = "projective"
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +65,7 @@ class SensorFrame:
 
 @dataclass(frozen=True, eq=False)
 class FrameOccupancy:
-    """One frame's occupied space, as the tracking policies read it (issue 11).
+    """One frame's occupied space, as the tracking policies read it.
 
     counts: m_t (N,) int64. cone: (M, 3) world m, the dome cone's SEEN voxel centres (what the
     occluder tracks follow). watch: (W, 3) world m, the watch region's occupied voxel centres
@@ -364,7 +365,12 @@ class LivePlanner:
         return counts
 
     def decide(
-        self, frame: SensorFrame, view: int, weights: Weights = Weights.paper(), m0: int = 3, scene: Scene | None = None
+        self,
+        frame: SensorFrame,
+        view: int,
+        weights: Weights = Weights.paper(),
+        m0: int = PAPER_M0,
+        scene: Scene | None = None,
     ) -> LiveDecision:
         """Label, count and choose the next view from ``view`` (0-based; reachable)."""
         started = time.perf_counter()

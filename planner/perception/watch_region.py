@@ -1,5 +1,5 @@
 """The watch region: occupied space around the dome, read straight from the depth images, so the
-predictor sees an occluder before it enters the dome (issue 11).
+predictor sees an occluder before it enters the dome.
 
 The cone (`planner.perception.projective_labeller`) labels only the voxels inside the dome's hemisphere: a hand is
 invisible to it until it is already in the way (README, Method notes, "What limits predictive").

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from planner.core.decision import Frame
-from planner.core.objective import WEIGHT_NAMES, Weights
+from planner.core.objective import PAPER_M0, WEIGHT_NAMES, Weights
 from planner.learning.cross_validation import SELECTION_RULE, AlphaSweep, CrossValidation, alpha_sweep
 from planner.learning.eq_readings import Comparison, compare_readings
 from planner.learning.eq_readings import markdown_lines as readings_markdown
@@ -86,7 +86,7 @@ def compute_report(
     frames: Sequence[Frame],
     labels: LabelFile | Mapping[tuple[str, int], int] | None = None,
     label_path: Path | None = None,
-    m0: int = 3,
+    m0: int = PAPER_M0,
     sequences: dict[str, SequenceFrames] | None = None,
     known_scenes=None,
     progress: Progress | None = None,

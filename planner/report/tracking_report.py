@@ -1,4 +1,4 @@
-"""The tracking policies in `dnbv report` (issue 11): per-policy runs through the dynamic sequence
+"""The tracking policies in `dnbv report`: per-policy runs through the dynamic sequence
 with the arm moving in real time, their timelines, and the benchmark's summary.
 
 Pure pieces `planner.report.markdown_report` assembles: `policy_runs` (every policy from every start, the same

@@ -1,4 +1,4 @@
-"""Tracking live: sensor frames in, arm motions out, one frame at a time (issue 11).
+"""Tracking live: sensor frames in, arm motions out, one frame at a time.
 
 `planner.tracking.policies.simulate` runs a policy over a whole prepared sequence; a cell gets one frame
 at a time and must answer before the next. `LiveTracker.step` takes a `planner.perception.live_planner.SensorFrame`

@@ -47,7 +47,7 @@ import numpy as np
 from planner.base.errors import InputError
 from planner.cell.motion_timing import UR10_LIMITS, JointLimits, Trajectory, time_path
 from planner.core.decision import next_view, occluded_views
-from planner.core.objective import Weights
+from planner.core.objective import PAPER_M0, Weights
 from planner.tracking.arm_stepper import (
     ArmStepper,
     Chooser,
@@ -89,7 +89,7 @@ class PolicySettings:
     hazard_from_s: s, from when a threatened view counts as occluded in the scoring."""
 
     weights: Weights = field(default_factory=Weights.paper)
-    m0: int = 3
+    m0: int = PAPER_M0
     dwell_s: float = 0.5
     margin: float = 0.05
     horizon_s: float = 1.0

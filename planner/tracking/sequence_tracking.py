@@ -29,7 +29,7 @@ import numpy as np
 
 from planner.base.errors import InputError
 from planner.core.decision import Frame, next_view, occluded_views
-from planner.core.objective import Weights
+from planner.core.objective import PAPER_M0, Weights
 from planner.perception.frame_preparation import prepare_frame
 
 MODES = ("keyframes", "full")
@@ -160,7 +160,7 @@ def track(
     frames: Sequence[Frame],
     start: int,
     weights: Weights = Weights.paper(),
-    m0: int = 3,
+    m0: int = PAPER_M0,
     frame_indices: Sequence[int] | np.ndarray | None = None,
 ) -> Track:
     """Run the planner through ``frames`` from ``start`` (0-based, reachable in the first frame)."""
@@ -285,7 +285,7 @@ def write_jsonl(path, records: Sequence[dict]) -> None:
 
 
 def track_frames(
-    frames: SequenceFrames, starts: Sequence[int], weights: Weights = Weights.paper(), m0: int = 3
+    frames: SequenceFrames, starts: Sequence[int], weights: Weights = Weights.paper(), m0: int = PAPER_M0
 ) -> SequenceTracking:
     """Track from each of ``starts`` (1-based views, as people and the dataset give them)."""
     n = frames.n_views

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     pass
 
 
-DEFAULT_RATE_HZ = 30.0
+FRAME_RATE_HZ = 30.0
 
 
 DEFAULT_BASE_FRAME = "base_link"

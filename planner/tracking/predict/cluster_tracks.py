@@ -1,4 +1,4 @@
-"""Foresight for tracking (issue 11; the paper's future work, sec. 8): predict the occlusion of
+"""Foresight for tracking (the paper's future work, sec. 8): predict the occlusion of
 the dome's views over the next second, and the best path a planner could take if it knew the
 future (the oracle, a lower bound for any policy).
 
@@ -94,6 +94,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
 from planner.core.dome import Dome
+from planner.core.objective import PAPER_M0
 from planner.core.occluder_projection import ProjectionSettings, count_occluders_per_time, project_to_views
 from planner.core.voxel_grid import first_of_each_cell
 
@@ -377,7 +378,7 @@ class OcclusionPredictor:
         self,
         dome: Dome,
         projection: ProjectionSettings | None = None,
-        m0: int = 3,
+        m0: int = PAPER_M0,
         settings: PredictorSettings | None = None,
     ):
         if isinstance(m0, bool) or int(m0) != m0 or m0 < 1:

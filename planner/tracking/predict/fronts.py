@@ -1,5 +1,5 @@
 """Moving fronts: per-voxel motion of the occupied space between frames, extrapolated onto the
-dome (issue 11; the predictor that sees occluders coming).
+dome (the predictor that sees occluders coming).
 
 `planner.tracking.predict.cluster_tracks.OcclusionPredictor` tracks rigid clusters inside the dome, which fails twice
 in a cell with people: a hand is invisible to it until it is inside the dome, and around the dome

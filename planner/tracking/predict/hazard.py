@@ -1,4 +1,4 @@
-"""A learned hazard: the probability that a free view is occluded within the next frames (issue 11).
+"""A learned hazard: the probability that a free view is occluded within the next frames.
 
 The moving fronts (`planner.tracking.predict.fronts`) say how the occupied space moves now; extrapolated further
 than ≈ 0.2 s they predict crossings that do not come (a hand reaching for a goal slows and turns
@@ -37,6 +37,7 @@ import numpy as np
 from planner.base.checkout import DATASETS_DIR
 from planner.base.errors import InputError
 from planner.core.dome import Dome
+from planner.core.objective import PAPER_M0
 from planner.core.occluder_projection import ProjectionSettings
 from planner.tracking.predict.fronts import Fronts, predict_front_counts
 
@@ -222,7 +223,7 @@ def fit_hazard(features: np.ndarray, labels: np.ndarray, ahead_frames: int, l2: 
     return HazardModel(theta[:-1], float(theta[-1]), mean, scale, int(ahead_frames), dict(provenance or {}))
 
 
-def sequence_features(frames, watch, m0: int = 3, front_settings=None) -> tuple[np.ndarray, np.ndarray]:
+def sequence_features(frames, watch, m0: int = PAPER_M0, front_settings=None) -> tuple[np.ndarray, np.ndarray]:
     """(features (K, N, F), occluded (K, N) bool) of a sequence's frames (`planner.tracking.sequence_tracking.
     SequenceFrames`) with their watch voxels (K lists (W_k, 3)), the fronts observed frame by frame
     as the predictive policy observes them."""
