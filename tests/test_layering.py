@@ -173,3 +173,14 @@ def test_every_gui_folder_has_its_own_panel_module():
     for name in ("scene", "weights", "dynamic", "inspect", "labelling", "export"):
         source = (folder / f"{name}.py").read_text()
         assert f'add_folder("{name.capitalize()}"' in source, f"panels/{name}.py does not build the {name} folder"
+
+
+def test_the_public_api_is_planners_all_and_loads_lazily():
+    code = (
+        "import sys, planner\n"
+        "assert 'planner.core.objective' not in sys.modules  # import planner stays cheap\n"
+        "missing = [n for n in planner.__all__ if getattr(planner, n, None) is None]\n"
+        "assert not missing, missing\n"
+        "assert planner.next_view.__module__ == 'planner.core.decision'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
