@@ -20,7 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from planner import cli
+from planner import cli  # build_parser, refuse_empty_values
+from planner import cli as track  # the `dnbv track` mode table: TRACK_MODES, track_options, check_track_options
+from planner.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = sorted((ROOT / "docs").rglob("*.md"))
@@ -60,8 +62,8 @@ def test_every_command_line_parses(document, line):
         except SystemExit:
             pytest.fail(f"{document}: `{line}` does not parse: {stderr.getvalue().strip()}")
     cli.refuse_empty_values(parser, args)
-    if args.run is cli.command_track:
-        cli.check_track_options(args)  # an option the mode does not use: InputError, as `dnbv` says
+    if args.run is track.command_track:
+        track.check_track_options(args)  # an option the mode does not use: InputError, as `dnbv` says
 
 
 def test_a_bad_command_line_is_caught():
@@ -70,8 +72,8 @@ def test_a_bad_command_line_is_caught():
     with contextlib.redirect_stderr(io.StringIO()), pytest.raises(SystemExit):
         parser.parse_args(shlex.split("plan demo --start 20 --policy paper"))
     args = parser.parse_args(shlex.split("track --policy paper --seeds 0,1"))
-    with pytest.raises(cli.InputError, match="--seeds"):
-        cli.check_track_options(args)
+    with pytest.raises(InputError, match="--seeds"):
+        track.check_track_options(args)
 
 
 def markdown_table(text: str, header_start: str) -> list[list[str]]:
@@ -87,15 +89,15 @@ def markdown_table(text: str, header_start: str) -> list[list[str]]:
 def test_the_track_option_table_is_the_clis():
     header, _, *rows = markdown_table((ROOT / "docs" / "training.md").read_text(), "| option | tracking |")
     modes = header[1:]
-    assert modes == list(cli.TRACK_MODES)
-    (track,) = [
+    assert modes == list(track.TRACK_MODES)
+    (track_parser,) = [
         action.choices["track"]
         for action in cli.build_parser()._actions
         if isinstance(action, argparse._SubParsersAction)
     ]
-    flag = {action.dest: action.option_strings[-1] for action in track._actions if action.option_strings}
+    flag = {action.dest: action.option_strings[-1] for action in track_parser._actions if action.option_strings}
     documented = {row[0].strip("`"): {mode for mode, cell in zip(modes, row[1:], strict=True) if cell} for row in rows}
-    expected = {flag[dest]: set(used_by) for dest, used_by in cli.track_options().items()}
+    expected = {flag[dest]: set(used_by) for dest, used_by in track.track_options().items()}
     assert documented == expected
 
 
