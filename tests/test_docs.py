@@ -2,10 +2,10 @@
 
 Every `dnbv` command line in a bash block parses with the CLI's own parser (and a `dnbv track` line
 passes the mode/option check before any work); the `track` option table in docs/training.md is
-`planner.cli.track_options`; every name a Python example imports exists; the getting-started
-example prints what the page says; and the README stays the short front door: at most 150 lines,
-the Quick start's two commands, links that resolve. (`make docs` checks the pages' own links,
-anchors and API paths: mkdocs build --strict.)"""
+`planner.cli.track_options`; every name a Python example imports exists; every `planner.…` name and
+`planner/…` file the prose cites exists; the getting-started example prints what the page says; and
+the README stays the short front door: at most 150 lines, the Quick start's two commands, links that
+resolve. (`make docs` checks the pages' own links, anchors and API paths: mkdocs build --strict.)"""
 
 from __future__ import annotations
 
@@ -123,6 +123,46 @@ PYTHON = [
 def test_every_name_an_example_imports_exists(document, module, name):
     loaded = importlib.import_module(module)
     assert name is None or hasattr(loaded, name), f"{document}: {module} has no {name}"
+
+
+CODE_NAME = re.compile(r"`((?:planner|dnbv_viz)(?:\.[A-Za-z_]\w*)+)")  # `planner.x.y` opening a code span
+CODE_PATH = re.compile(r"`((?:planner|dnbv_viz|benchmarks|scripts|tests|datasets)/[\w/.-]*\w)`")
+NAMES = sorted(
+    {(path.relative_to(ROOT).as_posix(), name) for path in DOCUMENTS for name in CODE_NAME.findall(path.read_text())}
+)
+PATHS = sorted(
+    {(path.relative_to(ROOT).as_posix(), name) for path in DOCUMENTS for name in CODE_PATH.findall(path.read_text())}
+)
+
+
+def resolve(dotted: str) -> object:
+    """The module or attribute a dotted name names: the longest importable prefix, then attributes."""
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            found = importlib.import_module(".".join(parts[:cut]))
+        except ModuleNotFoundError:
+            continue
+        for attribute in parts[cut:]:
+            if not hasattr(found, attribute) and attribute in getattr(found, "__annotations__", {}):
+                return found  # a dataclass field: declared on the class, valued on instances
+            found = getattr(found, attribute)
+        return found
+    raise ModuleNotFoundError(dotted)
+
+
+@pytest.mark.parametrize(("document", "name"), NAMES)
+def test_every_module_and_name_the_prose_cites_exists(document, name):
+    try:
+        resolve(name)
+    except (ImportError, AttributeError) as error:
+        pytest.fail(f"{document} cites `{name}`: {error}")
+
+
+@pytest.mark.parametrize(("document", "path"), PATHS)
+def test_every_file_the_prose_cites_exists(document, path):
+    generated = path.startswith(("datasets/generated", "datasets/benchmark", "datasets/presets"))
+    assert generated or "<" in path or (ROOT / path).exists(), f"{document} cites {path}, which does not exist"
 
 
 def test_the_getting_started_example_prints_what_the_page_says():
