@@ -2,7 +2,7 @@
 
 Every `dnbv` command line in a bash block parses with the CLI's own parser (and a `dnbv track` line
 passes the mode/option check before any work); the `track` option table in docs/training.md is
-`planner.cli.track_options`; every name a Python example imports exists; every `planner.…` name and
+`planner.cli.track_command.track_options`; every name a Python example imports exists; every `planner.…` name and
 `planner/…` file the prose cites exists; the getting-started example prints what the page says; and
 the README stays the short front door: at most 150 lines, the Quick start's two commands, links that
 resolve. (`make docs` checks the pages' own links, anchors and API paths: mkdocs build --strict.)"""
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from planner import cli  # build_parser, refuse_empty_values
-from planner import cli as track  # the `dnbv track` mode table: TRACK_MODES, track_options, check_track_options
-from planner.errors import InputError
+from planner.base.errors import InputError
+from planner.cli import main as cli  # build_parser, refuse_empty_values
+from planner.cli import track_command as track  # TRACK_MODES, track_options, check_track_options
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = sorted((ROOT / "docs").rglob("*.md"))
