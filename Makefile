@@ -29,6 +29,7 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports --no-cache  # planner's rooms: a lower one never imports a higher one
 	@command -v node >/dev/null || { echo "lint: pyright needs node on PATH (apt-get install nodejs)" >&2; exit 1; }
 	PYRIGHT_PYTHON_IGNORE_WARNINGS=1 $(VENV)/bin/pyright planner dnbv_viz
 
