@@ -9,7 +9,8 @@ from pathlib import Path
 from planner.base.errors import InputError
 from planner.base.progress import ProgressBar
 from planner.base.validate import cli_integer
-from planner.cli.options import CommandParser, ranges
+from planner.cli.options import CommandParser
+from planner.core.decision import view_ranges
 
 
 def command_datasets(args) -> int:
@@ -51,7 +52,7 @@ def command_datasets(args) -> int:
             )
         else:
             occluded = row.get("occluded")
-            detail = "" if occluded is None else f"occluded {ranges(occluded) or 'none'}"
+            detail = "" if occluded is None else f"occluded {view_ranges(occluded) or 'none'}"
         problems = row.get("intent_problems")
         if isinstance(problems, dict):
             problems = [f"({k}) {p}" for k, ps in problems.items() for p in ps]

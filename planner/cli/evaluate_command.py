@@ -95,7 +95,7 @@ def command_evaluate(args) -> int:
     known = scene_inputs.known_scene_names(dataset_dir) | {a.name for a in arrays}
     start = time.perf_counter()
     result = evaluation.evaluate(arrays, labels, weights, args.m0, str(label_path), known)
-    if labels.sequence_labels:
+    if labels is not None and labels.sequence_labels:
         sequences = evaluation.evaluate_sequence_labels(
             labels, _sequence_frame_loader(dataset_dir, str(label_path)), weights, args.m0, str(label_path)
         )

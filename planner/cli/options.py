@@ -263,9 +263,3 @@ def note_given_options(parser: argparse.ArgumentParser) -> None:
     parser.register("action", None, _NotedStore)
     parser.register("action", "store", _NotedStore)
     parser.register("action", "store_true", _NotedStoreTrue)
-
-
-def ranges(views) -> str:
-    from planner.core.decision import ranges as ranges
-
-    return ranges(views)

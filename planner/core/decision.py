@@ -120,7 +120,7 @@ def next_view(
     if not kin.reachable[start]:
         raise InputError(
             f"start view {start + 1} is unreachable ({kin.reasons[start]}); reachable views: "
-            f"{_ranges(np.flatnonzero(kin.reachable) + 1)}"
+            f"{view_ranges(np.flatnonzero(kin.reachable) + 1)}"
         )
     m0 = validate.integer(m0, "m0", 1)
     validate.instance(weights, "weights", Weights, "planner.core.objective.Weights").validated()
@@ -166,7 +166,7 @@ def no_reachable_view(frame: Frame) -> str:
     )
 
 
-def _ranges(indices) -> str:
+def view_ranges(indices) -> str:
     """'1-5, 9, 12-14' for sorted integers."""
     out, run = [], []
     for i in list(indices) + [None]:
