@@ -431,3 +431,37 @@ def test_an_exported_scene_opens_offline(browser, studio, main_page, tmp_path):
         "the page fetched from the network"
     )
     page.close()
+
+
+def on_top(page, label: str) -> str:
+    """ "on top" when the GUI row labelled ``label``, scrolled into the panel, is what the page
+    shows at its label's centre; else what covers it (a collapsed folder clips its rows without
+    hiding them, so Playwright's is_visible would still say yes)."""
+    return page.evaluate(
+        """(label) => {
+            const l = [...document.querySelectorAll('label')].find(l => l.textContent.trim() === label);
+            if (!l) return 'no such label';
+            l.scrollIntoView({block: 'center'});
+            const r = l.getBoundingClientRect();
+            const hit = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+            if (hit !== null && (hit === l || l.contains(hit) || hit.contains(l))) return 'on top';
+            return 'covered by ' + (hit === null ? 'nothing' : hit.outerHTML.slice(0, 60));
+        }""",
+        label,
+    )
+
+
+def test_layers_shows_a_checkbox_per_sensor_when_first_opened(main_page, studio):
+    """Scene → Layers → sensors: one checkbox per sensor, on screen the first time Layers is
+    opened (the bug: the sensors folder stayed 0 px high until closed and opened again)."""
+    page, client, session = main_page
+    session.planning.select_scene("demo")
+    names = [c.sensor for c in session.state.shown.frame.scene.clouds]
+    wait_for(lambda: set(session.panels.scene.sensors) == set(names), what="the sensor checkboxes")
+    open_folder(page, "Layers", "point size (m)")
+    try:
+        page.wait_for_timeout(1000)  # the folder's opening transition
+        for name in names:
+            wait_for(lambda name=name: on_top(page, name) == "on top", timeout=10, what=f"the checkbox of {name}")
+    finally:
+        page.get_by_text("Layers", exact=True).first.click()  # closed again, as the other tests expect

@@ -186,7 +186,11 @@ class ScenePanel:
                     lambda e: inspect.set_voxel_mode(self.voxels.value, self.occluders.value),
                     "Occluders",
                 )
-                self.sensor_folder = gui.add_folder("sensors", expand_by_default=True)
+                # Never empty: Viser's folder expands its collapse when its first child arrives, and
+                # inside the closed Layers folder that expansion measures 0 px, so the checkboxes
+                # added later stayed hidden until the folder was closed and opened again.
+                with gui.add_folder("sensors", expand_by_default=True) as self.sensor_folder:
+                    gui.add_markdown("<small>each sensor's cloud and frustum</small>")
                 self.sensors: dict[str, viser.GuiCheckboxHandle] = {}
                 with gui.add_folder("colour key", expand_by_default=False):
                     self.legend = gui.add_html(
