@@ -5,16 +5,23 @@ from __future__ import annotations
 
 import numpy as np
 
-# Slate (the table) → blue → teal → green → olive → brown: no purple or yellow (the dome's free /
-# occluded colours) and no red (the planner's move).
-_HEIGHT_STOPS = np.array(
+# The cloud by height: dark umber (the table) → sienna → tan, a low-chroma brown ramp of rising
+# lightness. The dome's colours (dnbv_viz.layers: free yellow, occluded purple, unreachable grey,
+# current blue, planned red, label green, own label cyan, the paths' orange, cyan, magenta,
+# blue and lime, the white target) are all saturated hues or neutrals, so none of them appears
+# in the cloud: every height colour is ≥ 25 CIELAB ΔE from each of them (tests/test_app.py).
+HEIGHT_STOPS = np.array(
+    [[75, 50, 40], [115, 75, 50], [155, 105, 70], [195, 140, 95], [225, 185, 140]], dtype=np.float64
+)
+# The dome's value modes (P_total, m_i): slate → blue → teal → green → olive → brown.
+VALUE_STOPS = np.array(
     [[95, 105, 120], [40, 110, 200], [20, 170, 170], [90, 190, 70], [150, 150, 40], [130, 80, 40]], dtype=np.float64
 )
 
 Clouds = dict[str, tuple[np.ndarray, np.ndarray]]  # key → (points (K, 3) float32, colours (K, 3) uint8)
 
 
-def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = _HEIGHT_STOPS) -> np.ndarray:
+def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = VALUE_STOPS) -> np.ndarray:
     """(N,) values → (N, 3) uint8 colours on a piecewise-linear ramp over [lo, hi]."""
     values = np.asarray(values, dtype=np.float64)
     t = np.clip((values - lo) / max(hi - lo, 1e-12), 0.0, 1.0) * (len(stops) - 1)
@@ -24,8 +31,8 @@ def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = _HEIGHT_S
 
 
 def height_colours(points_in_world: np.ndarray, table_z: float = 0.0, top: float = 0.6) -> np.ndarray:
-    """Cloud colours by height above the table (m), as the paper's figures."""
-    return ramp(points_in_world[:, 2], table_z, table_z + top)
+    """(N, 3) uint8 cloud colours by height above the table (m): `HEIGHT_STOPS` over [0, top]."""
+    return ramp(points_in_world[:, 2], table_z, table_z + top, HEIGHT_STOPS)
 
 
 def subsample(n: int, limit: int, seed: int = 0) -> np.ndarray:

@@ -694,6 +694,52 @@ def test_render_points_projects_and_keeps_the_nearest():
     assert (behind == 255).all()
 
 
+def cielab(rgb) -> np.ndarray:
+    """(..., 3) sRGB colours 0-255 → CIE L*a*b* (D65 white), where a distance (ΔE) of about 2
+    is just noticeable and 25 is a plainly different colour."""
+    c = np.asarray(rgb, dtype=np.float64) / 255.0
+    linear = np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
+    to_xyz = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = linear @ to_xyz.T / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
+
+
+DOME_COLOURS = (
+    layers.FREE,
+    layers.OCCLUDED,
+    layers.UNREACHABLE,
+    layers.CURRENT,
+    layers.PLANNED,
+    layers.SUPERVISOR,
+    layers.LABELLER,
+    layers.TARGET,
+    *layers.PATH_COLOURS,
+    # the facets as seen: drawn at FACET_OPACITY over the white background
+    *(
+        tuple(layers.FACET_OPACITY * np.array(c) + (1 - layers.FACET_OPACITY) * 255)
+        for c in (layers.FREE, layers.OCCLUDED, layers.UNREACHABLE)
+    ),
+)
+
+
+def test_the_cloud_colours_are_none_of_the_domes():
+    """The cloud's height colours share no colour with the dome (the bug: they ran through the
+    free yellow and the label green): ≥ 25 ΔE from every dome, arrow and path colour, on the
+    thinned clouds drawn and on the whole ramp; and they still read as height (lightness rises)."""
+    drawn = np.concatenate([colours for _, colours in render.thin_clouds(sources._load_demo(), 50_000).values()])
+    z = np.linspace(-0.2, 1.0, 600)
+    ramp = render.height_colours(np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1))
+    for colours in (drawn, ramp):
+        distance = np.linalg.norm(cielab(colours)[:, None] - cielab(DOME_COLOURS)[None], axis=2)
+        closest = np.unravel_index(distance.argmin(), distance.shape)
+        assert distance.min() >= 25, (
+            f"cloud {colours[closest[0]]} is {distance.min():.1f} ΔE from {DOME_COLOURS[closest[1]]}"
+        )
+    lightness = cielab(ramp)[:, 0]
+    assert np.all(np.diff(lightness) >= -0.5) and lightness[-1] - lightness[0] > 40
+
+
 def test_arc_and_box_edges():
     a, b = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
     points = layers.arc(np.zeros(3), a, b, 2.0, n=5)

@@ -196,7 +196,7 @@ class ScenePanel:
                     self.legend = gui.add_html(
                         "<small>"
                         + "<br>".join(swatch(c, t) for c, t in LEGEND)
-                        + "<br>cloud: height above the table, slate (low) → brown (high)"
+                        + "<br>cloud: height above the table, dark umber (low) → tan (high), no colour of the dome"
                         + "<br>tracked paths: one colour per start (Dynamic folder)</small>"
                     )
         self._start_options: tuple[str, ...] = ()
