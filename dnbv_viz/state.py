@@ -91,8 +91,9 @@ class Shown:
 
 @dataclass(frozen=True, eq=False)
 class Playback:
-    """The sequence's playback. path: the views held at frames 0, 1, … when tracking from the
-    sequence's start at the current w and m0 (grows while playing); tracks: start (0-based) →
+    """The sequence's playback, at rate × ``speed`` on the wall clock (frames due while one is
+    planned are skipped; ``skipped`` counts them). path: the views held at frames 0, 1, … when
+    tracking from the sequence's start at the current w and m0 (grows while playing); tracks: start (0-based) →
     `planner.sequence_tracking.Track` from each of the sequence's starts (the paths drawn).
     policy: the tracking policy whose camera path is drawn (`planner.policies.POLICIES`);
     policy_runs: policy → `planner.policies.Run` from the input start, the arm in real time
@@ -100,7 +101,8 @@ class Playback:
 
     playing: bool = False
     speed: float = 1.0
-    fps: float = float("nan")
+    fps: float = float("nan")  # frames drawn per second while playing
+    skipped: int = 0  # frames skipped since play began: planning fell behind the clock
     path: tuple[int, ...] = ()
     tracks: Mapping[int, Any] = field(default_factory=lambda: EMPTY)
     paths_note: str = ""

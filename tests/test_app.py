@@ -577,7 +577,7 @@ def test_dynamic_sequence_tracking_playback_and_paths(studio):
     for start1 in sequence.starts:
         expected = tracking.track(frames, start1 - 1, studio.state.inputs.weights(), studio.state.inputs.m0)
         assert studio.state.playback.tracks[start1 - 1].path == expected.path
-    assert len(studio.view.dome.path_markers) == 3
+    assert wait_for(lambda: len(studio.view.dome.path_markers) == 3)  # drawn by the worker after it stores the tracks
     # track from a start, then play and pause
     d.track_from.value = str(sequence.starts[1])
     assert studio.state.shown.frame_index == 0 and studio.state.inputs.start == sequence.starts[1] - 1
@@ -600,6 +600,22 @@ def test_dynamic_sequence_tracking_playback_and_paths(studio):
         frames[:k] or frames[:1], sequence.starts[1] - 1, studio.state.inputs.weights(), studio.state.inputs.m0
     ).path
     assert studio.state.shown.view == (expected[k] if k else sequence.starts[1] - 1)
+    assert studio.planning.select_scene("demo")
+
+
+def test_the_dynamic_status_counts_the_frames_skipped_while_playing(studio):
+    """While playing, the Dynamic folder says how many frames a second are drawn of those the
+    clock asks, and how many were skipped because planning fell behind."""
+    assert studio.planning.select_scene("stand-in")
+    status = studio.panels.dynamic.status
+    try:
+        studio.store.edit("playback", playing=True, speed=1.0, fps=12.04, skipped=41)
+        assert "playing at 1×: 12.0 of 30 frames a second drawn, **41 skipped**" in status.content
+        studio.store.edit("playback", skipped=0)
+        assert "12.0 of 30 frames a second drawn" in status.content and "skipped" not in status.content
+    finally:
+        studio.store.edit("playback", playing=False)
+    assert "drawn" not in status.content
     assert studio.planning.select_scene("demo")
 
 

@@ -183,6 +183,13 @@ def dark_pixels(page, selector: str) -> int:
     return int((image.sum(axis=2) < 150).sum())
 
 
+def free_facet_pixels(image: np.ndarray) -> int:
+    """Pixels of a free facet as drawn (yellow at 55 % over white, lit: pale yellow, red ≈ green ≫
+    blue); the cloud's tan (red > green > blue) is not counted."""
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return int(((r > 200) & (g > 200) & (np.abs(r - g) < 25) & (np.minimum(r, g) - b > 25)).sum())
+
+
 def test_page_connects_and_the_canvas_is_not_blank(main_page, studio):
     import imageio.v3 as iio
 
@@ -194,7 +201,7 @@ def test_page_connects_and_the_canvas_is_not_blank(main_page, studio):
     assert drawn.mean() > 0.05, f"only {drawn.mean():.1%} of the canvas differs from the background"
     # the dome's Fig. 6 colours are on screen: yellow free facets and purple occluded ones
     r, g, b = image[..., 0], image[..., 1], image[..., 2]
-    assert ((r > 180) & (g > 150) & (b < 150)).sum() > 200, "no yellow (free) facet visible"
+    assert free_facet_pixels(image) > 200, "no yellow (free) facet visible"
     assert ((r > 90) & (b > 100) & (g < r - 20) & (g < b - 20)).sum() > 200, "no purple (occluded) facet visible"
     text = page.inner_text("body")
     decision = session.state.shown.decision
@@ -425,8 +432,7 @@ def test_an_exported_scene_opens_offline(browser, studio, main_page, tmp_path):
     page.wait_for_selector("canvas", timeout=60_000)
     page.wait_for_timeout(4000)
     image = iio.imread(page.locator("canvas").first.screenshot(timeout=60_000))[..., :3].astype(int)
-    r, g, b = image[..., 0], image[..., 1], image[..., 2]
-    assert ((r > 180) & (g > 150) & (b < 150)).sum() > 200, "the exported dome is not drawn"
+    assert free_facet_pixels(image) > 200, "the exported dome is not drawn"
     assert not [u for u in requests if not u.startswith(("file:", "data:", "blob:"))], (
         "the page fetched from the network"
     )

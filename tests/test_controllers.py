@@ -757,6 +757,51 @@ def test_play_and_pause_never_change_the_start(app):
         playback.jump_to_keyframe("a")
 
 
+def test_playback_keeps_the_clock_and_skips_the_frames_planning_cannot_keep_up_with(app, monkeypatch):
+    """At 1× the sequence moves on at its rate on the wall clock: when planning one frame takes
+    three periods, the frames due meanwhile are skipped and counted, not played slower (the bug:
+    30 Hz asked played at the planner's ≈ 12 frames a second). The frame drawn after a skip still
+    holds the view tracked from the start."""
+    playback = PlaybackController(app.ctx, app.planning)
+    assert app.planning.select_scene("stand-in")
+    start, rate, n = app.state.inputs.start, app.sequence.rate_hz, app.sequence.n_frames
+    planned = app.library.plan_raw
+
+    def slow_plan_raw(name, sequence, k):
+        time.sleep(3.0 / rate)  # planning a frame takes three periods of the sequence
+        return planned(name, sequence, k)
+
+    monkeypatch.setattr(app.library, "plan_raw", slow_plan_raw)
+    steps: list[tuple[float, int, int]] = []  # (when, step, frame before) of each frame drawn
+    advance = playback.advance
+
+    def counted_advance(step=1, fast=False, live=False):
+        steps.append((time.perf_counter(), step, app.state.shown.frame_index))
+        advance(step, fast, live)
+        k = app.state.shown.frame_index
+        held.append((k, app.state.shown.view))
+
+    held: list[tuple[int, int]] = []
+    monkeypatch.setattr(playback, "advance", counted_advance)
+    began = time.perf_counter()
+    playback.set_playing(True)
+    time.sleep(2.0)
+    playback.set_playing(False)
+    assert playback._player.wait_idle(5)
+    last_call = steps[-1][0]
+    moved = sum(step for _, step, _ in steps)
+    due = rate * (last_call - began)  # frames the clock had moved on when the last frame was asked
+    assert due - 3 <= moved <= due + 1, f"{moved} frames moved on, {due:.1f} due on the clock"
+    assert max(step for _, step, _ in steps) >= 2
+    assert all((before + step) % n == k for (_, step, before), (k, _) in zip(steps, held, strict=True))
+    state = app.state
+    assert state.playback.skipped == moved - len(steps) > 0
+    assert np.isfinite(state.playback.fps) and state.playback.fps < rate  # drawn per second < asked
+    expected = track(app.light_frames(), start, state.inputs.weights(), state.inputs.m0).path
+    assert all(view == expected[k] for k, view in held)  # skipped frames are tracked through
+    assert state.inputs.start == start
+
+
 # ---------------------------------------------------------------- labelling
 
 

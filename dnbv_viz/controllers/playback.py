@@ -2,11 +2,19 @@
 tracked from each of its starts (`planner.sequence_tracking.track`, as Fig. 7f).
 
 The start view stays what the user chose: frame k shows the view held there when tracking from
-it, so pausing, seeking or jumping to a keyframe never changes the start."""
+it, so pausing, seeking or jumping to a keyframe never changes the start.
+
+Playing keeps the clock: the sequence moves on at rate × speed frames per second of real time.
+When planning and drawing a frame takes longer than a frame's period, the frames whose time
+passed meanwhile are skipped — not drawn, counted in ``playback.skipped`` — never slowed down.
+A skipped frame is still tracked through (from its kept counts, `Library.light_frame`), so the
+frame drawn holds the same view as when stepping to it."""
 
 from __future__ import annotations
 
+import math
 import time
+from collections import deque
 from dataclasses import replace
 from types import MappingProxyType
 
@@ -93,7 +101,10 @@ class PlaybackController:
     def set_playing(self, playing: bool) -> None:
         with self.store as state:
             playing = bool(playing) and state.shown.sequence is not None
-            self.store.edit("playback", playing=playing)
+            if playing and not state.playback.playing:
+                self.store.edit("playback", playing=True, fps=math.nan, skipped=0)
+            else:
+                self.store.edit("playback", playing=playing)
             generation = state.generation
         if playing:
             self._player.submit(lambda: self._play(generation))
@@ -107,19 +118,30 @@ class PlaybackController:
         self.store.edit("playback", show_paths=bool(show))
 
     def _play(self, generation: int) -> None:
-        """Advance at rate_hz × speed (or as fast as loading and planning allow; the measured
-        rate is shown) while playing and the same sequence is shown."""
-        times: list[float] = []
+        """While playing and the same sequence is shown: move on by the frames the wall clock has
+        moved on at rate_hz × speed (a speed change applies from then on), drawing the frame due
+        and skipping those before it. Stores the frames drawn per second (over the last 16) and
+        the frames skipped since play began."""
+        clock = 0.0  # frames of the sequence the wall clock has moved on since play began
+        moved = skipped = 0  # frames moved on (drawn or skipped); of those, skipped
+        last = time.perf_counter()
+        drawn_at: deque[float] = deque([last], maxlen=17)  # when play began, then each frame drawn
         while not self._player.stopped:
             state = self.store.snapshot()
             if not state.playback.playing or state.generation != generation or state.shown.sequence is None:
                 return
-            started = time.perf_counter()
-            self.advance(1, live=True)
-            period = 1.0 / max(state.shown.sequence.rate_hz * state.playback.speed, 1e-3)
-            time.sleep(max(0.0, period - (time.perf_counter() - started)))
-            times = (times + [time.perf_counter() - started])[-15:]
-            self.store.edit("playback", fps=len(times) / max(sum(times), 1e-9))
+            rate = max(state.shown.sequence.rate_hz * state.playback.speed, 1e-3)  # frames per second
+            now = time.perf_counter()
+            clock, last = clock + (now - last) * rate, now
+            step = math.floor(clock) - moved
+            if step < 1:
+                time.sleep((moved + 1 - clock) / rate)  # until the next frame is due
+                continue
+            self.advance(step, live=True)
+            moved, skipped = moved + step, skipped + step - 1
+            drawn_at.append(time.perf_counter())
+            fps = (len(drawn_at) - 1) / max(drawn_at[-1] - drawn_at[0], 1e-9)
+            self.store.edit("playback", fps=fps, skipped=skipped)
 
     # ------------------------------------------------------------------ tracked paths
     def _maybe_track(self, state: AppState, changed: frozenset[str]) -> None:

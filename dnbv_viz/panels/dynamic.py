@@ -33,6 +33,31 @@ def legend_html(state: AppState) -> str:
     return "<small>" + "<br>".join(rows) + "</small>"
 
 
+def status_markdown(state: AppState) -> str:
+    """The frame shown, the rate and keyframes; while playing, the frames drawn per second of
+    those the clock asks (rate × speed), the frames skipped because planning fell behind, and
+    how long planning the frame drawn took."""
+    sequence, playback, k = state.shown.sequence, state.playback, state.shown.frame_index
+    assert sequence is not None, "the Dynamic status is for a sequence"
+    key_at = [key for key, v in sequence.keyframes.items() if v == k]
+    playing = ""
+    if playback.playing:
+        asked = sequence.rate_hz * playback.speed
+        drawn = f"{playback.fps:.1f}" if math.isfinite(playback.fps) else "–"
+        playing = f", playing at {playback.speed:g}×: {drawn} of {asked:g} frames a second drawn"
+        if playback.skipped:
+            playing += f", **{playback.skipped} skipped** (planning falls behind the clock)"
+        if math.isfinite(state.shown.label_ms):
+            playing += f"; frame planned from its depth images in {state.shown.label_ms:.0f} ms"
+    keyframes = ", ".join(f"{key} = {v}" for key, v in sorted(sequence.keyframes.items()))
+    return (
+        f"frame **{k}** of {sequence.n_frames - 1}"
+        + (f" (keyframe **{key_at[0]}**)" if key_at else "")
+        + f" · {sequence.rate_hz:g} Hz{playing}  \n"
+        + f"keyframes: {keyframes}"
+    )
+
+
 STRIP_COLOURS = {  # (occluded, moving) → colour of a frame's cell in a policy's timeline
     (False, False): "#c7e9c0",
     (True, False): "#d62728",
@@ -149,19 +174,7 @@ class DynamicPanel:
             set_prop(
                 self.keyframes, "options", tuple(key for key in KEYFRAMES if key in sequence.keyframes) or KEYFRAMES
             )
-        key_at = [key for key, v in sequence.keyframes.items() if v == k]
-        fps = f", playing at {playback.fps:.1f} fps" if playback.playing and math.isfinite(playback.fps) else ""
-        if playback.playing and math.isfinite(state.shown.label_ms):
-            fps += f" (frame planned from its depth images in {state.shown.label_ms:.0f} ms)"
-        keyframes = ", ".join(f"{key} = {v}" for key, v in sorted(sequence.keyframes.items()))
-        set_prop(
-            self.status,
-            "content",
-            f"frame **{k}** of {sequence.n_frames - 1}"
-            + (f" (keyframe **{key_at[0]}**)" if key_at else "")
-            + f" · {sequence.rate_hz:g} Hz{fps}  \n"
-            + f"keyframes: {keyframes}",
-        )
+        set_prop(self.status, "content", status_markdown(state))
         set_prop(self.legend, "content", legend_html(state))
         set_prop(self.timeline, "content", policy_timeline_html(state))
         with self.binder.quiet():
