@@ -619,6 +619,19 @@ def test_the_dynamic_status_counts_the_frames_skipped_while_playing(studio):
     assert studio.planning.select_scene("demo")
 
 
+def test_a_static_scene_leaves_no_frame_on_the_dynamic_slider(studio):
+    """The bug: after a sequence's frame 3, a static scene still showed 3 on the (disabled) slider."""
+    assert studio.planning.select_scene("stand-in")
+    d = studio.panels.dynamic
+    d.frame.value = 3
+    assert studio.state.shown.frame_index == 3 and d.frame.value == 3
+    assert studio.planning.select_scene("demo")
+    assert d.frame.value == 0 and d.frame.disabled and studio.state.shown.frame_index == 0
+    assert studio.planning.select_scene("stand-in")  # and the sequence opens on its frame 0
+    assert d.frame.value == 0 and not d.frame.disabled
+    assert studio.planning.select_scene("demo")
+
+
 def test_recording_of_the_playback(studio):
     assert studio.planning.select_scene("stand-in")
     html, viser_file = studio.export.export_recording("playback")

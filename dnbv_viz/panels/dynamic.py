@@ -162,6 +162,8 @@ class DynamicPanel:
         set_prop(self.frame, "disabled", not active)
         set_prop(self.play, "label", "❚❚ pause" if playback.playing else "▶ play")
         if not active:
+            with self.binder.quiet():  # no frame of the sequence shown before stays on the slider
+                set_prop(self.frame, "value", 0)
             set_prop(self.status, "content", "choose **dynamic** in the Scene folder")
             set_prop(self.legend, "content", "")
             set_prop(self.timeline, "content", "")
