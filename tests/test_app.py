@@ -553,6 +553,25 @@ def test_the_dynamic_folder_shows_every_policys_timeline_and_draws_the_chosen_pa
     assert wait_for(recomputed, timeout=120)
 
 
+def test_the_policy_timeline_key_explains_every_colour_of_its_strips(studio):
+    """The bug: the key named red, blue and purple but not the green of most cells."""
+    import re as regex
+
+    from dnbv_viz.panels.dynamic import STRIP_COLOURS
+    from planner.policies import POLICIES
+
+    assert studio.planning.select_scene("stand-in")
+    timeline = studio.panels.dynamic.timeline
+    assert wait_for(lambda: all(policy in timeline.content for policy in POLICIES), timeout=120)
+    key, strips = timeline.content.split("<br>", 1)
+    used = set(regex.findall(r"background:(#[0-9a-f]{6})", strips))
+    assert used and used <= set(STRIP_COLOURS.values())
+    for colour in set(STRIP_COLOURS.values()):  # every colour a cell can have, the green of most
+        assert regex.search(f"color:{colour}'>■</span> [a-z]", key), f"the key does not explain {colour}"
+    assert "target seen, arm at rest" in key
+    assert studio.planning.select_scene("demo")
+
+
 def test_dynamic_sequence_tracking_playback_and_paths(studio):
     assert studio.planning.select_scene("stand-in")
     sequence = studio.state.shown.sequence

@@ -64,11 +64,25 @@ STRIP_COLOURS = {  # (occluded, moving) → colour of a frame's cell in a policy
     (False, True): "#6baed6",
     (True, True): "#7b3294",
 }
+STRIP_MEANINGS = {  # (occluded, moving) → what the key says of that colour
+    (False, False): "target seen, arm at rest",
+    (True, False): "occluded",
+    (False, True): "moving",
+    (True, True): "both",
+}
+
+
+def strip_key_html() -> str:
+    """The timeline's key: every colour a cell can have, with what it means."""
+    return " ".join(
+        f"<span style='color:{STRIP_COLOURS[cell]}'>■</span> {meaning}" for cell, meaning in STRIP_MEANINGS.items()
+    )
 
 
 def policy_timeline_html(state: AppState) -> str:
     """Per policy: its figures and a strip of the sequence's frames — target occluded in the
-    camera (red), arm moving (blue), both (purple), neither (green) — the shown frame outlined."""
+    camera (red), arm moving (blue), both (purple), target seen with the arm at rest (green) — the
+    shown frame outlined; the key names every colour (`strip_key_html`)."""
     playback = state.playback
     if not playback.policy_runs:
         return f"<small>policies: {playback.policy_note or 'computing …'}</small>"
@@ -93,11 +107,7 @@ def policy_timeline_html(state: AppState) -> str:
             f"{figures['plan_ms_per_frame']:.1f} ms"
             f"<div style='display:flex;gap:0;margin:1px 0 5px 0'>{cells}</div>"
         )
-    legend = (
-        "<span style='color:#d62728'>■</span> occluded <span style='color:#6baed6'>■</span> moving "
-        "<span style='color:#7b3294'>■</span> both"
-    )
-    return f"<small>arm in real time, from the start view ({legend}):<br>" + "".join(rows) + "</small>"
+    return f"<small>arm in real time, from the start view ({strip_key_html()}):<br>" + "".join(rows) + "</small>"
 
 
 class DynamicPanel:
