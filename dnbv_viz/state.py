@@ -143,11 +143,14 @@ class Labelling:
 @dataclass(frozen=True, eq=False)
 class Selection:
     """The inspected facet (0-based or None), its camera preview, and the voxel layers
-    (voxels: kind → (K, 3) centres, world, as computed for ``voxel_mode`` and ``show_occluders``)."""
+    (voxels: kind → (K, 3) centres, world, as computed for ``voxel_mode`` and ``show_occluders``).
+    preview: (H, W, 3) uint8 from view ``preview_view`` in frame ``preview_frame`` (the shown
+    frame's index; 0 in a scene), or None when that frame has no cloud to render."""
 
     view: int | None = None
     preview: np.ndarray | None = None
     preview_view: int | None = None
+    preview_frame: int | None = None
     voxel_mode: str = "off"
     show_occluders: bool = False
     voxels: Mapping[str, np.ndarray] = field(default_factory=lambda: EMPTY)

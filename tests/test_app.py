@@ -651,6 +651,42 @@ def test_a_static_scene_leaves_no_frame_on_the_dynamic_slider(studio):
     assert studio.planning.select_scene("demo")
 
 
+def test_the_camera_preview_is_from_the_view_and_frame_its_label_names(studio):
+    """The bug: a frame planned live from its depth images carries no cloud, so after playing the
+    preview (and its label) stayed from the view of an earlier frame while another was held."""
+    assert studio.planning.select_scene("stand-in")
+    studio.planning.set_start(0)
+    label = lambda: studio.panels.inspect.preview.label  # noqa: E731
+
+    def shows(view: int, k: int) -> bool:
+        selection = studio.state.selection
+        return selection.preview is not None and (selection.preview_view, selection.preview_frame) == (view, k)
+
+    assert wait_for(lambda: shows(0, 0))
+    studio.playback.show_frame(2, live=True)  # as playback shows it: no cloud of its own, the one drawn
+    held = studio.state.shown.view
+    assert held != 0 and studio.state.shown.display_clouds and not studio.state.shown.frame.scene.clouds
+    assert wait_for(lambda: shows(held, 2))
+    assert (studio.state.selection.preview != 255).any()
+    assert wait_for(lambda: f"camera preview from view {held + 1} at frame 2 (" in label())
+    # while playing the preview is not rendered again, and says so; paused, it follows the frame shown
+    studio.playback.set_playing(True)
+    assert wait_for(lambda: "rendered when paused" in label(), timeout=10)
+    studio.playback.set_playing(False)
+    assert studio.playback._player.wait_idle(5)
+    shown = studio.state.shown
+    assert wait_for(lambda: shows(shown.view, shown.frame_index))
+    assert wait_for(
+        lambda: label().startswith(f"camera preview from view {shown.view + 1} at frame {shown.frame_index} (")
+    )
+    # a selected facet: the preview is from it
+    studio.inspect.select(7)
+    assert wait_for(lambda: shows(7, shown.frame_index))
+    assert wait_for(lambda: label().startswith(f"camera preview from view 8 at frame {shown.frame_index} ("))
+    studio.inspect.select(None)
+    assert studio.planning.select_scene("demo")
+
+
 def test_recording_of_the_playback(studio):
     assert studio.planning.select_scene("stand-in")
     html, viser_file = studio.export.export_recording("playback")

@@ -1,7 +1,10 @@
 """Inspect: the selected facet, the camera preview from it, and the voxel layers.
 
 The preview and the voxel map are computed in workers from a snapshot and stored only while
-the same scene (generation) and selection are shown."""
+the same scene (generation) and selection are shown. The preview is from the selected view, or
+else the view the camera holds, in the frame shown: from the frame's cloud, or (a frame planned
+live from its depth images carries none) the cloud drawn for it; not while playing (it follows
+when paused)."""
 
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import numpy as np
 
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController
-from dnbv_viz.render import height_colours, render_points, subsample
+from dnbv_viz.render import Clouds, height_colours, render_points, subsample
 from dnbv_viz.sources import PLANNER_LOCK, Prepared
 from planner.errors import InputError
 from planner.projection import project_to_views
@@ -33,16 +36,21 @@ def preview_image(prepared: Prepared, view0: int) -> np.ndarray:
     scene = prepared.frame.scene
     points = scene.fused_points()
     points = points[subsample(len(points), PREVIEW_POINTS, seed=7)]
+    return _preview(points, height_colours(points, scene.mount.table_top_z), prepared.camera_poses[view0])
+
+
+def drawn_preview_image(clouds: Clouds, prepared: Prepared, view0: int) -> np.ndarray:
+    """`preview_image` of the clouds drawn (key → (points (K, 3) world, colours (K, 3) uint8),
+    already thinned and coloured by height): for a frame that carries no cloud of its own."""
+    points = np.concatenate([np.asarray(p, dtype=np.float64) for p, _ in clouds.values()])
+    colours = np.concatenate([c for _, c in clouds.values()])
+    keep = subsample(len(points), PREVIEW_POINTS, seed=7)
+    return _preview(points[keep], colours[keep], prepared.camera_poses[view0])
+
+
+def _preview(points: np.ndarray, colours: np.ndarray, transform_camera_to_world: np.ndarray) -> np.ndarray:
     width, height = PREVIEW_SIZE
-    return render_points(
-        points,
-        height_colours(points, scene.mount.table_top_z),
-        prepared.camera_poses[view0],
-        width,
-        height,
-        PREVIEW_F,
-        PREVIEW_F,
-    )
+    return render_points(points, colours, transform_camera_to_world, width, height, PREVIEW_F, PREVIEW_F)
 
 
 def voxel_groups(prepared: Prepared, mode: str, occluders: bool) -> dict[str, np.ndarray]:
@@ -90,7 +98,7 @@ class InspectController:
         self.planning = planning
         self._preview = ctx.worker("preview")
         self._voxels = ctx.worker("voxels")
-        self.store.subscribe(("shown", "selection"), self._maybe_render)
+        self.store.subscribe(("shown", "selection", "playback"), self._maybe_render)  # playback: pausing
         self._preview_key: tuple | None = None
         self._voxel_key: tuple | None = None
 
@@ -116,23 +124,37 @@ class InspectController:
         if prepared is None:
             return
         view = state.selection.view if state.selection.view is not None else state.shown.view
-        if not state.playback.playing and view is not None and prepared.frame.scene.clouds:
-            preview_key = (state.generation, id(prepared), view)
+        if not state.playback.playing and view is not None:
+            clouds = None if prepared.frame.scene.clouds else state.shown.display_clouds
+            preview_key = (state.generation, id(prepared), id(clouds), view)
             if preview_key != self._preview_key:
                 self._preview_key = preview_key
-                self._preview.submit(lambda: self._render_preview(state.generation, prepared, view, preview_key))
+                frame_index = state.shown.frame_index
+                self._preview.submit(
+                    lambda: self._render_preview(state.generation, prepared, clouds, view, frame_index, preview_key)
+                )
         voxel_key = (state.generation, id(prepared), state.selection.voxel_mode, state.selection.show_occluders)
         if voxel_key != self._voxel_key:
             self._voxel_key = voxel_key
             mode, occluders = state.selection.voxel_mode, state.selection.show_occluders
             self._voxels.submit(lambda: self._compute_voxels(state.generation, prepared, mode, occluders, voxel_key))
 
-    def _render_preview(self, generation: int, prepared: Prepared, view: int, key: tuple) -> None:
-        image = preview_image(prepared, view)
+    def _render_preview(
+        self, generation: int, prepared: Prepared, clouds: Clouds | None, view: int, frame_index: int, key: tuple
+    ) -> None:
+        """The preview from ``view`` in frame ``frame_index``: from the frame's own cloud, else
+        from ``clouds`` (drawn); None when there is neither (the panel says so)."""
+        if prepared.frame.scene.clouds:
+            image = preview_image(prepared, view)
+        elif clouds:
+            image = drawn_preview_image(clouds, prepared, view)
+        else:
+            image = None
         with self.store as now:
             if key == self._preview_key:
                 self.store.update_if_current(
-                    generation, selection=replace(now.selection, preview=image, preview_view=view)
+                    generation,
+                    selection=replace(now.selection, preview=image, preview_view=view, preview_frame=frame_index),
                 )
 
     def _compute_voxels(self, generation: int, prepared: Prepared, mode: str, occluders: bool, key: tuple) -> None:

@@ -112,7 +112,7 @@ class PlanningController:
                     policy_key=(),
                     policy_note="",
                 ),
-                selection=replace(state.selection, view=None, preview=None, preview_view=None),
+                selection=replace(state.selection, view=None, preview=None, preview_view=None, preview_frame=None),
             )
             self.replan()
             self.store.edit("shown", switch_ms=(time.perf_counter() - started) * 1e3)

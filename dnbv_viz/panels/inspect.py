@@ -134,6 +134,30 @@ def view_markdown(state: AppState, view: int) -> str:
     return "\n".join(rows)
 
 
+def preview_label(state: AppState) -> str:
+    """What the camera preview shows: from which view (the selected one, else the one held) and,
+    in a sequence, at which frame; and, when that is not the view and frame asked for now, why
+    (rendering, or playing: rendered again when paused)."""
+    selection, shown = state.selection, state.shown
+    wanted = selection.view if selection.view is not None else shown.view
+    if wanted is None:
+        return "camera preview"
+    which = "the selected view" if selection.view is not None else "the current view"
+    if selection.preview_view is None:
+        return f"camera preview of {which} {wanted + 1}: rendering …"
+    at = f" at frame {selection.preview_frame}" if shown.sequence is not None else ""
+    if selection.preview is None:
+        text = f"camera preview from view {selection.preview_view + 1}{at}: no cloud to render in this frame"
+    else:
+        text = (
+            f"camera preview from view {selection.preview_view + 1}{at} (the cloud seen by a Kinect-like camera there)"
+        )
+    if (selection.preview_view, selection.preview_frame) != (wanted, shown.frame_index):
+        now = f"{which} {wanted + 1}" + (f" at frame {shown.frame_index}" if shown.sequence is not None else "")
+        text += f" — {now}: " + ("rendered when paused" if state.playback.playing else "rendering …")
+    return text
+
+
 class InspectPanel:
     def __init__(self, gui: viser.GuiApi, binder: Binder, store: Store, inspect: InspectController):
         width, height = PREVIEW_SIZE
@@ -156,13 +180,12 @@ class InspectPanel:
                 aspect=1.4,
                 padding=(18, 8, 0, 0),
             )
-            self.preview = gui.add_image(
-                np.full((height, width, 3), 255, np.uint8), label="camera preview", format="jpeg", jpeg_quality=85
-            )
+            self._blank = np.full((height, width, 3), 255, np.uint8)
+            self.preview = gui.add_image(self._blank, label="camera preview", format="jpeg", jpeg_quality=85)
             self.make_start = binder.on_click(
                 gui.add_button("make this the start view", disabled=True), lambda e: inspect.make_start(), "Start view"
             )
-        self._preview_shown: object = None
+        self._preview_shown: object = self._blank
         store.subscribe(
             ("shown", "selection", "labelling", "inputs", "playback", "fit"), self.render
         )  # fit: P̃ follows its θ
@@ -194,12 +217,8 @@ class InspectPanel:
             if view is None
             else view_markdown(state, view),
         )
-        image, preview_view = selection.preview, selection.preview_view
-        if image is not None and preview_view is not None and image is not self._preview_shown:
+        image = selection.preview if selection.preview is not None else self._blank
+        if image is not self._preview_shown:
             self._preview_shown = image
             self.preview.image = image  # pyright: ignore[reportAttributeAccessIssue]  (viser's setter takes an array)
-            set_prop(
-                self.preview,
-                "label",
-                f"camera preview from view {preview_view + 1} (the cloud seen by a Kinect-like camera there)",
-            )
+        set_prop(self.preview, "label", preview_label(state))
