@@ -143,6 +143,22 @@ def test_free_sliders_plan_with_normalised_weights_and_normalise_button(demo):
     assert demo.state.shown.decision is not None and np.allclose(raw_weights(demo), Weights.paper().as_array())
 
 
+def test_keep_sum_shows_no_sum_note_for_the_papers_printed_weights(demo):
+    """The bug: at start-up, with keep Σw = 1 ticked, the folder said "sliders ÷ Σ = 0.999" (the
+    paper's w as printed, 3 decimals each, sum to 0.999: within the sliders' rounding of 1)."""
+    w = demo.panels.weights
+    assert w.keep_sum.value and raw_weights(demo).sum() == pytest.approx(0.999)
+    assert "Σ" not in w.used.content and "planner uses w = [0.080, 0.238, 0.586, 0.096]" in w.used.content
+    w.keep_sum.value = False  # unticked, the sum is said: the sliders are what they are
+    try:
+        assert "Σ = 0.999" in w.used.content
+    finally:
+        w.keep_sum.value = True
+    assert "Σ" not in w.used.content
+    demo.planning.set_weights([0.5, 0.5, 0.5, 0.5])  # a preset's w may sum to anything: said even when ticked
+    assert "Σ = 2.000" in w.used.content
+    demo.planning.reset_to_paper()
+
 def test_m0_slider_recolours_the_dome_as_fig6(demo):
     kin = demo.state.shown.frame.kinematics
 

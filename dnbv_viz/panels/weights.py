@@ -17,14 +17,22 @@ ALPHA_LABELS = ("α_s", "α_d", "α_θ")
 NO_PRESET = "(load a preset)"
 
 
-def used_text(state: AppState) -> str:
+WEIGHT_STEP = 0.001  # the sliders' step: the weights they show are rounded to it
+ROUNDING = 4 * WEIGHT_STEP / 2  # how far from 1 four weights rounded to the step may sum
+
+
+def used_text(state: AppState, keep_total: bool = True) -> str:
+    """The weights the planner uses (the sliders ÷ their sum) and, when the sliders do not sum
+    to 1, that sum. With *keep Σw = 1* a sum within the sliders' rounding of 1 (the paper's w as
+    printed, 3 decimals each, sum to 0.999) is 1: no note contradicts the ticked box."""
     used = state.inputs.weights()
     if used is None:
         return "⚠ the weights sum to 0: nothing to plan with"
     total = float(np.sum(state.inputs.weights_raw))
     text = "planner uses w = [" + ", ".join(f"{v:.3f}" for v in used.as_array()) + "]"
-    if abs(total - 1.0) > 1e-9:
-        text += f" (sliders ÷ Σ = {total:.3f}; the argmax is the same)"
+    off = abs(total - 1.0)
+    if off > 1e-9 and (not keep_total or off > ROUNDING + 1e-12):
+        text += f" (the sliders ÷ their sum Σ = {total:.3f}; the argmax is the same)"
     return f"<small>{text}</small>"
 
 
@@ -54,7 +62,9 @@ class WeightsPanel:
         self.alphas: list[viser.GuiSliderHandle] = []
         with gui.add_folder("Weights", expand_by_default=True):
             for name, value in zip(WEIGHT_NAMES, inputs.weights_raw, strict=False):
-                slider = gui.add_slider(WEIGHT_LABELS[name], min=0.0, max=1.0, step=0.001, initial_value=float(value))
+                slider = gui.add_slider(
+                    WEIGHT_LABELS[name], min=0.0, max=1.0, step=WEIGHT_STEP, initial_value=float(value)
+                )
                 self.sliders[name] = binder.on_update(
                     slider,
                     lambda e, name=name, slider=slider: planning.set_weight(
@@ -62,7 +72,11 @@ class WeightsPanel:
                     ),
                     f"Weight {WEIGHT_LABELS[name]}",
                 )
-            self.keep_sum = gui.add_checkbox("keep Σw = 1", True, hint="moving one weight rescales the other three")
+            self.keep_sum = binder.on_update(
+                gui.add_checkbox("keep Σw = 1", True, hint="moving one weight rescales the other three"),
+                lambda e: set_prop(self.used, "content", used_text(store.snapshot(), bool(self.keep_sum.value))),
+                "keep Σw = 1",
+            )
             self.normalise = binder.on_click(
                 gui.add_button("normalise to 1"), lambda e: planning.normalise_weights(), "Normalise"
             )
@@ -148,7 +162,7 @@ class WeightsPanel:
             for handle, value in zip(self.alphas, inputs.alphas, strict=False):
                 set_prop(handle, "value", float(value))
             set_prop(self.m0, "value", int(inputs.m0))
-        set_prop(self.used, "content", used_text(state))
+        set_prop(self.used, "content", used_text(state, bool(self.keep_sum.value)))
         set_prop(self.agreement, "content", agreement_text(state))
         self.progress.render(state)
         fit = state.fit
