@@ -159,6 +159,7 @@ def test_keep_sum_shows_no_sum_note_for_the_papers_printed_weights(demo):
     assert "Σ = 2.000" in w.used.content
     demo.planning.reset_to_paper()
 
+
 def test_m0_slider_recolours_the_dome_as_fig6(demo):
     kin = demo.state.shown.frame.kinematics
 
@@ -517,7 +518,9 @@ def test_fit_w_from_alpha_uses_planner_training(demo):
     assert weights.reading.value == "affine/current" and "θ_t (as printed)" in weights.reading_text.content
     weights.reading.value = "scale/next"
     assert demo.state.fit.reading == training.Reading("scale", "next")
-    assert "s·P_total, θ_{t+1}" in weights.reading_text.content and "default" not in weights.reading_text.content
+    # θ of the next view with a subscript the GUI renders, not the raw "θ_{t+1}"
+    assert "s·P_total, θ<sub>t+1</sub>" in weights.reading_text.content and "_{" not in weights.reading_text.content
+    assert "default" not in weights.reading_text.content
     weights.reading.value = "affine/current"
     assert demo.state.fit.reading == training.DEFAULT_READING
 

@@ -4,6 +4,7 @@ and named weight presets saved to the dataset's ``presets/weights.json``."""
 from __future__ import annotations
 
 import json
+import re
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -18,10 +19,16 @@ PRESETS_SCHEMA = "dnbv-weight-presets/1"
 READINGS = Reading.all()  # the choices of "fit w from α", the default (affine/current) first
 
 
+def subscripts_html(text: str) -> str:
+    """The planner's ``x_{...}`` subscripts (θ_{t+1}) as HTML subscripts (θ<sub>t+1</sub>), which
+    the GUI's markdown renders; a one-letter ``x_t`` is kept, as the app writes s_t, m_i, w_dist."""
+    return re.sub(r"_\{([^{}]*)\}", r"<sub>\1</sub>", text)
+
+
 def reading_text(reading: Reading) -> str:
-    """What the Weights folder says about the reading the fit uses."""
+    """What the Weights folder says about the reading the fit uses (markdown with HTML)."""
     default = " — the default: the one reading that reproduces the paper" if reading == DEFAULT_READING else ""
-    return f"fit w from α compares P̃ with {reading.text}{default}"
+    return subscripts_html(f"fit w from α compares P̃ with {reading.text}{default}")
 
 
 def presets_path(dataset_dir: Path | None) -> Path:

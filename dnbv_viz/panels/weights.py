@@ -112,7 +112,7 @@ class WeightsPanel:
                     tuple(r.name for r in READINGS),
                     initial_value=store.snapshot().fit.reading.name,
                     hint="how 'fit w from α' reads eqs. 13-14: FIT/THETA, fit affine (s·P_total + b), scale "
-                    "(s·P_total) or none (as printed); θ current (θ_t, as printed) or next (θ_t+1)",
+                    "(s·P_total) or none (as printed); θ of the current view (θ_t, as printed) or of the next one",
                 ),
                 lambda e: fitting.set_reading(self.reading.value),
                 "Fit reading",
