@@ -743,6 +743,10 @@ def test_export_scene_writes_a_self_contained_page(demo):
     assert "/dome/facets/1" in names and "/cloud/kinect_1" in names
     assert {m[1].get("name") for m in decode_viser(viser_file.read_bytes())["messages"]} >= {"/dome/facets/44"}
     assert "saved" in demo.panels.export.result.content
+    # the line names the folder the files are in (the bug: only their names)
+    assert f"`demo-start1.html` and `demo-start1.viser` in `{demo.library.exports_dir.resolve()}`" in (
+        demo.panels.export.result.content
+    )
 
 
 def test_export_opens_on_the_exporting_clients_viewpoint(demo):

@@ -134,5 +134,7 @@ class ExportController:
         return path
 
     def _done(self, text: str) -> None:
-        self.store.edit("status", export=text)
-        self.ctx.notify("Exported", f"{text.replace('`', '')} in {self.exports_dir}", "success")
+        """The Export folder's line and a notification: what was written, and the folder it is in."""
+        folder = self.exports_dir.resolve()
+        self.store.edit("status", export=f"{text} in `{folder}`")
+        self.ctx.notify("Exported", f"{text.replace('`', '')} in {folder}", "success")
