@@ -14,13 +14,14 @@ from dataclasses import replace
 from pathlib import Path
 
 import viser
+from viser.theme import TitlebarButton, TitlebarConfig
 
 from dnbv_viz.scene_view import SceneView, framing
 from dnbv_viz.state import AppState, Store
 
 
-def caption(state: AppState) -> str:
-    """One line saying what an export shows: scene, frame, start → next, w, m0."""
+def caption_parts(state: AppState) -> list[str]:
+    """What an export shows: scene (and frame), start → next, w, m0."""
     shown, inputs = state.shown, state.inputs
     parts = [f"{inputs.scene}" + (f" · frame {shown.frame_index}" if shown.sequence is not None else "")]
     decision = shown.decision
@@ -29,7 +30,20 @@ def caption(state: AppState) -> str:
         w = decision.weights
         parts.append(f"w = [{w.nocc:.3f}, {w.vis:.3f}, {w.dist:.3f}, {w.jt:.3f}] (nocc, vis, dist, jt)")
         parts.append(f"m0 = {decision.m0}")
-    return " · ".join(parts)
+    return parts
+
+
+def caption(state: AppState) -> str:
+    """One line saying what an export shows: scene, frame, start → next, w, m0."""
+    return " · ".join(caption_parts(state))
+
+
+def caption_titlebar(state: AppState) -> TitlebarConfig:
+    """The caption as the page's title bar, one item per part: a bar above the 3D view, so it
+    covers nothing of it from any viewpoint (a 3D label over the dome hid facet indices)."""
+    return TitlebarConfig(
+        buttons=tuple(TitlebarButton(text=part, icon=None, href=None) for part in caption_parts(state)), image=None
+    )
 
 
 def embed_html(viser_bytes: bytes, dark_mode: bool = False) -> str:
@@ -62,18 +76,15 @@ class _Private:
         eye, look_at = camera[:2] if camera is not None else framing(frame.dome)
         self.server.initial_camera.position, self.server.initial_camera.look_at = tuple(eye), tuple(look_at)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        dome = frame.dome
-        self.caption = self.server.scene.add_label(
-            "/caption",
-            caption(state),
-            position=tuple(dome.target_in_world + (dome.radius + 0.15) * dome.normal_in_world),
-            anchor="bottom-center",
-            font_screen_scale=1.0,
-        )
+        self._caption(state)
+
+    def _caption(self, state: AppState) -> None:
+        """The caption in the page's title bar (Viser records the theme in .viser files)."""
+        self.server.gui.configure_theme(titlebar_content=caption_titlebar(state), show_share_button=False)
 
     def show(self, state: AppState) -> None:
         self.store.update(shown=state.shown)
-        self.caption.text = caption(state)
+        self._caption(state)
 
     def close(self) -> None:
         self.view.stop()

@@ -770,6 +770,21 @@ def test_export_opens_on_the_exporting_clients_viewpoint(demo):
     )
 
 
+def test_the_export_caption_is_the_pages_title_bar_not_a_label_in_the_scene(demo):
+    """The bug: the caption was a 3D label over the dome, covering facet indices. It is the title
+    bar above the 3D view now (Viser records the theme in the .viser file): no label node for it."""
+    from dnbv_viz.recording import caption_parts
+
+    _, viser_file = demo.export.export_scene("caption")
+    messages = [m[1] for m in decode_viser(viser_file.read_bytes())["messages"]]
+    labels = [m for m in messages if m.get("type") == "LabelMessage"]
+    assert labels and not any("→ next" in str(m.get("props", {}).get("text")) for m in labels)
+    themes = [m for m in messages if m.get("type") == "ThemeConfigurationMessage"]
+    parts = caption_parts(demo.state)
+    assert themes and [b["text"] for b in themes[-1]["titlebar_content"]["buttons"]] == parts
+    assert parts[0] == "demo" and parts[1].startswith("start 1 → next ") and parts[3] == f"m0 = {demo.state.inputs.m0}"
+
+
 @pytest.mark.parametrize("name", ["../up", "a/b", "", "x" * 65, "dot.html", "/etc/passwd"])
 def test_export_names_cannot_escape_the_exports_folder(demo, name):
     before = sorted(demo.library.exports_dir.parent.rglob("*"))

@@ -471,3 +471,24 @@ def test_layers_shows_a_checkbox_per_sensor_when_first_opened(main_page, studio)
             wait_for(lambda name=name: on_top(page, name) == "on top", timeout=10, what=f"the checkbox of {name}")
     finally:
         page.get_by_text("Layers", exact=True).first.click()  # closed again, as the other tests expect
+
+
+def test_the_export_caption_covers_nothing_of_the_3d_view(browser, studio, main_page, tmp_path):
+    """The caption of an exported page sits in the title bar, above the canvas (the bug: a 3D label
+    over the dome, covering facet indices)."""
+    page0, client, session = main_page
+    session.planning.select_scene("demo")
+    studio.library.exports_dir = tmp_path
+    html, _ = session.export.export_scene("caption")
+    decision = session.state.shown.decision
+    page = browser.new_page()
+    try:
+        page.goto(html.as_uri())
+        canvas = page.locator("canvas").first
+        canvas.wait_for(timeout=60_000)
+        caption = page.get_by_text(f"start {decision.start + 1} → next {decision.next + 1}", exact=True).first
+        caption.wait_for(timeout=30_000)
+        text, view = caption.bounding_box(), canvas.bounding_box()
+        assert text["y"] + text["height"] <= view["y"] + 0.5, f"the caption {text} lies over the 3D view {view}"
+    finally:
+        page.close()
