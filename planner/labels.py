@@ -10,8 +10,9 @@ set is not available, so the shipped ``datasets/labels/rule.json`` is made by an
 that follows the paper's description of the supervisor (`RULE_TEXT`, `rule_next_view`) — never
 by the planner's objective or next_view. People add their own labels to
 ``datasets/labels/person-<labeller>.json`` (`add_label`, `remove_label`: read-modify-write under
-an exclusive ``fcntl.flock`` on ``<file>.lock``, written to a temporary file in the same folder
-and renamed, so concurrent writers lose nothing and a crash never leaves half a file).
+an exclusive ``fcntl.flock`` on ``<file>.lock``, deleted again after use, written to a temporary
+file in the same folder and renamed, so concurrent writers lose nothing and a crash never leaves
+half a file).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import json
+import os
 import re
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -223,13 +225,38 @@ def write_labels(path, label_file: LabelFile) -> None:
 
 @contextlib.contextmanager
 def _file_lock(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(f"{path}.lock", "a+") as lock:
-        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+    """An exclusive ``fcntl.flock`` on ``<path>.lock``, the file deleted again when released (no
+    empty lock files are left beside the labels).
+
+    flock locks an inode, not a name. Deleting the file naively would break the exclusion: a
+    writer already waiting on the old inode gets it while a newcomer creates and locks a new file
+    of the same name. So the holder deletes the name *before* unlocking, and a writer that got a
+    lock checks that the name still refers to the inode it locked; if not (deleted, or another
+    file by now), it closes that one and tries again on the current file."""
+    lock_path = Path(f"{path}.lock")
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
-            yield
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            try:
+                current = os.path.samestat(os.fstat(fd), os.stat(lock_path))
+            except FileNotFoundError:
+                current = False
+        except BaseException:
+            os.close(fd)
+            raise
+        if current:
+            break
+        os.close(fd)  # releases the lock on the stale inode
+    try:
+        yield
+    finally:
+        try:
+            with contextlib.suppress(FileNotFoundError):  # (removed by hand meanwhile)
+                os.unlink(lock_path)  # still locked: whoever waits on this inode will retry
         finally:
-            fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+            os.close(fd)  # releases the lock
 
 
 def add_label(path, scene: str, start: int, next: int, labeller: str) -> LabelFile:  # noqa: A002 - the interface's name

@@ -229,6 +229,42 @@ def test_concurrent_processes_lose_nothing(tmp_path):
     assert len(lookup) == 60 and all(lookup[(f"scene{k}", s)] == s for k in range(4) for s in range(1, 16))
 
 
+def test_no_lock_file_is_left_beside_the_labels(tmp_path):
+    """The bug: every labeller left an empty person-*.json.lock in labels/."""
+    path = tmp_path / "labels" / "person-ann.json"
+    add_label(path, "scene1", 1, 2, "ann")
+    add_label(path, "scene1", 2, 3, "ann")
+    remove_label(path, "scene1", 1)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["person-ann.json"]
+    (path.parent / "person-ann.json.lock").touch()  # one left by a writer that was killed: used, then gone
+    add_label(path, "scene1", 4, 5, "ann")
+    assert sorted(p.name for p in path.parent.iterdir()) == ["person-ann.json"]
+    assert read_labels(path).lookup() == {("scene1", 2): 3, ("scene1", 4): 5}
+
+
+def test_the_lock_excludes_writers_although_its_file_is_deleted_after_each_use(tmp_path):
+    """Mutual exclusion of `_file_lock` itself: processes increment a counter with a slow
+    read-modify-write under it; none is lost. (Deleting the lock file after unlocking, or without
+    checking that the locked file is still the one named, loses increments here: a writer waiting
+    on the deleted file and one creating a new file both get in.)"""
+    counter = tmp_path / "counter"
+    code = (
+        "import sys, time\n"
+        "from pathlib import Path\n"
+        "from planner.labels import _file_lock\n"
+        "path = Path(sys.argv[1])\n"
+        "for _ in range(40):\n"
+        "    with _file_lock(path):\n"
+        "        n = int(path.read_text()) if path.exists() else 0\n"
+        "        time.sleep(0.002)\n"
+        "        path.write_text(str(n + 1))\n"
+    )
+    processes = [subprocess.Popen([sys.executable, "-c", code, str(counter)], cwd=REPO) for _ in range(4)]
+    assert all(p.wait(timeout=120) == 0 for p in processes)
+    assert int(counter.read_text()) == 160
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["counter"]
+
+
 def test_person_labels_path_sanitises_the_labeller():
     path = person_labels_path("Ann_B-2")
     assert path == REPO / "datasets" / "labels" / "person-Ann_B-2.json"
