@@ -124,6 +124,10 @@ class LRU:
         with self._lock:
             return list(self._items.values())
 
+    def items(self) -> list[tuple]:
+        with self._lock:
+            return list(self._items.items())
+
     def clear(self) -> None:
         with self._lock:
             self._items.clear()
@@ -191,6 +195,13 @@ class Catalog:
 
     def static_names(self) -> list[str]:
         return [e.name for e in self.entries if e.kind == "scene"]
+
+    def case_names(self) -> list[str]:
+        """The static scenes whose (scene, reachable start) cases the app counts over "all scenes"
+        (labelling progress, the agreements, the fit): the dataset's — 8 × 41 = 328 cases, as
+        `dnbv evaluate` counts them — never the built-in demo, unless it is the only scene."""
+        names = [name for name in self.static_names() if name != DEMO]
+        return names or [name for name in self.static_names() if name == DEMO]
 
     def load(self, name: str, progress: Progress | None = None):
         """The Scene (kind "scene") or sequence (kind "sequence") of ``name``; one at a time."""
@@ -329,6 +340,16 @@ class Library:
     def loaded_static(self) -> dict[str, Prepared]:
         """Static scenes loaded so far: scene name (the frame's) → Prepared."""
         return {p.frame.scene.name: p for p in self.scenes.values()}
+
+    def loaded_cases(self) -> dict[str, Prepared]:
+        """`loaded_static` of the scenes counted over all scenes (`Catalog.case_names`)."""
+        counted = set(self.catalog.case_names())
+        return {p.frame.scene.name: p for name, p in self.scenes.items() if name in counted}
+
+    def case_scene_names(self) -> set[str]:
+        """The scene names (as labels name them) of `Catalog.case_names`: the loaded frames' and,
+        for those not loaded yet, the catalogue's."""
+        return set(self.catalog.case_names()) | set(self.loaded_cases())
 
     def errors(self) -> dict[str, str]:
         with self._lock:

@@ -476,7 +476,10 @@ def command_label_agreement(args) -> int:
     dataset_dir = Path(args.dataset_dir) if args.dataset_dir else None
     labels_a, path_a = _labels_argument(args, dataset_dir, required=True)
     labels_b, path_b = report.read_label_file(args.against, dataset_dir)
-    result = evaluation.label_agreement(labels_a, labels_b)
+    # the dataset's cases only: labels of the built-in demo (the app lets people label it) are left out
+    scenes = {label.scene for file in (labels_a, labels_b) if file is not None for label in file.labels}
+    scenes.discard(evaluation.DEMO_SCENE)
+    result = evaluation.label_agreement(labels_a, labels_b, scenes)
     if args.json:
         print(json.dumps({"labels": str(path_a), "against": str(path_b), **result.to_json()}))
     else:

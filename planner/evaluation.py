@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +44,13 @@ from planner.training import ARGMAX_TOLERANCE, Behaviour, SceneArrays, as_arrays
 TERM_NAMES = {"nocc": "occlusion", "vis": "view angle", "dist": "geodesic distance", "jt": "joint distance"}
 DECIDERS = ("unreachable", "occlusion", "joint distance", "geodesic distance", "view angle", "tie")
 PAPER = {"cases": 328, "disagreements": 16, "mean_move_cm": 14.4}
+#: The built-in demo scene (`planner.synth.demo_scene`, ``--scenes demo``): the app lets people
+#: label it, but its cases are never the dataset's; label agreements over all scenes leave it out.
+DEMO_SCENE = "demo"
+#: The fewest common cases for which the app states Cohen's κ (our choice). κ's standard error
+#: is about √(p_o (1 − p_o) / n) / (1 − p_e) (Cohen 1960): ≈ 0.1 at n = 20 for p_o = 0.8, p_e = 0.1,
+#: so κ is known to about ± 0.2; with fewer it says little (one case always gives κ = 1).
+KAPPA_MIN_CASES = 20
 
 
 def label_lookup(labels) -> dict[tuple[str, int], int]:
@@ -358,7 +365,8 @@ class LabelAgreement:
     ``percent`` = 100 · n_agree / n_common; ``kappa`` = Cohen's κ (see `label_agreement`);
     ``p_observed``, ``p_expected`` = its p_o and p_e (all NaN when ``n_common`` = 0);
     ``disagreements`` = ((scene, start, next_a, next_b), ...) in natural scene order, then start;
-    ``only_a`` / ``only_b`` = cases labelled by one file only (not compared)."""
+    ``only_a`` / ``only_b`` = cases labelled by one file only (not compared); ``left_out`` =
+    labels of either file on scenes not compared (`label_agreement`'s ``scenes``)."""
 
     n_common: int
     n_agree: int
@@ -373,6 +381,7 @@ class LabelAgreement:
     kind_a: str
     labeller_b: str
     kind_b: str
+    left_out: int = 0
 
     def to_json(self) -> dict:
         """JSON-safe fields (NaN -> null)."""
@@ -392,6 +401,7 @@ class LabelAgreement:
             "p_expected": number(self.p_expected),
             "only_a": self.only_a,
             "only_b": self.only_b,
+            "left_out": self.left_out,
             "disagreements": [
                 {"scene": sc, "start": st, "next_a": na, "next_b": nb} for sc, st, na, nb in self.disagreements
             ],
@@ -409,9 +419,10 @@ def _chance_numerator(next_a: Sequence[int], next_b: Sequence[int]) -> int:
     return sum(n * count_b.get(view, 0) for view, n in count_a.items())
 
 
-def label_agreement(a, b) -> LabelAgreement:
+def label_agreement(a, b, scenes: Collection[str] | None = None) -> LabelAgreement:
     """Percent agreement and Cohen's κ (Cohen 1960) of label files ``a`` and ``b``
-    (`planner.labels.LabelFile`s, or anything with ``lookup()``, ``labeller`` and ``kind``).
+    (`planner.labels.LabelFile`s, or anything with ``lookup()``, ``labeller`` and ``kind``), over
+    the cases of ``scenes`` (None: every scene; the labels of the others are counted as left out).
 
     Only the n cases (scene, start) that both files label are compared; a case's category is its
     next view, and the categories are the next views either file uses on those cases. With
@@ -426,6 +437,13 @@ def label_agreement(a, b) -> LabelAgreement:
     send every common case to the same single view, so then p_o = 1 too and κ = 1.0 (perfect
     agreement); with no common case, percent, p_o, p_e and κ are NaN."""
     left, right = a.lookup(), b.lookup()
+    left_out = 0
+    if scenes is not None:
+        wanted = set(scenes)
+        kept_left = {key: v for key, v in left.items() if key[0] in wanted}
+        kept_right = {key: v for key, v in right.items() if key[0] in wanted}
+        left_out = len(left) - len(kept_left) + len(right) - len(kept_right)
+        left, right = kept_left, kept_right
     common = sorted(set(left) & set(right), key=lambda key: (_natural_key(key[0]), key[1]))
     n = len(common)
     next_a = [left[key] for key in common]
@@ -457,6 +475,7 @@ def label_agreement(a, b) -> LabelAgreement:
         a.kind,
         b.labeller,
         b.kind,
+        left_out,
     )
 
 
@@ -467,6 +486,8 @@ def format_label_agreement(result: LabelAgreement, name_a: str = "A", name_b: st
     r = result
     lines = [f"A = {name_a} ({r.labeller_a}, {r.kind_a}); B = {name_b} ({r.labeller_b}, {r.kind_b})"]
     only = f"only in A: {r.only_a}, only in B: {r.only_b}"
+    if r.left_out:
+        only += f"; left out: {r.left_out} label(s) on scenes not compared (the built-in demo's)"
     if r.n_common == 0:
         lines.append(f"no (scene, start) case labelled by both: agreement and κ undefined; {only}")
         return "\n".join(lines)
@@ -484,6 +505,8 @@ def format_label_agreement(result: LabelAgreement, name_a: str = "A", name_b: st
 
 __all__ = [
     "DECIDERS",
+    "DEMO_SCENE",
+    "KAPPA_MIN_CASES",
     "PAPER",
     "TERM_NAMES",
     "Disagreement",

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.evaluation import PAPER, Evaluation, evaluate, table_rows
+from planner.evaluation import DEMO_SCENE, PAPER, Evaluation, evaluate, table_rows
 from planner.objective import WEIGHT_NAMES, Weights
 from planner.readings import Comparison, compare_readings
 from planner.readings import markdown_lines as readings_markdown
@@ -779,8 +779,11 @@ def dataset_scene_names(dataset_dir: Path | None = None) -> list[str]:
 
 
 def known_scene_names(dataset_dir: Path | None = None) -> set[str]:
+    """The scenes a label file may name: the dataset's and the built-in demo (``--scenes demo``;
+    the app lets people label it). Labels of a known scene not evaluated are no cases: the
+    dataset's 328 are counted whether a file also labels the demo or not."""
     datasets = _datasets()
-    return set(getattr(datasets, "SCENE_NAMES", ())) if datasets else set()
+    return (set(getattr(datasets, "SCENE_NAMES", ())) if datasets else set()) | {DEMO_SCENE}
 
 
 def load_scenes(

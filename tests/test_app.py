@@ -414,7 +414,9 @@ def test_agreement_with_the_planner(demo, labeller):
         planned[s] = planner_decision(demo).next
         click(demo, planned[s] if s != starts[0] else (planned[s] + 1) % demo.state.shown.frame.dome.n_views)
     assert wait_for(lambda: "3 of 4" in demo.panels.weights.agreement.content), demo.panels.weights.agreement.content
-    assert demo.state.labelling.agreement == (3, 4, 3, 4)
+    # on the demo shown; over all scenes only the dataset's cases count, never the built-in demo's
+    # (tests/test_controllers.py::test_counts_over_all_scenes_are_the_datasets_cases_not_the_demos)
+    assert demo.state.labelling.agreement[:2] == (3, 4)
 
 
 def test_labelling_a_whole_scene_moves_to_the_next_scene(demo, labeller, dataset):

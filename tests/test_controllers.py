@@ -924,6 +924,95 @@ def test_agreements_between_labellers_and_with_the_planner(app, labelling):
     assert disagreement_moves(app.state) == [(r1, 6, 5)]
 
 
+def test_counts_over_all_scenes_are_the_datasets_cases_not_the_demos(shared, tmp_path):
+    """Labelling progress, the planner's agreement and the labellers' agreement "over all scenes"
+    count the dataset's cases only (the bug: "all scenes: N of 369", the 328 of the eight scenes
+    plus the built-in demo's 41); the demo's own labels still count for the demo shown."""
+    from dnbv_viz.panels.labelling import progress_markdown
+    from dnbv_viz.sources import DEMO
+
+    small = shared.library.static("small")
+    scene_a = Prepared(replace(small.frame, scene=replace(small.frame.scene, name="scene-a")), small.camera_poses)
+    extra = {"scene-a": lambda progress=None: scene_a.frame.scene, DEMO: shared.extra["small"]}
+    catalog = Catalog(tmp_path / "dataset", include_demo=False, extra=extra)
+    assert catalog.case_names() == ["scene-a"]
+    assert Catalog(tmp_path / "dataset", include_demo=False, extra={DEMO: extra[DEMO]}).case_names() == [DEMO]
+    library = Library(catalog, tmp_path / "dataset", tmp_path / "exports")
+    library.scenes.put("scene-a", scene_a)
+    library.scenes.put(DEMO, small)
+    assert set(library.loaded_cases()) == {"scene-a"} and library.case_scene_names() == {"scene-a"}
+    store = Store()
+    ctx = Context(store, library)
+    try:
+        planning = PlanningController(ctx)
+        labelling = LabellingController(ctx, planning)
+        assert planning.select_scene(DEMO) and store.snapshot().shown.frame.scene.name == "demo"
+        r = reachable_views(small)
+        n = len(r)
+        now = labels_api.utc_now()
+        other = tmp_path / "dataset" / "labels" / "person-other.json"
+        cases = [("scene-a", r[0] + 1, 5), ("demo", r[0] + 1, 5), ("demo", r[1] + 1, 6)]
+        labels_api.write_labels(
+            other,
+            labels_api.LabelFile(
+                "other", "person", None, now, tuple(labels_api.Label(*c, "other", now) for c in cases)
+            ),
+        )
+        labelling.set_truth("person-other.json")
+        assert labelling.set_labeller("tester")
+        for scene, start1, next1 in cases:
+            labels_api.add_label(store.snapshot().labelling.path, scene, start1, next1, "tester")
+        labelling.set_labeller("tester")  # read back
+        state = store.snapshot()
+        text = progress_markdown(state, library)
+        assert f"demo: **2 of {n}**" in text and f"dataset scenes: **1 of {n}**" in text, text
+        weights, m0 = state.inputs.weights(), state.inputs.m0
+        ours = {c: next_view(small.frame, c[1] - 1, weights, m0).next + 1 == c[2] for c in cases}
+        expected = (ours[cases[1]] + ours[cases[2]], 2, int(ours[cases[0]]), 1)
+        assert wait_for(lambda: store.snapshot().labelling.agreement == expected), store.snapshot().labelling.agreement
+        between = store.snapshot().labelling.between
+        assert between.n_common == 1 and between.left_out == 4
+    finally:
+        ctx.stop()
+
+
+def test_kappa_is_shown_with_n_and_only_from_enough_common_cases(tmp_path):
+    """The bug: "Cohen's κ = 1.000" after one common case. The line says n, and κ only from
+    planner.evaluation.KAPPA_MIN_CASES (20) common cases on."""
+    from dnbv_viz.panels.labelling import between_markdown
+    from dnbv_viz.state import Labelling
+    from planner.evaluation import KAPPA_MIN_CASES
+
+    now = labels_api.utc_now()
+
+    def files(n: int):
+        mine = [labels_api.Label("scene1", s, 1 + s % 3, "me", now) for s in range(1, n + 1)]
+        theirs = [labels_api.Label("scene1", s, 1 + (s % 3 if s % 4 else 0), "you", now) for s in range(1, n + 1)]
+        return (
+            labels_api.LabelFile(who, "person", None, now, tuple(labels))
+            for who, labels in (("me", mine), ("you", theirs))
+        )
+
+    def line(n: int) -> str:
+        mine, theirs = files(n)
+        lab = Labelling(
+            labeller="me",
+            path=tmp_path / "person-me.json",
+            file=mine,
+            truth_path=tmp_path / "person-you.json",
+            truth=theirs,
+            between=label_agreement(mine, theirs),
+        )
+        return between_markdown(AppState(labelling=lab))
+
+    one = line(1)
+    assert "1 of 1 cases agree" in one and "n = 1" in one and "κ =" not in one and "20 common cases" in one
+    assert "κ =" not in line(KAPPA_MIN_CASES - 1)
+    mine, theirs = files(KAPPA_MIN_CASES)
+    kappa = label_agreement(mine, theirs).kappa
+    assert f"Cohen's κ = {kappa:.3f} (n = {KAPPA_MIN_CASES})" in line(KAPPA_MIN_CASES) and 0 < kappa < 1
+
+
 def test_a_corrupt_own_label_file_is_reported_and_kept(app, labelling):
     path = app.dataset / "labels" / "person-mallory.json"
     path.parent.mkdir(parents=True)

@@ -395,6 +395,21 @@ def test_cli_evaluate_and_report_with_a_label_file(spec_files, tmp_path, capsys)
         assert code == 2 and one_error_line(err), err
 
 
+def test_cli_evaluate_counts_the_scenes_cases_and_leaves_the_demos_labels_out(spec_files, tmp_path, capsys):
+    """A person's file from the app may label the built-in demo too: `dnbv evaluate` reads it
+    (the bug: "unknown scene 'demo'") and counts only the evaluated scenes' cases, as the app does."""
+    from planner.scene import load_scene
+
+    frame = prepare_frame(load_scene(spec_files[0]))
+    starts = np.flatnonzero(frame.kinematics.reachable)[:3] + 1
+    label_path = tmp_path / "person.json"
+    _write_label_file(label_path, {**{("v0", int(s)): 1 for s in starts}, ("demo", 1): 5, ("demo", 2): 5})
+    code, out, err = run_cli(capsys, "evaluate", "--scenes", str(spec_files[0]), "--labels", str(label_path), "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["cases"] == int(frame.kinematics.reachable.sum()) and result["labelled"] == 3
+
+
 def test_cli_report_without_labels(spec_files, tmp_path, capsys):
     code, out, err = run_cli(
         capsys,
@@ -538,6 +553,28 @@ def test_kappa_is_symmetric_and_matches_the_confusion_matrix(left, right):
     expected = 1.0 if np.isclose(p_e, 1.0) else (p_o - p_e) / (1 - p_e)
     assert ab.kappa == pytest.approx(expected, abs=1e-12) and -1.0 <= ab.kappa <= 1.0
     assert ab.p_observed == pytest.approx(p_o) and ab.p_expected == pytest.approx(p_e)
+
+
+def test_agreement_of_two_files_leaves_out_the_scenes_not_compared(tmp_path, capsys):
+    """`dnbv evaluate --against` compares the dataset's cases: labels of the built-in demo in both
+    files are left out (and said), as the app's agreement leaves them out."""
+    a, b = textbook_pair()
+    demo = {("demo", 1): 5, ("demo", 2): 6}
+    a = label_file("ann", {**a.lookup(), **demo})
+    b = label_file("bob", {**b.lookup(), **demo})
+    every = E.label_agreement(a, b)
+    assert every.n_common == 52 and every.left_out == 0
+    r = E.label_agreement(a, b, {f"scene{k}" for k in range(1, 6)})
+    assert (r.n_common, r.n_agree, r.left_out) == (50, 35, 4) and r.kappa == pytest.approx(0.4)
+    path_a, path_b = tmp_path / "a.json", tmp_path / "b.json"
+    write_labels(path_a, a)
+    write_labels(path_b, b)
+    code, out, err = run_cli(capsys, "evaluate", "--labels", str(path_a), "--against", str(path_b), "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["n_common"] == 50 and result["left_out"] == 4 and result["kappa"] == pytest.approx(0.4)
+    code, out, err = run_cli(capsys, "evaluate", "--labels", str(path_a), "--against", str(path_b))
+    assert "35 of 50 common cases" in out and "left out: 4 label(s)" in out
 
 
 def test_cli_evaluate_against_compares_two_label_files(tmp_path, capsys):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.planning import PlanningController
-from dnbv_viz.sources import DEFAULT_DATASET_DIR, DEMO, EXPORT_NAME, describe_error, fit_weights, write_atomic
+from dnbv_viz.sources import DEFAULT_DATASET_DIR, EXPORT_NAME, describe_error, fit_weights, write_atomic
 from planner.errors import InputError
 from planner.training import DEFAULT_READING, Reading, paper_ordering, weight_distance
 
@@ -102,7 +102,7 @@ class FittingController:
 
     def _fit(self, alphas, m0: int, reading: Reading = DEFAULT_READING) -> None:
         library, progress = self.ctx.library, self.ctx.progress("weights")
-        names = [n for n in library.catalog.static_names() if n != DEMO] or [DEMO]
+        names = library.catalog.case_names()
         frames = []
         try:
             for k, name in enumerate(names):

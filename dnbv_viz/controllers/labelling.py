@@ -47,8 +47,11 @@ def truth_next(state: AppState) -> int | None:
     return int(value) - 1 if value is not None and 1 <= value <= frame.dome.n_views else None
 
 
-def planner_agreement(truth, frames: dict, weights, m0: int, here: str | None) -> tuple[int, int, int, int]:
-    """(agreeing, compared) on scene ``here`` and over ``frames`` (scene name → Frame): the
+def planner_agreement(
+    truth, frames: dict, weights, m0: int, here: str | None, counted=None
+) -> tuple[int, int, int, int]:
+    """(agreeing, compared) on scene ``here`` and over ``frames`` (scene name → Frame) of the
+    scenes ``counted`` (None: all; the app counts the dataset's, `Library.case_scene_names`): the
     planner's next view (eq. 15 at w, m0) against each label whose start is reachable."""
     agree = compared = agree_here = compared_here = 0
     for label in truth.labels:
@@ -59,9 +62,12 @@ def planner_agreement(truth, frames: dict, weights, m0: int, here: str | None) -
             or not frame.kinematics.reachable[label.start - 1]
         ):
             continue
+        if counted is not None and label.scene not in counted and label.scene != here:
+            continue
         ours = next_view(frame, label.start - 1, weights, m0).next + 1
-        compared += 1
-        agree += ours == label.next
+        if counted is None or label.scene in counted:
+            compared += 1
+            agree += ours == label.next
         if label.scene == here:
             compared_here += 1
             agree_here += ours == label.next
@@ -256,17 +262,18 @@ class LabellingController:
         state = self.store.snapshot()
         lab, weights = state.labelling, state.inputs.weights()
         agreement, error, between = None, None, None
+        counted = self.ctx.library.case_scene_names()  # over all scenes: the dataset's cases, not the demo's
         if lab.truth is not None and weights is not None:
             frames = {name: p.frame for name, p in self.ctx.library.loaded_static().items()}
             if state.shown.frame is not None and state.shown.sequence is None:
                 frames[state.shown.frame.scene.name] = state.shown.frame
             here = state.shown.frame.scene.name if state.shown.frame is not None else None
             try:
-                agreement = planner_agreement(lab.truth, frames, weights, state.inputs.m0, here)
+                agreement = planner_agreement(lab.truth, frames, weights, state.inputs.m0, here, counted)
             except Exception as problem:
                 error = f"agreement not computed: {describe_error(problem)}"
         if lab.truth is not None and lab.file is not None and lab.truth_path != lab.path:
-            between = label_agreement(lab.file, lab.truth)
+            between = label_agreement(lab.file, lab.truth, counted)
         with self.store as now:
             if (
                 now.labelling.truth is lab.truth

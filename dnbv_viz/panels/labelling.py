@@ -11,6 +11,7 @@ from dnbv_viz.controllers.labelling import LabellingController, label_progress
 from dnbv_viz.panels.common import Binder, set_prop
 from dnbv_viz.sources import Library
 from dnbv_viz.state import AppState, Store
+from planner.evaluation import KAPPA_MIN_CASES
 
 NO_TRUTH = "(none)"
 
@@ -39,18 +40,19 @@ def progress_markdown(state: AppState, library: Library) -> str:
     lab = state.labelling
     if lab.path is None:
         return "<small>no labeller yet</small>"
-    done, total, all_done, all_total, loaded = label_progress(state, library.loaded_static())
-    scenes = len(library.catalog.static_names())
+    done, total, all_done, all_total, loaded = label_progress(state, library.loaded_cases())
+    scenes = len(library.catalog.case_names())  # the dataset's: the demo's starts are no cases
     name = state.shown.frame.scene.name if state.shown.frame is not None else "–"
     return (
         f"file `{lab.path.name}`  \n{name}: **{done} of {total}** starts labelled  \n"
-        f"all scenes: **{all_done} of {all_total}**"
+        f"dataset scenes: **{all_done} of {all_total}**"
         + (f" ({loaded} of {scenes} scenes loaded)" if loaded < scenes else "")
     )
 
 
 def between_markdown(state: AppState) -> str:
-    """This labeller's file against the compared one: percent agreement and κ (both labelled)."""
+    """This labeller's file against the compared one over the dataset's cases both labelled:
+    percent agreement, n and, from `planner.evaluation.KAPPA_MIN_CASES` common cases on, κ."""
     lab = state.labelling
     if lab.path is None or lab.truth is None or lab.truth_path is None:
         return ""
@@ -59,12 +61,16 @@ def between_markdown(state: AppState) -> str:
     between = lab.between
     if between is None:
         return "<small>labeller agreement: no labels yet</small>" if lab.file is None else ""
-    if between.n_common == 0:
+    n = between.n_common
+    if n == 0:
         return f"<small>you and `{lab.truth_path.name}`: no case labelled by both</small>"
-    kappa = "undefined" if math.isnan(between.kappa) else f"{between.kappa:.3f}"
+    if n < KAPPA_MIN_CASES:  # κ of a few cases says little (of one, always 1)
+        kappa = f"Cohen's κ from {KAPPA_MIN_CASES} common cases on (n = {n})"
+    else:
+        kappa = "Cohen's κ " + ("undefined" if math.isnan(between.kappa) else f"= {between.kappa:.3f}") + f" (n = {n})"
     return (
-        f"<small>you vs `{lab.truth_path.name}`: {between.n_agree} of {between.n_common} cases agree "
-        f"({between.percent:.1f} %), Cohen's κ = {kappa}; {len(between.disagreements)} disagree</small>"
+        f"<small>you vs `{lab.truth_path.name}`: {between.n_agree} of {n} cases agree "
+        f"({between.percent:.1f} %), {kappa}; {len(between.disagreements)} disagree</small>"
     )
 
 

@@ -48,7 +48,7 @@ def agreement_text(state: AppState) -> str:
     name = state.shown.frame.scene.name if state.shown.frame is not None else "–"
     return (
         f"<small>planner vs `{lab.truth_path.name}` (current w, m0):  \n{name}: {pct(here, compared_here)}"
-        f"  \nloaded scenes: {pct(agree, compared)}</small>"
+        f"  \ndataset scenes loaded: {pct(agree, compared)}</small>"
     )
 
 
