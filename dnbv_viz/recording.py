@@ -49,7 +49,7 @@ def caption_titlebar(state: AppState) -> TitlebarConfig:
 def embed_html(viser_bytes: bytes, dark_mode: bool = False) -> str:
     """A self-contained page of Viser's bundled client playing ``viser_bytes`` (a .viser
     recording), as `viser.infra.StateSerializer.as_html` does for a serializer."""
-    client_html = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text()
+    client_html = (Path(str(viser.__file__)).parent / "client" / "build" / "index.html").read_text()
     data = base64.b64encode(viser_bytes).decode("ascii")
     inject = (
         f'<script>window.__VISER_EMBED_DATA__="{data}";'

@@ -30,9 +30,13 @@ def ramp(values: np.ndarray, lo: float, hi: float, stops: np.ndarray = VALUE_STO
     return (stops[i] * (1.0 - f) + stops[i + 1] * f).astype(np.uint8)
 
 
-def height_colours(points_in_world: np.ndarray, table_z: float = 0.0, top: float = 0.6) -> np.ndarray:
-    """(N, 3) uint8 cloud colours by height above the table (m): `HEIGHT_STOPS` over [0, top]."""
-    return ramp(points_in_world[:, 2], table_z, table_z + top, HEIGHT_STOPS)
+def height_colours(points_in_world: np.ndarray, mount=None, top: float = 0.6) -> np.ndarray:
+    """(N, 3) uint8 cloud colours by height (m) above the table plane of ``mount`` (a
+    `planner.robot.RobotMount`; default: the default mount's, z = 0): `HEIGHT_STOPS` over [0, top]."""
+    from planner.robot import default_mount
+
+    heights = (default_mount() if mount is None else mount).height_above_table(points_in_world)
+    return ramp(heights, 0.0, top, HEIGHT_STOPS)
 
 
 def subsample(n: int, limit: int, seed: int = 0) -> np.ndarray:
@@ -55,7 +59,7 @@ def thin_clouds(scene, max_points: int) -> Clouds:
         points = points[subsample(len(points), int(len(points) * share), seed=k)]
         out[cloud.sensor or f"cloud{k + 1}"] = (
             points.astype(np.float32),
-            height_colours(points, scene.mount.table_top_z),
+            height_colours(points, scene.mount),
         )
     return out
 

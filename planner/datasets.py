@@ -52,7 +52,6 @@ import numpy as np
 from planner.errors import InputError
 from planner.files import (
     WriteError,
-    check_png,
     ply_bytes,
     quiet_open3d,
     remove_stale,
@@ -309,21 +308,12 @@ def write_capture(capture, directory: Path) -> dict:
 
 
 def load_depth_images(scene_dir) -> dict[str, np.ndarray]:
-    """{sensor: (H, W) float64 depth in m, 0 = no return} of a generated scene folder."""
-    import open3d as o3d
+    """{sensor: (H, W) float64 depth in m, 0 = no return} of a generated scene folder (read and
+    checked as the live planner reads them: `planner.live.read_spec_depth_pngs`)."""
+    from planner.live import read_spec_depth_pngs
 
-    scene_dir = Path(scene_dir)
-    spec = read_spec_file(scene_dir / "scene.json")
-    notes = spec.get("notes", {}) if isinstance(spec, dict) else {}
-    scale = float(notes.get("depth_scale", 1000.0))
-    images = {}
-    for sensor, name in notes.get("depth_images", {}).items():
-        path = scene_dir / name
-        if not path.is_file():
-            raise InputError(f"{path}: depth image not found")
-        check_png(path)
-        images[sensor] = np.asarray(o3d.io.read_image(path)).astype(np.float64) / scale
-    return images
+    depths, _ = read_spec_depth_pngs(Path(scene_dir) / "scene.json")
+    return {sensor: depth.astype(np.float64) for sensor, depth in depths.items()}
 
 
 # ---------------------------------------------------------------- building
@@ -750,9 +740,9 @@ class Sequence:
 
 def load_sequence(name: str = "dynamic", dataset_dir: Path | None = None, progress: Progress | None = None) -> Sequence:
     """The dynamic sequence (built on first use), or a sequence folder path (`load_sequence_dir`)."""
-    candidate = Path(name)
-    if name not in _spec_files(dataset_dir) and (candidate.is_dir() or os.sep in name):
-        return load_sequence_dir(candidate)
+    folder = sequence_folder(name, dataset_dir)
+    if folder is not None:
+        return load_sequence_dir(folder)
     from planner.synth import SEQUENCE_SPEC_SCHEMA
 
     path = spec_path(name, dataset_dir)
@@ -762,6 +752,15 @@ def load_sequence(name: str = "dynamic", dataset_dir: Path | None = None, progre
         build_sequence(name, dataset_dir, progress)
     with _locked(dataset_dir, exclusive=False):
         return load_sequence_dir(generated_dir(dataset_dir) / name)
+
+
+def sequence_folder(name: str, dataset_dir: Path | None = None) -> Path | None:
+    """The folder ``name`` is read from as it is (`load_sequence_dir`: a folder, or a path, that
+    names no spec of ``dataset_dir``), or None for a dataset sequence of ``dataset_dir``."""
+    candidate = Path(name)
+    if name not in _spec_files(dataset_dir) and (candidate.is_dir() or os.sep in name):
+        return candidate
+    return None
 
 
 _FRAME_PATTERN = re.compile(r"^frame_(\d+)(\.json|\.toml)?$")

@@ -36,7 +36,7 @@ def preview_image(prepared: Prepared, view0: int) -> np.ndarray:
     scene = prepared.frame.scene
     points = scene.fused_points()
     points = points[subsample(len(points), PREVIEW_POINTS, seed=7)]
-    return _preview(points, height_colours(points, scene.mount.table_top_z), prepared.camera_poses[view0])
+    return _preview(points, height_colours(points, scene.mount), prepared.camera_poses[view0])
 
 
 def drawn_preview_image(clouds: Clouds, prepared: Prepared, view0: int) -> np.ndarray:

@@ -160,7 +160,7 @@ class DynamicPanel:
             self.progress = ProgressBar(gui, "dynamic")
             self.legend = gui.add_html("")
             self.timeline = gui.add_html("")
-        store.subscribe(("shown", "playback", "status"), self.render)
+        store.subscribe(("shown", "playback", "status", "labelling"), self.render)
 
     def render(self, state: AppState, changed: frozenset[str]) -> None:
         sequence, playback = state.shown.sequence, state.playback
@@ -187,7 +187,11 @@ class DynamicPanel:
                 self.keyframes, "options", tuple(key for key in KEYFRAMES if key in sequence.keyframes) or KEYFRAMES
             )
         set_prop(self.status, "content", status_markdown(state))
-        set_prop(self.legend, "content", legend_html(state))
-        set_prop(self.timeline, "content", policy_timeline_html(state))
+        if state.labelling.hides_choices:  # the tracked views and the policies' runs are the planner's choices
+            set_prop(self.legend, "content", "<small>tracked paths and policies: hidden while blind labelling</small>")
+            set_prop(self.timeline, "content", "")
+        else:
+            set_prop(self.legend, "content", legend_html(state))
+            set_prop(self.timeline, "content", policy_timeline_html(state))
         with self.binder.quiet():
             set_prop(self.policy, "value", playback.policy)
