@@ -481,7 +481,9 @@ def test_a_facet_clicked_on_a_sequence_frame_after_playback_labels_that_frame(ma
     assert after.sequence_lookup() == {("stand-in", k, held + 1): view + 1}
     assert after.lookup() == before.lookup(), "a scene's case changed"
     assert labels_api.read_labels(other).lookup() == {("demo", v): 44 for v in range(1, 45)}
-    assert session.ctx.log[-1] == ("success", f"Label saved: stand-in frame {k}: start {held + 1} → next {view + 1}")
+    saved = ("success", f"Label saved: stand-in frame {k}: start {held + 1} → next {view + 1}")
+    # the click's handler writes the file, then notifies: wait for it (under load the file came first)
+    wait_for(lambda: session.ctx.log[-1] == saved, timeout=10, what=f"the notification {saved}")
     page.wait_for_function(
         "(t) => document.body.innerText.includes(t)", arg=f"stand-in frame {k}: start", timeout=30_000
     )
