@@ -91,8 +91,9 @@ class Shown:
 
 @dataclass(frozen=True, eq=False)
 class Playback:
-    """The sequence's playback. path: the views held at frames 0, 1, … when tracking from the
-    sequence's start at the current w and m0 (grows while playing); tracks: start (0-based) →
+    """The sequence's playback, at rate × ``speed`` on the wall clock (frames due while one is
+    planned are skipped; ``skipped`` counts them). path: the views held at frames 0, 1, … when
+    tracking from the sequence's start at the current w and m0 (grows while playing); tracks: start (0-based) →
     `planner.tracking.sequence_tracking.Track` from each of the sequence's starts (the paths drawn).
     policy: the tracking policy whose camera path is drawn (`planner.tracking.policies.POLICIES`);
     policy_runs: policy → `planner.tracking.policies.Run` from the input start, the arm in real time
@@ -100,7 +101,8 @@ class Playback:
 
     playing: bool = False
     speed: float = 1.0
-    fps: float = float("nan")
+    fps: float = float("nan")  # frames drawn per second while playing
+    skipped: int = 0  # frames skipped since play began: planning fell behind the clock
     path: tuple[int, ...] = ()
     tracks: Mapping[int, Any] = field(default_factory=lambda: EMPTY)
     paths_note: str = ""
@@ -151,11 +153,14 @@ class Labelling:
 @dataclass(frozen=True, eq=False)
 class Selection:
     """The inspected facet (0-based or None), its camera preview, and the voxel layers
-    (voxels: kind → (K, 3) centres, world, as computed for ``voxel_mode`` and ``show_occluders``)."""
+    (voxels: kind → (K, 3) centres, world, as computed for ``voxel_mode`` and ``show_occluders``).
+    preview: (H, W, 3) uint8 from view ``preview_view`` in frame ``preview_frame`` (the shown
+    frame's index; 0 in a scene), or None when that frame has no cloud to render."""
 
     view: int | None = None
     preview: np.ndarray | None = None
     preview_view: int | None = None
+    preview_frame: int | None = None
     voxel_mode: str = "off"
     show_occluders: bool = False
     voxels: Mapping[str, np.ndarray] = field(default_factory=lambda: EMPTY)

@@ -143,6 +143,23 @@ def test_free_sliders_plan_with_normalised_weights_and_normalise_button(demo):
     assert demo.state.shown.decision is not None and np.allclose(raw_weights(demo), Weights.paper().as_array())
 
 
+def test_keep_sum_shows_no_sum_note_for_the_papers_printed_weights(demo):
+    """The bug: at start-up, with keep Σw = 1 ticked, the folder said "sliders ÷ Σ = 0.999" (the
+    paper's w as printed, 3 decimals each, sum to 0.999: within the sliders' rounding of 1)."""
+    w = demo.panels.weights
+    assert w.keep_sum.value and raw_weights(demo).sum() == pytest.approx(0.999)
+    assert "Σ" not in w.used.content and "planner uses w = [0.080, 0.238, 0.586, 0.096]" in w.used.content
+    w.keep_sum.value = False  # unticked, the sum is said: the sliders are what they are
+    try:
+        assert "Σ = 0.999" in w.used.content
+    finally:
+        w.keep_sum.value = True
+    assert "Σ" not in w.used.content
+    demo.planning.set_weights([0.5, 0.5, 0.5, 0.5])  # a preset's w may sum to anything: said even when ticked
+    assert "Σ = 2.000" in w.used.content
+    demo.planning.reset_to_paper()
+
+
 def test_m0_slider_recolours_the_dome_as_fig6(demo):
     kin = demo.state.shown.frame.kinematics
 
@@ -396,7 +413,9 @@ def test_agreement_with_the_planner(demo, labeller):
         demo.planning.set_start(s)
         planned[s] = planner_decision(demo).next
         click(demo, planned[s] if s != starts[0] else (planned[s] + 1) % demo.state.shown.frame.dome.n_views)
-    assert wait_for(lambda: demo.state.labelling.agreement == (3, 4, 3, 4)), demo.state.labelling.agreement
+    # on the demo shown; over all scenes only the dataset's cases count, never the built-in demo's
+    # (tests/test_controllers.py::test_counts_over_all_scenes_are_the_datasets_cases_not_the_demos)
+    assert wait_for(lambda: (demo.state.labelling.agreement or ())[:2] == (3, 4)), demo.state.labelling.agreement
     # blind labelling (the default) hides how the planner fares against the labels; seen again without it
     assert "hidden while blind" in demo.panels.weights.agreement.content
     demo.panels.labelling.blind.value = False
@@ -507,7 +526,9 @@ def test_fit_w_from_alpha_uses_planner_training(demo):
     assert weights.reading.value == "affine/current" and "θ_t (as printed)" in weights.reading_text.content
     weights.reading.value = "scale/next"
     assert demo.state.fit.reading == training.Reading("scale", "next")
-    assert "s·P_total, θ_{t+1}" in weights.reading_text.content and "default" not in weights.reading_text.content
+    # θ of the next view with a subscript the GUI renders, not the raw "θ_{t+1}"
+    assert "s·P_total, θ<sub>t+1</sub>" in weights.reading_text.content and "_{" not in weights.reading_text.content
+    assert "default" not in weights.reading_text.content
     weights.reading.value = "affine/current"
     assert demo.state.fit.reading == training.DEFAULT_READING
 
@@ -559,6 +580,26 @@ def test_the_dynamic_folder_shows_every_policys_timeline_and_draws_the_chosen_pa
     assert wait_for(recomputed, timeout=120)
 
 
+def test_the_policy_timeline_key_explains_every_colour_of_its_strips(studio):
+    """The bug: the key named red, blue and purple but not the green of most cells."""
+    import re as regex
+
+    from planner.policies import POLICIES
+
+    from dnbv_viz.panels.dynamic import STRIP_COLOURS
+
+    assert studio.planning.select_scene("stand-in")
+    timeline = studio.panels.dynamic.timeline
+    assert wait_for(lambda: all(policy in timeline.content for policy in POLICIES), timeout=120)
+    key, strips = timeline.content.split("<br>", 1)
+    used = set(regex.findall(r"background:(#[0-9a-f]{6})", strips))
+    assert used and used <= set(STRIP_COLOURS.values())
+    for colour in set(STRIP_COLOURS.values()):  # every colour a cell can have, the green of most
+        assert regex.search(f"color:{colour}'>■</span> [a-z]", key), f"the key does not explain {colour}"
+    assert "target seen, arm at rest" in key
+    assert studio.planning.select_scene("demo")
+
+
 def test_dynamic_sequence_tracking_playback_and_paths(studio):
     assert studio.planning.select_scene("stand-in")
     sequence = studio.state.shown.sequence
@@ -583,7 +624,7 @@ def test_dynamic_sequence_tracking_playback_and_paths(studio):
     for start1 in sequence.starts:
         expected = tracking.track(frames, start1 - 1, studio.state.inputs.weights(), studio.state.inputs.m0)
         assert studio.state.playback.tracks[start1 - 1].path == expected.path
-    assert len(studio.view.dome.path_markers) == 3
+    assert wait_for(lambda: len(studio.view.dome.path_markers) == 3)  # drawn by the worker after it stores the tracks
     # track from a start, then play and pause
     d.track_from.value = str(sequence.starts[1])
     assert studio.state.shown.frame_index == 0 and studio.state.inputs.start == sequence.starts[1] - 1
@@ -606,6 +647,71 @@ def test_dynamic_sequence_tracking_playback_and_paths(studio):
         frames[:k] or frames[:1], sequence.starts[1] - 1, studio.state.inputs.weights(), studio.state.inputs.m0
     ).path
     assert studio.state.shown.view == (expected[k] if k else sequence.starts[1] - 1)
+    assert studio.planning.select_scene("demo")
+
+
+def test_the_dynamic_status_counts_the_frames_skipped_while_playing(studio):
+    """While playing, the Dynamic folder says how many frames a second are drawn of those the
+    clock asks, and how many were skipped because planning fell behind."""
+    assert studio.planning.select_scene("stand-in")
+    status = studio.panels.dynamic.status
+    try:
+        studio.store.edit("playback", playing=True, speed=1.0, fps=12.04, skipped=41)
+        assert "playing at 1×: 12.0 of 30 frames a second drawn, **41 skipped**" in status.content
+        studio.store.edit("playback", skipped=0)
+        assert "12.0 of 30 frames a second drawn" in status.content and "skipped" not in status.content
+    finally:
+        studio.store.edit("playback", playing=False)
+    assert "drawn" not in status.content
+    assert studio.planning.select_scene("demo")
+
+
+def test_a_static_scene_leaves_no_frame_on_the_dynamic_slider(studio):
+    """The bug: after a sequence's frame 3, a static scene still showed 3 on the (disabled) slider."""
+    assert studio.planning.select_scene("stand-in")
+    d = studio.panels.dynamic
+    d.frame.value = 3
+    assert studio.state.shown.frame_index == 3 and d.frame.value == 3
+    assert studio.planning.select_scene("demo")
+    assert d.frame.value == 0 and d.frame.disabled and studio.state.shown.frame_index == 0
+    assert studio.planning.select_scene("stand-in")  # and the sequence opens on its frame 0
+    assert d.frame.value == 0 and not d.frame.disabled
+    assert studio.planning.select_scene("demo")
+
+
+def test_the_camera_preview_is_from_the_view_and_frame_its_label_names(studio):
+    """The bug: a frame planned live from its depth images carries no cloud, so after playing the
+    preview (and its label) stayed from the view of an earlier frame while another was held."""
+    assert studio.planning.select_scene("stand-in")
+    studio.planning.set_start(0)
+    label = lambda: studio.panels.inspect.preview.label  # noqa: E731
+
+    def shows(view: int, k: int) -> bool:
+        selection = studio.state.selection
+        return selection.preview is not None and (selection.preview_view, selection.preview_frame) == (view, k)
+
+    assert wait_for(lambda: shows(0, 0))
+    studio.playback.show_frame(2, live=True)  # as playback shows it: no cloud of its own, the one drawn
+    held = studio.state.shown.view
+    assert held != 0 and studio.state.shown.display_clouds and not studio.state.shown.frame.scene.clouds
+    assert wait_for(lambda: shows(held, 2))
+    assert (studio.state.selection.preview != 255).any()
+    assert wait_for(lambda: f"camera preview from view {held + 1} at frame 2 (" in label())
+    # while playing the preview is not rendered again, and says so; paused, it follows the frame shown
+    studio.playback.set_playing(True)
+    assert wait_for(lambda: "rendered when paused" in label(), timeout=10)
+    studio.playback.set_playing(False)
+    assert studio.playback._player.wait_idle(5)
+    shown = studio.state.shown
+    assert wait_for(lambda: shows(shown.view, shown.frame_index))
+    assert wait_for(
+        lambda: label().startswith(f"camera preview from view {shown.view + 1} at frame {shown.frame_index} (")
+    )
+    # a selected facet: the preview is from it
+    studio.inspect.select(7)
+    assert wait_for(lambda: shows(7, shown.frame_index))
+    assert wait_for(lambda: label().startswith(f"camera preview from view 8 at frame {shown.frame_index} ("))
+    studio.inspect.select(None)
     assert studio.planning.select_scene("demo")
 
 
@@ -646,6 +752,10 @@ def test_export_scene_writes_a_self_contained_page(demo):
     assert "/dome/facets/1" in names and "/cloud/kinect_1" in names
     assert {m[1].get("name") for m in decode_viser(viser_file.read_bytes())["messages"]} >= {"/dome/facets/44"}
     assert "saved" in demo.panels.export.result.content
+    # the line names the folder the files are in (the bug: only their names)
+    assert f"`demo-start1.html` and `demo-start1.viser` in `{demo.library.exports_dir.resolve()}`" in (
+        demo.panels.export.result.content
+    )
 
 
 def test_export_opens_on_the_exporting_clients_viewpoint(demo):
@@ -667,6 +777,21 @@ def test_export_opens_on_the_exporting_clients_viewpoint(demo):
     assert any("start" in str(m.get("props", m)) and "→ next" in str(m.get("props", m)) for m in messages), (
         "the export has no caption of its scene, start and weights"
     )
+
+
+def test_the_export_caption_is_the_pages_title_bar_not_a_label_in_the_scene(demo):
+    """The bug: the caption was a 3D label over the dome, covering facet indices. It is the title
+    bar above the 3D view now (Viser records the theme in the .viser file): no label node for it."""
+    from dnbv_viz.recording import caption_parts
+
+    _, viser_file = demo.export.export_scene("caption")
+    messages = [m[1] for m in decode_viser(viser_file.read_bytes())["messages"]]
+    labels = [m for m in messages if m.get("type") == "LabelMessage"]
+    assert labels and not any("→ next" in str(m.get("props", {}).get("text")) for m in labels)
+    themes = [m for m in messages if m.get("type") == "ThemeConfigurationMessage"]
+    parts = caption_parts(demo.state)
+    assert themes and [b["text"] for b in themes[-1]["titlebar_content"]["buttons"]] == parts
+    assert parts[0] == "demo" and parts[1].startswith("start 1 → next ") and parts[3] == f"m0 = {demo.state.inputs.m0}"
 
 
 @pytest.mark.parametrize("name", ["../up", "a/b", "", "x" * 65, "dot.html", "/etc/passwd"])
@@ -698,6 +823,52 @@ def test_render_points_projects_and_keeps_the_nearest():
     assert (image != 255).any(axis=2).sum() == 2
     behind = render.render_points(np.array([[0.0, 0.0, -1.0]]), colours[:1], pose, 11, 11, 10.0, 10.0)
     assert (behind == 255).all()
+
+
+def cielab(rgb) -> np.ndarray:
+    """(..., 3) sRGB colours 0-255 → CIE L*a*b* (D65 white), where a distance (ΔE) of about 2
+    is just noticeable and 25 is a plainly different colour."""
+    c = np.asarray(rgb, dtype=np.float64) / 255.0
+    linear = np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
+    to_xyz = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = linear @ to_xyz.T / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
+
+
+DOME_COLOURS = (
+    layers.FREE,
+    layers.OCCLUDED,
+    layers.UNREACHABLE,
+    layers.CURRENT,
+    layers.PLANNED,
+    layers.SUPERVISOR,
+    layers.LABELLER,
+    layers.TARGET,
+    *layers.PATH_COLOURS,
+    # the facets as seen: drawn at FACET_OPACITY over the white background
+    *(
+        tuple(layers.FACET_OPACITY * np.array(c) + (1 - layers.FACET_OPACITY) * 255)
+        for c in (layers.FREE, layers.OCCLUDED, layers.UNREACHABLE)
+    ),
+)
+
+
+def test_the_cloud_colours_are_none_of_the_domes():
+    """The cloud's height colours share no colour with the dome (the bug: they ran through the
+    free yellow and the label green): ≥ 25 ΔE from every dome, arrow and path colour, on the
+    thinned clouds drawn and on the whole ramp; and they still read as height (lightness rises)."""
+    drawn = np.concatenate([colours for _, colours in render.thin_clouds(sources._load_demo(), 50_000).values()])
+    z = np.linspace(-0.2, 1.0, 600)
+    ramp = render.height_colours(np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1))
+    for colours in (drawn, ramp):
+        distance = np.linalg.norm(cielab(colours)[:, None] - cielab(DOME_COLOURS)[None], axis=2)
+        closest = np.unravel_index(distance.argmin(), distance.shape)
+        assert distance.min() >= 25, (
+            f"cloud {colours[closest[0]]} is {distance.min():.1f} ΔE from {DOME_COLOURS[closest[1]]}"
+        )
+    lightness = cielab(ramp)[:, 0]
+    assert np.all(np.diff(lightness) >= -0.5) and lightness[-1] - lightness[0] > 40
 
 
 def test_arc_and_box_edges():

@@ -608,7 +608,8 @@ def test_a_file_size_limit_keeps_the_old_dataset(tmp_path):
 
 def test_a_file_size_limit_keeps_the_old_rule_labels(tmp_path):
     code = (
-        "import sys; from planner import labels, files; files.ignore_file_size_signal(); "
+        "import sys; from planner.learning import labels; from planner.base import checked_files as files; "
+        "files.ignore_file_size_signal(); "
         "f = labels.read_labels(sys.argv[1]); "
         "many = tuple(labels.Label('s%d' % k, 1, 2, 'x', f.created) for k in range(2000)); "
         "labels.write_labels(sys.argv[1], labels.LabelFile(f.labeller, f.kind, f.rule, f.created, many))"

@@ -183,6 +183,13 @@ def dark_pixels(page, selector: str) -> int:
     return int((image.sum(axis=2) < 150).sum())
 
 
+def free_facet_pixels(image: np.ndarray) -> int:
+    """Pixels of a free facet as drawn (yellow at 55 % over white, lit: pale yellow, red ≈ green ≫
+    blue); the cloud's tan (red > green > blue) is not counted."""
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return int(((r > 200) & (g > 200) & (np.abs(r - g) < 25) & (np.minimum(r, g) - b > 25)).sum())
+
+
 def test_page_connects_and_the_canvas_is_not_blank(main_page, studio):
     import imageio.v3 as iio
 
@@ -194,7 +201,7 @@ def test_page_connects_and_the_canvas_is_not_blank(main_page, studio):
     assert drawn.mean() > 0.05, f"only {drawn.mean():.1%} of the canvas differs from the background"
     # the dome's Fig. 6 colours are on screen: yellow free facets and purple occluded ones
     r, g, b = image[..., 0], image[..., 1], image[..., 2]
-    assert ((r > 180) & (g > 150) & (b < 150)).sum() > 200, "no yellow (free) facet visible"
+    assert free_facet_pixels(image) > 200, "no yellow (free) facet visible"
     assert ((r > 90) & (b > 100) & (g < r - 20) & (g < b - 20)).sum() > 200, "no purple (occluded) facet visible"
     text = page.inner_text("body")
     decision = session.state.shown.decision
@@ -425,8 +432,7 @@ def test_an_exported_scene_opens_offline(browser, studio, main_page, tmp_path):
     page.wait_for_selector("canvas", timeout=60_000)
     page.wait_for_timeout(4000)
     image = iio.imread(page.locator("canvas").first.screenshot(timeout=60_000))[..., :3].astype(int)
-    r, g, b = image[..., 0], image[..., 1], image[..., 2]
-    assert ((r > 180) & (g > 150) & (b < 150)).sum() > 200, "the exported dome is not drawn"
+    assert free_facet_pixels(image) > 200, "the exported dome is not drawn"
     assert not [u for u in requests if not u.startswith(("file:", "data:", "blob:"))], (
         "the page fetched from the network"
     )
@@ -475,8 +481,65 @@ def test_a_facet_clicked_on_a_sequence_frame_after_playback_labels_that_frame(ma
     assert after.sequence_lookup() == {("stand-in", k, held + 1): view + 1}
     assert after.lookup() == before.lookup(), "a scene's case changed"
     assert labels_api.read_labels(other).lookup() == {("demo", v): 44 for v in range(1, 45)}
-    assert session.ctx.log[-1] == ("success", f"Label saved: stand-in frame {k}: start {held + 1} → next {view + 1}")
+    saved = ("success", f"Label saved: stand-in frame {k}: start {held + 1} → next {view + 1}")
+    # the click's handler writes the file, then notifies: wait for it (under load the file came first)
+    wait_for(lambda: session.ctx.log[-1] == saved, timeout=10, what=f"the notification {saved}")
     page.wait_for_function(
         "(t) => document.body.innerText.includes(t)", arg=f"stand-in frame {k}: start", timeout=30_000
     )
     session.labelling.set_truth("(none)")
+
+
+def on_top(page, label: str) -> str:
+    """ "on top" when the GUI row labelled ``label``, scrolled into the panel, is what the page
+    shows at its label's centre; else what covers it (a collapsed folder clips its rows without
+    hiding them, so Playwright's is_visible would still say yes)."""
+    return page.evaluate(
+        """(label) => {
+            const l = [...document.querySelectorAll('label')].find(l => l.textContent.trim() === label);
+            if (!l) return 'no such label';
+            l.scrollIntoView({block: 'center'});
+            const r = l.getBoundingClientRect();
+            const hit = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+            if (hit !== null && (hit === l || l.contains(hit) || hit.contains(l))) return 'on top';
+            return 'covered by ' + (hit === null ? 'nothing' : hit.outerHTML.slice(0, 60));
+        }""",
+        label,
+    )
+
+
+def test_layers_shows_a_checkbox_per_sensor_when_first_opened(main_page, studio):
+    """Scene → Layers → sensors: one checkbox per sensor, on screen the first time Layers is
+    opened (the bug: the sensors folder stayed 0 px high until closed and opened again)."""
+    page, client, session = main_page
+    session.planning.select_scene("demo")
+    names = [c.sensor for c in session.state.shown.frame.scene.clouds]
+    wait_for(lambda: set(session.panels.scene.sensors) == set(names), what="the sensor checkboxes")
+    open_folder(page, "Layers", "point size (m)")
+    try:
+        page.wait_for_timeout(1000)  # the folder's opening transition
+        for name in names:
+            wait_for(lambda name=name: on_top(page, name) == "on top", timeout=10, what=f"the checkbox of {name}")
+    finally:
+        page.get_by_text("Layers", exact=True).first.click()  # closed again, as the other tests expect
+
+
+def test_the_export_caption_covers_nothing_of_the_3d_view(browser, studio, main_page, tmp_path):
+    """The caption of an exported page sits in the title bar, above the canvas (the bug: a 3D label
+    over the dome, covering facet indices)."""
+    page0, client, session = main_page
+    session.planning.select_scene("demo")
+    studio.library.exports_dir = tmp_path
+    html, _ = session.export.export_scene("caption")
+    decision = session.state.shown.decision
+    page = browser.new_page()
+    try:
+        page.goto(html.as_uri())
+        canvas = page.locator("canvas").first
+        canvas.wait_for(timeout=60_000)
+        caption = page.get_by_text(f"start {decision.start + 1} → next {decision.next + 1}", exact=True).first
+        caption.wait_for(timeout=30_000)
+        text, view = caption.bounding_box(), canvas.bounding_box()
+        assert text["y"] + text["height"] <= view["y"] + 0.5, f"the caption {text} lies over the 3D view {view}"
+    finally:
+        page.close()

@@ -520,5 +520,5 @@ def test_benchmark(capsys):
     """Prints the speed (no timed assert): one move against ≈ 5k voxels of clutter."""
     numbers = _bench_sweep().benchmark(repeats=3, n_obstacles=5000, n_moves=12)
     with capsys.disabled():
-        print("\nplanner.sweep benchmark: " + ", ".join(f"{k} {v:.2f}" for k, v in numbers.items()))
+        print("\nswept-volume benchmark: " + ", ".join(f"{k} {v:.2f}" for k, v in numbers.items()))
     assert numbers["obstacles"] > 4000 and numbers["random_moves"] == 12

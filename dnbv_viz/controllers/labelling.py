@@ -67,12 +67,14 @@ def truth_next(state: AppState) -> int | None:
 
 
 def planner_agreement(
-    truth, frames: dict, weights, m0: int, here: Case | None, sequence_frames: dict | None = None
+    truth, frames: dict, weights, m0: int, here: Case | None, sequence_frames: dict | None = None, counted=None
 ) -> tuple[int, int, int, int]:
     """(agreeing, compared) here and overall: the planner's next view (eq. 15 at w, m0) against
     each label whose start is reachable. frames: scene name → Frame (the scenes' labels);
     sequence_frames: (sequence, frame) → Frame (the sequence labels of those frames). Here: the
-    shown scene's labels, or the shown sequence frame's."""
+    shown scene's labels, or the shown sequence frame's. Overall: the sequence labels and the
+    labels of the scenes ``counted`` (None: every scene; the app counts the dataset's,
+    `Library.case_scene_names`, never the built-in demo's)."""
     agree = compared = agree_here = compared_here = 0
     cases = [(label, frames.get(label.scene)) for label in truth.labels]
     cases += [(label, (sequence_frames or {}).get((label.sequence, label.frame))) for label in truth.sequence_labels]
@@ -83,11 +85,18 @@ def planner_agreement(
             or not frame.kinematics.reachable[label.start - 1]
         ):
             continue
-        ours = next_view(frame, label.start - 1, weights, m0).next + 1
-        compared += 1
-        agree += ours == label.next
         case = label.case
-        if here is not None and (case == here if here.is_sequence else case.name == here.name and not case.is_sequence):
+        is_here = here is not None and (
+            case == here if here.is_sequence else case.name == here.name and not case.is_sequence
+        )
+        overall = counted is None or case.is_sequence or case.name in counted
+        if not (overall or is_here):
+            continue
+        ours = next_view(frame, label.start - 1, weights, m0).next + 1
+        if overall:
+            compared += 1
+            agree += ours == label.next
+        if is_here:
             compared_here += 1
             agree_here += ours == label.next
     return agree_here, compared_here, agree, compared
@@ -315,6 +324,7 @@ class LabellingController:
         state = self.store.snapshot()
         lab, weights = state.labelling, state.inputs.weights()
         agreement, error, between = None, None, None
+        counted = self.ctx.library.case_scene_names()  # over all scenes: the dataset's cases, not the demo's
         if lab.truth is not None and weights is not None:
             frames = {name: p.frame for name, p in self.ctx.library.loaded_static().items()}
             here = shown_case(state)
@@ -322,11 +332,13 @@ class LabellingController:
             if here is not None and not here.is_sequence and state.shown.frame is not None:
                 frames[here.name] = state.shown.frame
             try:
-                agreement = planner_agreement(lab.truth, frames, weights, state.inputs.m0, here, sequence_frames)
+                agreement = planner_agreement(
+                    lab.truth, frames, weights, state.inputs.m0, here, sequence_frames, counted
+                )
             except Exception as problem:
                 error = f"agreement not computed: {describe_error(problem)}"
         if lab.truth is not None and lab.file is not None and lab.truth_path != lab.path:
-            between = label_agreement(lab.file, lab.truth)
+            between = label_agreement(lab.file, lab.truth, counted)
         with self.store as now:
             if (
                 now.labelling.truth is lab.truth

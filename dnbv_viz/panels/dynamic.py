@@ -33,17 +33,56 @@ def legend_html(state: AppState) -> str:
     return "<small>" + "<br>".join(rows) + "</small>"
 
 
+def status_markdown(state: AppState) -> str:
+    """The frame shown, the rate and keyframes; while playing, the frames drawn per second of
+    those the clock asks (rate × speed), the frames skipped because planning fell behind, and
+    how long planning the frame drawn took."""
+    sequence, playback, k = state.shown.sequence, state.playback, state.shown.frame_index
+    assert sequence is not None, "the Dynamic status is for a sequence"
+    key_at = [key for key, v in sequence.keyframes.items() if v == k]
+    playing = ""
+    if playback.playing:
+        asked = sequence.rate_hz * playback.speed
+        drawn = f"{playback.fps:.1f}" if math.isfinite(playback.fps) else "–"
+        playing = f", playing at {playback.speed:g}×: {drawn} of {asked:g} frames a second drawn"
+        if playback.skipped:
+            playing += f", **{playback.skipped} skipped** (planning falls behind the clock)"
+        if math.isfinite(state.shown.label_ms):
+            playing += f"; frame planned from its depth images in {state.shown.label_ms:.0f} ms"
+    keyframes = ", ".join(f"{key} = {v}" for key, v in sorted(sequence.keyframes.items()))
+    return (
+        f"frame **{k}** of {sequence.n_frames - 1}"
+        + (f" (keyframe **{key_at[0]}**)" if key_at else "")
+        + f" · {sequence.rate_hz:g} Hz{playing}  \n"
+        + f"keyframes: {keyframes}"
+    )
+
+
 STRIP_COLOURS = {  # (occluded, moving) → colour of a frame's cell in a policy's timeline
     (False, False): "#c7e9c0",
     (True, False): "#d62728",
     (False, True): "#6baed6",
     (True, True): "#7b3294",
 }
+STRIP_MEANINGS = {  # (occluded, moving) → what the key says of that colour
+    (False, False): "target seen, arm at rest",
+    (True, False): "occluded",
+    (False, True): "moving",
+    (True, True): "both",
+}
+
+
+def strip_key_html() -> str:
+    """The timeline's key: every colour a cell can have, with what it means."""
+    return " ".join(
+        f"<span style='color:{STRIP_COLOURS[cell]}'>■</span> {meaning}" for cell, meaning in STRIP_MEANINGS.items()
+    )
 
 
 def policy_timeline_html(state: AppState) -> str:
     """Per policy: its figures and a strip of the sequence's frames — target occluded in the
-    camera (red), arm moving (blue), both (purple), neither (green) — the shown frame outlined."""
+    camera (red), arm moving (blue), both (purple), target seen with the arm at rest (green) — the
+    shown frame outlined; the key names every colour (`strip_key_html`)."""
     playback = state.playback
     if not playback.policy_runs:
         return f"<small>policies: {playback.policy_note or 'computing …'}</small>"
@@ -68,11 +107,7 @@ def policy_timeline_html(state: AppState) -> str:
             f"{figures['plan_ms_per_frame']:.1f} ms"
             f"<div style='display:flex;gap:0;margin:1px 0 5px 0'>{cells}</div>"
         )
-    legend = (
-        "<span style='color:#d62728'>■</span> occluded <span style='color:#6baed6'>■</span> moving "
-        "<span style='color:#7b3294'>■</span> both"
-    )
-    return f"<small>arm in real time, from the start view ({legend}):<br>" + "".join(rows) + "</small>"
+    return f"<small>arm in real time, from the start view ({strip_key_html()}):<br>" + "".join(rows) + "</small>"
 
 
 class DynamicPanel:
@@ -137,6 +172,8 @@ class DynamicPanel:
         set_prop(self.frame, "disabled", not active)
         set_prop(self.play, "label", "❚❚ pause" if playback.playing else "▶ play")
         if not active:
+            with self.binder.quiet():  # no frame of the sequence shown before stays on the slider
+                set_prop(self.frame, "value", 0)
             set_prop(self.status, "content", "choose **dynamic** in the Scene folder")
             set_prop(self.legend, "content", "")
             set_prop(self.timeline, "content", "")
@@ -149,19 +186,7 @@ class DynamicPanel:
             set_prop(
                 self.keyframes, "options", tuple(key for key in KEYFRAMES if key in sequence.keyframes) or KEYFRAMES
             )
-        key_at = [key for key, v in sequence.keyframes.items() if v == k]
-        fps = f", playing at {playback.fps:.1f} fps" if playback.playing and math.isfinite(playback.fps) else ""
-        if playback.playing and math.isfinite(state.shown.label_ms):
-            fps += f" (frame planned from its depth images in {state.shown.label_ms:.0f} ms)"
-        keyframes = ", ".join(f"{key} = {v}" for key, v in sorted(sequence.keyframes.items()))
-        set_prop(
-            self.status,
-            "content",
-            f"frame **{k}** of {sequence.n_frames - 1}"
-            + (f" (keyframe **{key_at[0]}**)" if key_at else "")
-            + f" · {sequence.rate_hz:g} Hz{fps}  \n"
-            + f"keyframes: {keyframes}",
-        )
+        set_prop(self.status, "content", status_markdown(state))
         if state.labelling.hides_choices:  # the tracked views and the policies' runs are the planner's choices
             set_prop(self.legend, "content", "<small>tracked paths and policies: hidden while blind labelling</small>")
             set_prop(self.timeline, "content", "")

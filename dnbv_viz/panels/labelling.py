@@ -11,6 +11,7 @@ from dnbv_viz.controllers.labelling import LabellingController, label_progress, 
 from dnbv_viz.panels.common import Binder, set_prop
 from dnbv_viz.sources import Library
 from dnbv_viz.state import AppState, Store
+from planner.learning.evaluation import KAPPA_MIN_CASES
 
 NO_TRUTH = "(none)"
 
@@ -42,8 +43,8 @@ def progress_markdown(state: AppState, library: Library) -> str:
     lab = state.labelling
     if lab.path is None:
         return "<small>no labeller yet</small>"
-    done, total, all_done, all_total, loaded = label_progress(state, library.loaded_static())
-    scenes = len(library.catalog.static_names())
+    done, total, all_done, all_total, loaded = label_progress(state, library.loaded_cases())
+    scenes = len(library.catalog.case_names())  # the dataset's: the demo's starts are no cases
     case = shown_case(state)
     if case is not None and case.is_sequence:
         own = lab.file.next_of(case) if lab.file is not None else None
@@ -55,13 +56,14 @@ def progress_markdown(state: AppState, library: Library) -> str:
         )
     else:
         here = f"{case.name if case is not None else '–'}: **{done} of {total}** starts labelled"
-    return f"file `{lab.path.name}`  \n{here}  \nall scenes: **{all_done} of {all_total}**" + (
+    return f"file `{lab.path.name}`  \n{here}  \ndataset scenes: **{all_done} of {all_total}**" + (
         f" ({loaded} of {scenes} scenes loaded)" if loaded < scenes else ""
     )
 
 
 def between_markdown(state: AppState) -> str:
-    """This labeller's file against the compared one: percent agreement and κ (both labelled)."""
+    """This labeller's file against the compared one over the dataset's cases both labelled:
+    percent agreement, n and, from `planner.learning.evaluation.KAPPA_MIN_CASES` common cases on, κ."""
     lab = state.labelling
     if lab.path is None or lab.truth is None or lab.truth_path is None:
         return ""
@@ -70,12 +72,16 @@ def between_markdown(state: AppState) -> str:
     between = lab.between
     if between is None:
         return "<small>labeller agreement: no labels yet</small>" if lab.file is None else ""
-    if between.n_common == 0:
+    n = between.n_common
+    if n == 0:
         return f"<small>you and `{lab.truth_path.name}`: no case labelled by both</small>"
-    kappa = "undefined" if math.isnan(between.kappa) else f"{between.kappa:.3f}"
+    if n < KAPPA_MIN_CASES:  # κ of a few cases says little (of one, always 1)
+        kappa = f"Cohen's κ from {KAPPA_MIN_CASES} common cases on (n = {n})"
+    else:
+        kappa = "Cohen's κ " + ("undefined" if math.isnan(between.kappa) else f"= {between.kappa:.3f}") + f" (n = {n})"
     return (
-        f"<small>you vs `{lab.truth_path.name}`: {between.n_agree} of {between.n_common} cases agree "
-        f"({between.percent:.1f} %), Cohen's κ = {kappa}; {len(between.disagreements)} disagree</small>"
+        f"<small>you vs `{lab.truth_path.name}`: {between.n_agree} of {n} cases agree "
+        f"({between.percent:.1f} %), {kappa}; {len(between.disagreements)} disagree</small>"
     )
 
 

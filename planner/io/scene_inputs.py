@@ -33,8 +33,13 @@ def dataset_scene_names(dataset_dir: Path | None = None) -> list[str]:
 
 
 def known_scene_names(dataset_dir: Path | None = None) -> set[str]:
-    datasets = _datasets()
-    return set(getattr(datasets, "SCENE_NAMES", ())) if datasets else set()
+    """The scenes a label file may name: the dataset's and the built-in demo (``--scenes demo``;
+    the app lets people label it). Labels of a known scene not evaluated are no cases: the
+    dataset's 328 are counted whether a file also labels the demo or not."""
+    from planner.io.dataset_paths import SCENE_NAMES
+    from planner.learning.evaluation import DEMO_SCENE
+
+    return set(SCENE_NAMES) | {DEMO_SCENE}
 
 
 def load_scenes(
