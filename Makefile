@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DOCS_STAMP := $(VENV)/.installed-docs
 
-.PHONY: demo test bench lint docs clean
+.PHONY: demo test test-fast bench lint docs clean
 
 $(STAMP): pyproject.toml
 	bash scripts/system-deps.sh
@@ -19,6 +19,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	bash scripts/browser-deps.sh
 	$(PY) -m pytest
+
+# The unit tests alone (the integration files of tests/conftest.py's SLOW_FILES left out): the edit loop.
+test-fast: $(STAMP)
+	$(PY) -m pytest -m "not slow"
 
 bench: $(STAMP)
 	$(VENV)/bin/dnbv bench

@@ -1,6 +1,32 @@
-"""Shared fixtures."""
+"""Shared fixtures, and the fast subset (`make test-fast`: ``pytest -m "not slow"``)."""
 
 import pytest
+
+#: Whole files of integration tests (a real browser, the app's server, bags and recordings, the
+#: benchmark's build, the policies' runs through sequences): `make test-fast` leaves them out.
+SLOW_FILES = {
+    "test_browser.py",
+    "test_app.py",
+    "test_bags.py",
+    "test_replay.py",
+    "test_tracker.py",
+    "test_policies.py",
+    "test_dynamic_benchmark.py",
+    "test_tracking_report.py",
+    "test_track_options.py",
+    "test_depth_units.py",
+    "test_docs.py",
+}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: an integration test, left out of `make test-fast`")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in SLOW_FILES:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")
