@@ -16,6 +16,7 @@ SLOW_FILES = {
     "test_track_options.py",
     "test_depth_units.py",
     "test_docs.py",
+    "test_examples.py",
 }
 
 
