@@ -535,7 +535,7 @@ def test_a_full_disk_keeps_the_old_label_file(tmp_path, monkeypatch):
     with pytest.raises(files.WriteError, match=r"person-ann\.json: write failed: \[Errno 28\]"):
         labels.add_label(path, "scene1", 3, 4, "ann")
     assert path.read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["person-ann.json", "person-ann.json.lock"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["person-ann.json"]  # and no lock file left
 
 
 def test_a_failed_read_back_keeps_the_old_file(tmp_path, monkeypatch):
