@@ -245,17 +245,22 @@ def test_moving_a_weight_slider_changes_the_planned_view_on_the_server(main_page
     session.planning.reset_to_paper()
 
 
-def test_the_chart_survives_playback_and_marks_the_views(main_page, studio):
-    """play → pause → switch scene: the chart still has one point per view, and marks the next
-    view (the bug: after playback it drew no lines and no x axis)."""
-    page, client, session = main_page
+def play_the_stand_in_and_pause(page, session, play_ms: int) -> None:
+    """Show the stand-in sequence, press play in the Dynamic folder, and pause after ``play_ms``."""
     session.planning.select_scene("stand-in")
     open_folder(page, "Dynamic", "tracked paths (Fig. 7f)")
     page.get_by_text("▶ play", exact=True).first.click()
     wait_for(lambda: session.state.playback.playing, what="playback")
-    page.wait_for_timeout(3000)
+    page.wait_for_timeout(play_ms)
     page.get_by_text("❚❚ pause", exact=True).first.click()
     wait_for(lambda: not session.state.playback.playing, what="pause")
+
+
+def test_the_chart_survives_playback_and_marks_the_views(main_page, studio):
+    """play → pause → switch scene: the chart still has one point per view, and marks the next
+    view (the bug: after playback it drew no lines and no x axis)."""
+    page, client, session = main_page
+    play_the_stand_in_and_pause(page, session, 3000)
     start = session.state.inputs.start
     assert start == 0  # the sequence's first start (1), kept through playback
     session.planning.select_scene("demo")
@@ -458,13 +463,7 @@ def test_a_facet_clicked_on_a_sequence_frame_after_playback_labels_that_frame(ma
     labels_api.write_labels(other, labels_api.LabelFile("compared", "person", None, now, cases))
     session.labelling.refresh_files()
     session.labelling.set_truth("person-compared.json")
-    session.planning.select_scene("stand-in")
-    open_folder(page, "Dynamic", "tracked paths (Fig. 7f)")
-    page.get_by_text("▶ play", exact=True).first.click()
-    wait_for(lambda: session.state.playback.playing, what="playback")
-    page.wait_for_timeout(2500)
-    page.get_by_text("❚❚ pause", exact=True).first.click()
-    wait_for(lambda: not session.state.playback.playing, what="pause")
+    play_the_stand_in_and_pause(page, session, 2500)
     page.wait_for_timeout(500)
     state = session.state
     k, held = state.shown.frame_index, state.shown.view
