@@ -10,7 +10,7 @@ mean occluded fraction, moves, path, transit frames and collisions beside `paper
 frames + ``move_penalty`` (3) × moves per run. The held-out seeds
 (`planner.io.benchmark_scenes.HELD_OUT`) are refused: their figures come from
 `dnbv track --benchmark` with the defaults, never from here. The defaults of
-`planner.tracking.policies.PolicySettings` are among this script's best (README, Method notes).
+`planner.tracking.policies.PolicySettings` are among this script's best (docs/method-notes.md).
 """
 
 from __future__ import annotations

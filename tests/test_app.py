@@ -584,9 +584,8 @@ def test_the_policy_timeline_key_explains_every_colour_of_its_strips(studio):
     """The bug: the key named red, blue and purple but not the green of most cells."""
     import re as regex
 
-    from planner.tracking.policies import POLICIES
-
     from dnbv_viz.panels.dynamic import STRIP_COLOURS
+    from planner.tracking.policies import POLICIES
 
     assert studio.planning.select_scene("stand-in")
     timeline = studio.panels.dynamic.timeline

@@ -471,7 +471,7 @@ def test_same_decisions_distance_and_ordering(scene_arrays):
 
 
 def test_the_default_reading_reproduces_the_paper_on_every_cv_split(dataset_frames):
-    """The evidence for the default (README, Method notes) on each of the 70 splits: only the
+    """The evidence for the default (docs/method-notes.md) on each of the 70 splits: only the
     affine fit with θ_t has the paper's ordering; it is the nearest reading to the paper's w; and
     it chooses the paper's w's next view in every test case."""
     arrays = T.as_arrays(dataset_frames, 3)

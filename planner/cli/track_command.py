@@ -364,7 +364,7 @@ def add_parser(sub) -> None:
         "track",
         help="the planner through the dynamic sequence from the three starts",
         description="Modes: the paper's tracking (default), --policy, --live --policy, --benchmark; through a "
-        "sequence or a --bag recording. An option the mode does not use is refused (README: Training and "
+        "sequence or a --bag recording. An option the mode does not use is refused (docs/training.md: Training and "
         "evaluation).",
     )
     note_given_options(track)  # the modes' option checks (check_track_options) tell given from default

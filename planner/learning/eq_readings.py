@@ -100,7 +100,7 @@ class ReadingResult:
     @property
     def reproduces(self) -> bool:
         """The paper's ordering on all scenes and on every split, and the paper's w's choice in
-        every case: what the default reading is chosen by (README, Method notes)."""
+        every case: what the default reading is chosen by (docs/method-notes.md)."""
         return self.ordering and self.cv_ordering == self.n_splits and self.same[0] == self.same[1]
 
     def to_json(self) -> dict:

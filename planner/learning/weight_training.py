@@ -27,7 +27,7 @@ Method notes (choices where the paper is ambiguous; tested in tests/test_trainin
   ``theta`` "current" (θ_t in e^{−θ}, as printed) or "next" (θ_{t+1}). The default is
   **affine/current**, the one reading under which the fit reproduces the paper (on the datasets:
   w = [0.067, 0.160, 0.751, 0.022], the paper's ordering on all 70 CV splits, the same next view
-  as the paper's w in 328 of 328 cases); see README "Method notes" for every reading's figures.
+  as the paper's w in 328 of 328 cases); see docs/results/paper.md for every reading's figures.
 * **θ_t, as printed, is exactly invisible to w under the affine fit.** e^{−θ_t} is the same for
   every candidate i of a current view j, and every term of P_total has the same sum over i for
   every j (P_vis, P_dist, P_jt sum to 1, P_nocc to the number of free views), so once the offset

@@ -2,7 +2,7 @@
 predictor sees an occluder before it enters the dome.
 
 The cone (`planner.perception.projective_labeller`) labels only the voxels inside the dome's hemisphere: a hand is
-invisible to it until it is already in the way (README, Method notes, "What limits predictive").
+invisible to it until it is already in the way (docs/results/tracking.md, "What limits predictive").
 The watch region is a ball of ``radius`` m about the hemisphere's origin, above the table by
 ``floor_height`` m (a hand rising from the table is below the hemisphere's base; the table is the
 scene's plane, through ``table_centre`` with the dome's normal, not world z = 0), outside the

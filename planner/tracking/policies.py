@@ -261,8 +261,8 @@ def predictive_chooser(
     At rest, free and not threatened (no prediction of the held view's occlusion within
     ``threat_s``: by the tracks at m0, or by ≥ ``threat_voxels`` front voxels; no hazard ≥
     ``hazard_threshold``, `planner.tracking.predict.hazard`, computed for the held view only), the camera stays:
-    the predictions further ahead are too often wrong to leave on (a hand slows, turns; README,
-    Method notes). Otherwise eq. 15's ``candidates`` best views and staying are scored by the
+    the predictions further ahead are too often wrong to leave on (a hand slows, turns;
+    docs/method-notes.md). Otherwise eq. 15's ``candidates`` best views and staying are scored by the
     frames the target would be visible in the camera over a common window — the longest
     candidate's transit plus the dwell — the camera on the move's own facets in transit
     (`Move.facets`) and on the view after it. Visibility at offset s: now known at s = 0, then the

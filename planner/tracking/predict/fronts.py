@@ -21,7 +21,7 @@ object is tracked. What moves is read off the occupied voxels themselves (the wa
   and counted per view; a view is predicted occluded at τ when at least ``min_voxels`` front
   voxels land on it (the policy adds the current frame's occlusion, eq. 7 at m0). A 2 cm voxel
   holds ≈ 8 of the cone's 1 cm voxels, so one of them is already about m0 = 3; the default 8 was
-  chosen on the benchmark's tuning seeds, where fewer made false alarms (README, Method notes).
+  chosen on the benchmark's tuning seeds, where fewer made false alarms (docs/method-notes.md).
 * **Velocity.** The nearest old voxel is never farther than the one the surface came from, so a
   front's speed is a lower bound: exact for the leading layer of a surface thicker than its
   shift over the lag, low for the layers behind it and for thin or small objects.
