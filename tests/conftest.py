@@ -17,7 +17,12 @@ SLOW_FILES = {
     "test_depth_units.py",
     "test_docs.py",
     "test_examples.py",
+    "test_cli.py",
+    "test_bad_input.py",
+    "test_datasets.py",
 }
+#: Tests that run the command line (a process or a whole command) are integration tests wherever they are.
+SLOW_NAME_PARTS = ("cli", "dnbv_", "process")
 
 
 def pytest_configure(config):
@@ -26,7 +31,7 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.path.name in SLOW_FILES:
+        if item.path.name in SLOW_FILES or any(part in item.name for part in SLOW_NAME_PARTS):
             item.add_marker(pytest.mark.slow)
 
 
