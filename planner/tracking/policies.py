@@ -276,8 +276,14 @@ def predictive_chooser(
 
     first = frames.frames[0]
     rate = frames.rate_hz
-    predictor = OcclusionPredictor(first.dome, first.scene.projection, settings.m0)
     fronts = FrontPredictor(first.dome, first.scene.projection, settings.fronts) if watch is not None else None
+    # The cluster tracks only when asked for (``settings.tracks``) or without a watch region (no
+    # fronts to go by): otherwise they are neither built nor queried.
+    predictor = (
+        OcclusionPredictor(first.dome, first.scene.projection, settings.m0)
+        if settings.tracks or fronts is None
+        else None
+    )
     horizons = prediction_times(settings.horizon_s, settings.prediction_step_s)
     transits = transits_for(frames, settings.limits)
     transits.tables()  # every move timed up front: the cell's set-up, not a frame's work
@@ -305,7 +311,7 @@ def predictive_chooser(
 
     def observe_up_to(k: int) -> None:
         for j in range(max(observed) + 1, k + 1):
-            if settings.tracks or fronts is None:
+            if predictor is not None:
                 predictor.observe(j / rate, occluders[j])
             if fronts is not None and watch is not None:
                 fronts.observe(j / rate, watch[j])
@@ -314,7 +320,10 @@ def predictive_chooser(
     def choose(k: int, held: int, rested: float) -> int:
         observe_up_to(k)
         decision = next_view(frames.frames[k], held, settings.weights, settings.m0)
-        predicted = predictor.predict(horizons).occluded  # (T, N); all free if not tracking
+        if predictor is not None:
+            predicted = predictor.predict(horizons).occluded  # (T, N)
+        else:
+            predicted = np.zeros((len(horizons), first.dome.n_views), dtype=bool)  # no tracks: all free
         threatened = bool(predicted[soon, held].any())
         if fronts is not None:
             front_counts = fronts.counts(horizons)
