@@ -76,34 +76,40 @@ def shipped_hazard_model() -> HazardModel | None:
 
 @dataclass(frozen=True)
 class PolicySettings:
-    """weights, m0: eq. 15's; dwell_s: s at rest before a hysteresis move; margin: P_total gain a
-    hysteresis move needs when the held view is free; horizon_s: the prediction's reach;
-    gain_frames: predicted visible frames a predictive move must win by; move_penalty: the
-    oracle's λ (occluded frames a move is worth); limits: the UR10's joint limits;
-    prediction_step_s: the spacing of the predicted times; candidates: eq. 15's best views a
-    predictive choice weighs against staying; fronts: the moving fronts' settings; threat_s: s, how
-    soon a predicted occlusion of the held view makes a predictive policy weigh leaving it;
-    threat_voxels: front voxels on the held view that make such a threat (2 cm voxels); tracks:
-    the cluster tracks too; hazard: the learned hazard (`planner.tracking.predict.hazard`; default the shipped
-    model, None: none); hazard_threshold: the probability that makes a view threatened;
-    hazard_from_s: s, from when a threatened view counts as occluded in the scoring."""
+    """How the tracking policies decide (each field says what it is where it is declared)."""
 
+    #: eq. 15's weights and occlusion threshold, as the paper's planner uses them.
     weights: Weights = field(default_factory=Weights.paper)
     m0: int = PAPER_M0
+    #: s at rest before a hysteresis (or predictive) move.
     dwell_s: float = 0.5
+    #: the P_total gain a hysteresis move needs while the held view is free.
     margin: float = 0.05
+    #: s, how far ahead the predictions reach.
     horizon_s: float = 1.0
+    #: predicted visible frames a predictive move must win by over staying.
     gain_frames: int = 3
+    #: the oracle's λ: the occluded frames a move is worth.
     move_penalty: float = 3.0
+    #: the UR10's joint limits, which time every move.
     limits: JointLimits = UR10_LIMITS
+    #: s between the predicted times.
     prediction_step_s: float = 0.1
+    #: eq. 15's best views a predictive choice weighs against staying.
     candidates: int = 12
+    #: the moving fronts' settings (`planner.tracking.predict.fronts`).
     fronts: FrontSettings = field(default_factory=FrontSettings)
+    #: s, how soon a predicted occlusion of the held view makes a predictive policy weigh leaving it.
     threat_s: float = 0.2
+    #: front voxels (2 cm) on the held view that make such a threat.
     threat_voxels: int = 8
+    #: the cluster tracks too (`planner.tracking.predict.cluster_tracks`; off: not built).
     tracks: bool = False
+    #: the learned hazard (`planner.tracking.predict.hazard`): the shipped model by default, None: none.
     hazard: HazardModel | None = field(default_factory=shipped_hazard_model)
+    #: the probability that makes a view threatened.
     hazard_threshold: float = 0.6
+    #: s, from when a threatened view counts as occluded in the scoring.
     hazard_from_s: float = 0.2
 
 
