@@ -15,14 +15,15 @@ from planner.cell.scene_spec import Sensor
 
 @dataclass(frozen=True)
 class FusionSettings:
-    """downsample: m cell on the voxel map's grid (None: the scene's voxel size; 0: off);
-    outlier_min_neighbours: occupied neighbour cells a point's cell needs (0: off);
-    self_filter_padding: m around the robot's meshes; carve_margin: m beyond a point another
-    sensor must have measured to carve it (0: off). Module docstring: the steps."""
+    """How the sensors' points are fused (the module docstring says the steps)."""
 
+    #: m, the downsampling cell on the voxel map's grid (None: the scene's voxel size; 0: off).
     downsample: float | None = None
+    #: occupied neighbour cells a point's cell needs to stay (0: off).
     outlier_min_neighbours: int = 3
+    #: m around the robot's meshes, whose points are filtered out.
     self_filter_padding: float = 0.03
+    #: m beyond a point another sensor must have measured to carve it away (0: off).
     carve_margin: float = 0.03
 
 

@@ -47,17 +47,20 @@ from planner.core.occluder_projection import ProjectionSettings, count_occluders
 
 @dataclass(frozen=True)
 class FrontSettings:
-    """lag: frames between the compared occupancies (≥ 1); min_shift_voxels: voxel edges a front
-    must have moved over the lag; max_speed: m/s, the farthest match; min_voxels: front voxels on
-    a view that predict it occluded; voxel_size: m, the watch region's lattice; horizon_s: s, the
-    fronts are moved no farther ahead than this (a hand's constant velocity holds for a few tenths
-    of a second: later horizons get the prediction at this one)."""
+    """How moving fronts are found and extrapolated (each field says what it is)."""
 
+    #: frames between the compared occupancies (≥ 1).
     lag: int = 6
+    #: voxel edges a front must have moved over the lag.
     min_shift_voxels: float = 2.5
+    #: m/s, the farthest match.
     max_speed: float = 2.0
+    #: front voxels on a view that predict it occluded.
     min_voxels: int = 8
+    #: m, the watch region's lattice.
     voxel_size: float = 0.02
+    #: s, the fronts are moved no farther ahead than this (a hand's constant velocity holds for a few
+    #: tenths of a second: later horizons get the prediction at this one).
     horizon_s: float = 0.2
 
     def __post_init__(self) -> None:
