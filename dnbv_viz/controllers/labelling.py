@@ -309,15 +309,13 @@ class LabellingController:
         if shown.sequence is None or shown.frame is None or not truth.sequence_labels:
             return {}
         name = str(shown.sequence.name)
+        entry = state.inputs.scene or name  # the library keys a sequence's frames by its catalogue entry
+        library = self.ctx.library
         out = {(name, int(shown.frame_index)): shown.frame}
         for label in truth.sequence_labels:
             key = (label.sequence, label.frame)
-            if (
-                label.sequence == name
-                and key not in out
-                and self.ctx.library.has_light_frame(state.inputs.scene or name, label.frame)
-            ):
-                out[key] = self.ctx.library.light_frame(state.inputs.scene or name, shown.sequence, label.frame).frame
+            if label.sequence == name and key not in out and library.has_light_frame(entry, label.frame):
+                out[key] = library.light_frame(entry, shown.sequence, label.frame).frame
         return out
 
     def _agree(self) -> None:

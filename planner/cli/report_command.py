@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from planner.base.checkout import REPO_DIR
@@ -18,9 +17,6 @@ def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
     from planner.report import markdown_report as report
 
     modes = {"both": ("keyframes", "full"), "none": ()}.get(args.tracking, (args.tracking,))
-    if modes and scene_inputs._datasets() is None:
-        print("dnbv: note: no tracking in the report: the dynamic sequence needs planner.io.datasets", file=sys.stderr)
-        modes = ()
     benchmark = None
     if getattr(args, "benchmark_results", None):
         from planner.report import tracking_report

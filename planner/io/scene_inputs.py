@@ -5,40 +5,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import planner.io.datasets as datasets
+import planner.learning.labels as labels
+from planner.base.errors import InputError
+from planner.cell.scene_spec import load_scene
 from planner.core.decision import Frame
-from planner.io.dataset_paths import Progress
-from planner.tracking.sequence_tracking import SequenceFrames
-
-
-def _datasets():
-    try:
-        import planner.io.datasets as datasets
-    except ImportError:
-        return None
-    return datasets
+from planner.io.dataset_paths import SCENE_NAMES, Progress, list_scenes
+from planner.learning.evaluation import DEMO_SCENE
+from planner.perception.frame_preparation import prepare_frame
+from planner.tracking.sequence_tracking import SequenceFrames, sequence_frames
 
 
 def dataset_scene_names(dataset_dir: Path | None = None) -> list[str]:
-    datasets = _datasets()
-    if datasets is None:
-        from planner.base.errors import InputError
-
-        raise InputError(
-            "the datasets (planner.io.datasets) are not available in this checkout; "
-            "pass --scenes with spec files or 'demo'"
-        )
-    from planner.io import dataset_paths
-
-    return list(dataset_paths.list_scenes(dataset_dir))
+    return list(list_scenes(dataset_dir))
 
 
 def known_scene_names(dataset_dir: Path | None = None) -> set[str]:
     """The scenes a label file may name: the dataset's and the built-in demo (``--scenes demo``;
     the app lets people label it). Labels of a known scene not evaluated are no cases: the
     dataset's 328 are counted whether a file also labels the demo or not."""
-    from planner.io.dataset_paths import SCENE_NAMES
-    from planner.learning.evaluation import DEMO_SCENE
-
     return set(SCENE_NAMES) | {DEMO_SCENE}
 
 
@@ -47,28 +32,18 @@ def load_scenes(
 ) -> list:
     """Scenes named by a comma-separated list: dataset scene names, spec files, or 'demo'.
     None: every scene of the dataset."""
-    from planner.base.errors import InputError
-
     names = dataset_scene_names(dataset_dir) if spec is None else [p.strip() for p in spec.split(",") if p.strip()]
     if not names:
         raise InputError("--scenes: expected at least one scene")
     scenes = []
     for k, name in enumerate(names):
         if name == "demo":
-            from planner.io.synth.kinect_simulator import demo_scene
+            from planner.io.synth.kinect_simulator import demo_scene  # the simulator only when asked for
 
             scenes.append(demo_scene())
         elif Path(name).suffix.lower() in (".json", ".toml") or Path(name).is_file():
-            from planner.cell.scene_spec import load_scene
-
             scenes.append(load_scene(Path(name), clean=clean or None))
         else:
-            datasets = _datasets()
-            if datasets is None:
-                raise InputError(
-                    f"scene {name!r}: not a spec file, and the datasets (planner.io.datasets) are not "
-                    "available in this checkout"
-                )
             scenes.append(datasets.load_dataset_scene(name, dataset_dir))
         if progress:
             progress(f"loaded {scenes[-1].name}", (k + 1) / len(names))
@@ -76,8 +51,6 @@ def load_scenes(
 
 
 def prepare_frames(scenes, progress: Progress | None = None, labeller: str = "projective") -> list[Frame]:
-    from planner.perception.frame_preparation import prepare_frame
-
     frames = []
     for k, scene in enumerate(scenes):
         frames.append(prepare_frame(scene, labeller))
@@ -88,17 +61,9 @@ def prepare_frames(scenes, progress: Progress | None = None, labeller: str = "pr
 
 def read_label_file(path: str | Path | None, dataset_dir: Path | None = None):
     """(LabelFile, path) — the shipped rule labels when ``path`` is None."""
-    from planner.base.errors import InputError
-
-    try:
-        import planner.learning.labels as labels
-    except ImportError:
-        raise InputError("label files need planner.learning.labels, which is not available in this checkout") from None
     if path is None:
-        path = getattr(labels, "RULE_LABELS_PATH", None)
-        if dataset_dir is not None:
-            path = Path(dataset_dir) / "labels" / "rule.json"
-        if path is None or not Path(path).is_file():
+        path = labels.RULE_LABELS_PATH if dataset_dir is None else Path(dataset_dir) / "labels" / "rule.json"
+        if not Path(path).is_file():
             raise InputError(f"no label file given and the rule labels {path} do not exist")
     path = Path(path)
     if not path.is_file():
@@ -113,11 +78,4 @@ def load_sequence_frames(
     progress: Progress | None = None,
     labeller: str = "projective",
 ) -> SequenceFrames:
-    from planner.base.errors import InputError
-    from planner.tracking.sequence_tracking import sequence_frames
-
-    datasets = _datasets()
-    if datasets is None:
-        raise InputError("the dynamic sequence needs planner.io.datasets, which is not available in this checkout")
-    sequence = datasets.load_sequence(name, dataset_dir)
-    return sequence_frames(sequence, mode, progress, labeller)
+    return sequence_frames(datasets.load_sequence(name, dataset_dir), mode, progress, labeller)
