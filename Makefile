@@ -2,6 +2,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+JOBS ?= 2  # pytest-xdist processes (the ROS and browser tests stay in one each: tests/conftest.py)
 DOCS_STAMP := $(VENV)/.installed-docs
 
 .PHONY: demo test test-fast bench lint docs clean
@@ -19,11 +20,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	bash scripts/browser-deps.sh
 	bash scripts/ros1-deps.sh
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(JOBS) --dist loadgroup
 
 # The unit tests alone (the integration files of tests/conftest.py's SLOW_FILES left out): the edit loop.
 test-fast: $(STAMP)
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow" -n $(JOBS) --dist loadgroup
 
 bench: $(STAMP)
 	$(VENV)/bin/dnbv bench

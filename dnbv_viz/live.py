@@ -1,7 +1,8 @@
-"""`dnbv serve --live ros2`: the app on a live cell. The node (`dnbv live`) runs in its own
+"""`dnbv serve --live ros1|ros2`: the app on a live cell. The node (`dnbv live`) runs in its own
 process — the app never blocks it — and the app watches the cell beside it
-(`planner.io.ros.live_view.LiveView`, fed by `planner.io.ros.ros2_transport.watch` in a thread of
-its own): the sensors' clouds, the arm at /joint_states, the node's decisions. The live cell is one
+(`planner.io.ros.live_view.LiveView`, fed by the transport's ``watch``, ROS 1's
+`planner.io.ros.ros1_transport` or ROS 2's `planner.io.ros.ros2_transport`, in a thread of its
+own): the sensors' clouds, the arm at /joint_states, the node's decisions. The live cell is one
 more sequence in the Scene folder; playing it shows its newest frame (≥ 10 frames per second: a
 drawn frame is counted and thinned in the app, 20-40 ms), the view the node holds there, and its
 decisions as the timeline."""
@@ -36,21 +37,15 @@ def start_live(args):
     from planner.cli.main import build_parser
     from planner.io.ros.live_view import LiveView
 
-    if args.live == "ros1":
-        raise InputError("--live ros1: not yet; the app watches a ROS 2 cell (--live ros2); `dnbv live --ros1` runs")
     if not args.world_frame:
         raise InputError("--live: --world-frame is required")
     argv = node_argv(args)
     settings = live_command.node_settings(build_parser().parse_args(argv))
-    try:
-        from planner.io.ros import ros2_transport
-    except ImportError:  # the one-line error naming the package
-        live_command._transport(False)
-        raise
+    transport = live_command.transport_module(args.live == "ros1")  # a one-line error naming what is missing
     view = LiveView(settings, LIVE_NAME)
     node = None if args.no_node else subprocess.Popen([sys.executable, "-m", "planner.cli", *argv])
     stop = threading.Event()
-    thread = threading.Thread(target=ros2_transport.watch, args=(view, stop), daemon=True, name="live-watch")
+    thread = threading.Thread(target=transport.watch, args=(view, stop), daemon=True, name="live-watch")
     thread.start()
 
     def finish() -> None:

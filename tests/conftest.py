@@ -26,6 +26,14 @@ SLOW_FILES = {
 }
 #: Tests that run the command line (a process or a whole command) are integration tests wherever they are.
 SLOW_NAME_PARTS = ("cli", "dnbv_", "process")
+#: `make test` runs the suite on two processes (pytest-xdist, ``--dist loadgroup``); the files of
+#: one group run in one process, one after another: the real ROS stacks (a roscore, DDS
+#: participants on loopback — never two at once, so their timing tests see one stack) and the
+#: browser (chromium takes both cores while it renders).
+XDIST_GROUPS = {
+    "ros": {"test_live_node.py", "test_ros2_transport.py", "test_ros1_transport.py", "test_live_view.py"},
+    "browser": {"test_browser.py"},
+}
 
 
 def pytest_configure(config):
@@ -36,6 +44,9 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in SLOW_FILES or any(part in item.name for part in SLOW_NAME_PARTS):
             item.add_marker(pytest.mark.slow)
+        for group, files in XDIST_GROUPS.items():
+            if item.path.name in files:
+                item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="session")

@@ -48,7 +48,7 @@ def node_settings(args):
     )
 
 
-def _transport(ros1: bool):
+def transport_module(ros1: bool):
     """The transport module, imported only now (its packages are optional)."""
     try:
         if ros1:
@@ -68,7 +68,7 @@ def _transport(ros1: bool):
 
 def command_live(args) -> int:
     settings = node_settings(args)  # the options first: a bad one is one line before any import
-    transport = _transport(bool(args.ros1))
+    transport = transport_module(bool(args.ros1))
     logging.basicConfig(level=logging.INFO, format="dnbv: %(message)s", stream=sys.stderr)
     print(
         f"dnbv: live on ROS {'1' if args.ros1 else '2'}: {len(settings.sensors)} sensor(s), policy {settings.policy}, "

@@ -107,7 +107,14 @@ def put(path: str, value):
     return edit
 
 
-DELETE = object()
+class _Delete:
+    """The field deleted (its repr names it, so the test ids are the same in every process)."""
+
+    def __repr__(self) -> str:
+        return "<deleted>"
+
+
+DELETE = _Delete()
 EYE = np.eye(4).tolist()
 SKEW = [[1.0, 0.5, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 

@@ -22,6 +22,7 @@ import queue
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -108,6 +109,27 @@ def run(settings: NodeSettings, stop: threading.Event | None = None) -> LiveNode
         publishers[topic].publish(to_rospy(message, ROLE_CLASSES[kinds[topic]]))
 
     node = LiveNode(settings, publish)
+    subscribers, inbox = _subscribe(settings.subscriptions())
+    # what a caller may wait for (printed: rospy takes the logging over into its own files)
+    print(f"dnbv: live: subscribed to {len(subscribers)} topic(s)", file=sys.stderr, flush=True)
+    _spin(subscribers, inbox, node.on_message, node.tick, stop)
+    return node
+
+
+def watch(view, stop: threading.Event, on_start: Callable[[], None] | None = None) -> None:
+    """Feed a `planner.io.ros.live_view.LiveView` what it watches (its ``topics()``: the node's
+    inputs and decisions) until ``stop`` is set: `dnbv serve --live ros1`. A node of its own
+    (``dnbv_watch``, anonymous) in the app's process, beside the cell's ``dnbv_live``."""
+    rospy.init_node("dnbv_watch", anonymous=True, disable_signals=True)
+    subscribers, inbox = _subscribe(view.topics())
+    if on_start is not None:
+        on_start()
+    _spin(subscribers, inbox, view.on_message, lambda: None, stop)
+
+
+def _subscribe(topics: dict[str, str]) -> tuple[list, queue.Queue]:
+    """(rospy subscribers of ``topics`` (topic → role), the queue their callbacks fill with
+    (topic, message))."""
     inbox: queue.Queue = queue.Queue()
     subscribers = [
         rospy.Subscriber(
@@ -118,10 +140,14 @@ def run(settings: NodeSettings, stop: threading.Event | None = None) -> LiveNode
             buff_size=2**26,
             tcp_nodelay=True,
         )
-        for topic, role in settings.subscriptions().items()
+        for topic, role in topics.items()
     ]
-    # what a caller may wait for (printed: rospy takes the logging over into its own files)
-    print(f"dnbv: live: subscribed to {len(subscribers)} topic(s)", file=sys.stderr, flush=True)
+    return subscribers, inbox
+
+
+def _spin(subscribers: list, inbox: queue.Queue, on_message, tick, stop: threading.Event | None) -> None:
+    """Feed what the subscribers queue, in stamp order, to ``on_message`` and ``tick`` every
+    `TICK_S` until Ctrl-C, rospy's shutdown or ``stop``; then unregister and shut rospy down."""
     try:
         while not rospy.is_shutdown() and (stop is None or not stop.is_set()):
             batch = []
@@ -134,12 +160,11 @@ def run(settings: NodeSettings, stop: threading.Event | None = None) -> LiveNode
             received = time.perf_counter()
             batch.sort(key=lambda item: _stamp(item[1]))
             for topic, message in batch:
-                node.on_message(topic, message, received)
-            node.tick()
+                on_message(topic, message, received)
+            tick()
     except KeyboardInterrupt:
         pass
     finally:
         for subscriber in subscribers:
             subscriber.unregister()
-        rospy.signal_shutdown("dnbv live: stopped")
-    return node
+        rospy.signal_shutdown("dnbv: stopped")

@@ -96,7 +96,7 @@ def test_the_app_watches_a_live_ros2_cell(built_datasets, tmp_path, domain):
 def test_serve_live_bad_options_are_one_line(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for extra, expected in (
-        (["--live", "ros1", "--world-frame", "w", "--topics", "a=/a/depth"], "--live ros1: not yet"),
+        (["--live", "ros1", "--topics", "a=/a/depth"], "--world-frame is required"),
         (["--live", "ros2", "--topics", "a=/a/depth"], "--world-frame is required"),
         (["--live", "ros2", "--world-frame", "w"], "--topics: required"),
     ):

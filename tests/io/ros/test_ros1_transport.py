@@ -134,3 +134,72 @@ def test_the_ros1_node_moves_as_dnbv_track_bag_live(ros1_bag, master, tmp_path):
     ]
     assert_moves_equal(decisions, moves, reference)
     assert json.loads(out.strip().splitlines()[-1])["frames"] == len(decisions)
+
+
+def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatch):
+    """`dnbv serve --live ros1` (dnbv_viz/live.py with ros1_transport.watch): the node in its
+    own process, the app's watcher a rospy node in this one; `rosbag play` at 0.25× (8 s). The
+    app follows the cell's frames and shows the view the node holds at each."""
+    from dnbv_viz import sources
+    from dnbv_viz.app import Studio
+    from dnbv_viz.cli import register  # noqa: F401  (the serve options the test's argv uses)
+    from dnbv_viz.live import LIVE_NAME, start_live
+    from dnbv_viz.state import Display
+    from planner.cli.main import build_parser
+
+    path, sensors, _ = ros1_bag
+    for name in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME"):
+        monkeypatch.setenv(name, master[name])  # rospy in this process reads them at init
+    options = ["--world-frame", "world", "--topics", topics_option(sensors), "--policy", POLICY, "--start", str(START)]
+    node = subprocess.Popen(
+        [sys.executable, "-m", "planner.cli", "live", "--ros1", *options, "--dry-run"],
+        env=master,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    args = build_parser().parse_args(["serve", "--live", "ros1", "--no-node", *options, "--dry-run"])
+    extra, first, stop = start_live(args)
+    studio = Studio(
+        dataset_dir=tmp_path,
+        port=0,
+        catalog=sources.Catalog(tmp_path, extra=extra),
+        preload=False,
+        per_client=False,
+        display=Display(animate=False, max_points=20_000),
+    )
+    play = None
+    try:
+        wait_until_subscribed(node)
+        time.sleep(1.0)  # the watcher's subscribers registered too
+        play = subprocess.Popen(["rosbag", "play", "-q", "-r", "0.25", str(path)], env=master, stderr=subprocess.PIPE)
+        session = studio.session
+        assert first == LIVE_NAME and session.planning.select_scene(LIVE_NAME)  # waits for the cell's first frame
+        view = session.state.shown.sequence
+        assert view is not None and view.live and view.cell is not None
+        session.playback.set_playing(True)
+        seen, held = set(), []
+        deadline = time.monotonic() + 6
+        while time.monotonic() < deadline:
+            state = session.state
+            seen.add(state.shown.frame_index)
+            decision = view.decision(state.shown.frame_index)
+            if decision is not None and state.shown.decision is not None:
+                held.append((decision, session.planning.held_view(state), state.shown.decision.next))
+            time.sleep(0.05)
+        session.playback.set_playing(False)
+        print(f"live ros1: {len(seen)} frames shown of {view.n_frames}")
+        assert len(seen) >= 10 and max(seen) > min(seen)  # it follows the cell
+        assert session.state.shown.display_clouds is not None
+        decisions = view.decisions()
+        assert decisions and all(d["policy"] == POLICY and d["dry_run"] for d in decisions)
+        assert held and all(v == (d["held"] or d["view"]) - 1 for d, v, _ in held)  # the node's held view shown
+        assert view.joints is not None and view.joints.shape == (6,)
+    finally:
+        studio.stop()
+        stop()
+        if play is not None:
+            play.wait(60)
+        node.send_signal(signal.SIGINT)
+        node.communicate(timeout=60)
+    assert node.returncode == 0
