@@ -11,7 +11,8 @@ tests/sequence_bag.py writes them) looped to ``seconds`` (each loop's stamps shi
   their stamps over Cyclone DDS on loopback; the node runs `planner.io.ros.ros2_transport.run`.
 * **ROS 2 with the app**: `dnbv serve --live ros2` as it runs — the node `dnbv live --ros2` in
   its own process (its latency from its summary at Ctrl-C), the app in this one watching the
-  cell and playing it (`dnbv_viz.live`), the publisher in a third.
+  cell and playing it (`dnbv_viz.live`; its drawing threads niced as `serve` nices them,
+  `yield_to_node`), the publisher in a third.
 
 Latency (`LiveNode.latency_ms`): per frame, from the arrival of the newest message it uses to its
 decision published (a move's trajectory before it). Rows: median and p95 (the first frame
@@ -130,7 +131,7 @@ def with_app(bag: Path, sensors, seconds: float) -> dict:
 
     from dnbv_viz import sources
     from dnbv_viz.app import Studio
-    from dnbv_viz.live import start_live
+    from dnbv_viz.live import start_live, yield_to_node
     from planner.cli.main import build_parser
 
     os.environ["ROS_DOMAIN_ID"] = str(200 + os.getpid() % 30)
@@ -156,20 +157,29 @@ def with_app(bag: Path, sensors, seconds: float) -> dict:
         text=True,
     )
     folder = Path(tempfile.mkdtemp())
-    studio = Studio(
-        dataset_dir=folder, port=0, catalog=sources.Catalog(folder, extra=extra), preload=False, per_client=False
-    )
     fps = []
+
+    def app() -> None:  # as `dnbv serve --live` runs it: the app's threads niced, the node's process not
+        yield_to_node()
+        studio = Studio(
+            dataset_dir=folder, port=0, catalog=sources.Catalog(folder, extra=extra), preload=False, per_client=False
+        )
+        try:
+            session = studio.session
+            if session.planning.select_scene(first):
+                session.playback.set_playing(True)
+                while publisher.poll() is None:
+                    time.sleep(0.5)
+                    fps.append(session.state.playback.fps)
+                session.playback.set_playing(False)
+        finally:
+            studio.stop()
+
     try:
-        session = studio.session
-        if session.planning.select_scene(first):
-            session.playback.set_playing(True)
-            while publisher.poll() is None:
-                time.sleep(0.5)
-                fps.append(session.state.playback.fps)
-            session.playback.set_playing(False)
+        drawing = threading.Thread(target=app, name="app")
+        drawing.start()
+        drawing.join()
     finally:
-        studio.stop()
         publisher.wait()
         stop()
         node.send_signal(signal.SIGINT)

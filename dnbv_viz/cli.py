@@ -18,9 +18,10 @@ def command_serve(args) -> int:
     if args.live and args.bag:
         raise InputError("--live and --bag: one source at a time")
     if args.live:
-        from dnbv_viz.live import start_live
+        from dnbv_viz.live import start_live, yield_to_node
 
         extra, first, stop = start_live(args)
+        yield_to_node()  # the app's threads (started below) yield the CPU to the node
         try:
             from dnbv_viz.app import serve
 

@@ -9,6 +9,7 @@ decisions as the timeline."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -18,6 +19,18 @@ from planner.base.errors import InputError
 
 LIVE_NAME = "live"
 WAIT_S = 120.0  # how long opening the live cell waits for its cell and a first frame
+APP_NICE = 10  # the app's drawing yields the CPU to the node (`yield_to_node`)
+
+
+def yield_to_node() -> None:
+    """Lower the CPU priority of the calling thread, and of every thread it starts after, by
+    `APP_NICE` (Linux's nice is per thread; new threads inherit it): `dnbv serve --live` calls it
+    once the node's process and the watcher have started, so the app's drawing (its server and
+    workers, started after) never takes a core the node needs. Where the OS refuses, nothing."""
+    try:
+        os.nice(APP_NICE)
+    except (OSError, AttributeError):
+        pass
 
 
 def node_argv(args) -> list[str]:

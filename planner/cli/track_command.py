@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -88,6 +89,7 @@ def track_options() -> dict[str, tuple[str, ...]]:
         "benchmark_dir": _BENCHMARKS,
         "mocap": ("benchmark mocap",),
         "duration": ("benchmark mocap",),
+        "history": ("policy", "policy --bag", "live", "live --bag", *_BENCHMARKS),  # the policies' settings
         "policy": ("policy", "policy --bag", "live", "live --bag", *_BENCHMARKS),
         "live": ("live", "live --bag"),
         "labeller": _EVERY_MODE,  # raycast: a built sequence's frames only (TRACK_CHOICES)
@@ -236,7 +238,7 @@ def _track_benchmark(args, weights) -> int:
             raise InputError(f"--seeds {seed}: expected seeds in 0..{max(dynamic_benchmark.SEEDS)}")
     folder = Path(args.benchmark_dir) if args.benchmark_dir else DATASETS_DIR / "benchmark"
     names = policies.POLICIES if args.policy in (None, "all") else (args.policy,)
-    settings = policies.PolicySettings(weights=weights, m0=args.m0)
+    settings = policy_settings(args, weights)
     with ProgressBar("benchmark") as bar:
         rows = dynamic_benchmark.run_benchmark(folder, seeds, names, settings, bar)
     summary = dynamic_benchmark.summarise(rows)
@@ -258,6 +260,17 @@ def _print_splits(summary) -> None:
             print(policies.format_metrics([{**r, "start": "all"} for r in part]))
 
 
+def policy_settings(args, weights, default_history_s: float = 0.0):
+    """The tracking policies' settings of `dnbv track`'s options: the weights, --m0 and --history
+    (predictive's per-view occlusion history, s; ``default_history_s`` where not given)."""
+    from planner.tracking import policies
+
+    history = default_history_s if args.history is None else float(args.history)
+    if not (math.isfinite(history) and 0 <= history <= 3600):
+        raise InputError(f"--history {args.history}: expected seconds in [0, 3600] (0: off)")
+    return policies.PolicySettings(weights=weights, m0=args.m0, history_s=history)
+
+
 def _track_mocap_benchmark(args, weights) -> int:
     """dnbv track --benchmark mocap: every policy over the recorded people's sequences
     (`planner.io.mocap_benchmark`, built once and cached), tuning and held-out participants apart."""
@@ -271,12 +284,13 @@ def _track_mocap_benchmark(args, weights) -> int:
         duration = float(args.duration)
     folder = Path(args.benchmark_dir) if args.benchmark_dir else DATASETS_DIR / "benchmark-mocap"
     names = policies.POLICIES if args.policy in (None, "all") else (args.policy,)
-    settings = policies.PolicySettings(weights=weights, m0=args.m0)
+    settings = policy_settings(args, weights, mocap_benchmark.HISTORY_S)
     with ProgressBar("mocap benchmark") as bar:
         rows, sequences = mocap_benchmark.run_mocap_benchmark(folder, args.mocap, names, settings, bar, duration)
     summary = benchmark_scenes.summarise(rows)
     if args.json:
-        out = {"benchmark": "mocap", "n_sequences": len(sequences), "sequences": sequences}
+        out = {"benchmark": "mocap", "n_sequences": len(sequences), "history_s": settings.history_s}
+        out["sequences"] = sequences
         print(json.dumps({**out, "runs": rows, "summary": summary}))
         return 0
     print(f"mocap benchmark: {len(sequences)} sequences")
@@ -297,7 +311,7 @@ def _track_live(args, weights, starts, dataset_dir) -> int:
 
     sequence = open_bag_argument(args) if args.bag else datasets.load_sequence(args.sequence, dataset_dir)
     starts = starts if starts is not None else list(getattr(sequence, "starts", ()) or (None,))
-    settings = policies.PolicySettings(weights=weights, m0=args.m0)
+    settings = policy_settings(args, weights)
     first = getattr(sequence, "cell", None) or sequence.frame(0)  # a bag: its cell; a built sequence: frame 0
     trackers = []
     for start in starts:
@@ -366,7 +380,7 @@ def _track_policies(args, frames, starts, weights, dataset_dir, occluders=None, 
     from planner.tracking import policies
 
     names = policies.POLICIES if args.policy == "all" else (args.policy,)
-    settings = policies.PolicySettings(weights=weights, m0=args.m0)
+    settings = policy_settings(args, weights)
     if occluders is None:
         from planner.io import datasets
 
@@ -455,6 +469,13 @@ def add_parser(sub) -> None:
     )
     track.add_argument(
         "--mocap", metavar="DIR", help="the mocap benchmark's motion-capture folder (default ../shared/mocap)"
+    )
+    track.add_argument(
+        "--history",
+        type=float,
+        metavar="S",
+        help="predictive's per-view occlusion history over the last S seconds (0: off; default 30 for "
+        "--benchmark mocap, chosen on its tuning split, 0 elsewhere)",
     )
     track.add_argument(
         "--duration",

@@ -2,10 +2,14 @@
 arm motion (`planner.io.mocap`) placed in the datasets' workcell (`planner.io.synth.recorded_people`),
 rendered through the Kinect V2 model, read by the live planner, and cached per sequence.
 
+**The cell**: the datasets' workcell with its target where the seated people work
+(`planner.io.synth.recorded_people.MOCAP_TARGET`, 0.25 m in front of the south station; the
+east station 0.35 m from it; the north one across the table), the sensors aimed at it.
 **Sequences** (`SEQUENCES`, 30 s each at 30 Hz): UE-ADL table work chained from real trials at
-one or two stations, a KTH handover across the table's corner beside a seated person, and the
-LEGO assembly trials, continuous. **Split by participant** (`TUNING`, `HELD_OUT`): tuning
-ADL001, ADL003, KTH pairs 1 and 2, LEGO Human1; held out ADL004, ADL005, KTH pair 4, LEGO Human2.
+one or two stations (south; south and east), a KTH handover across the table's corner nearest
+the target with a seated person across the table, and the LEGO assembly trials, continuous.
+**Split by participant** (`TUNING`, `HELD_OUT`): tuning ADL001, ADL003, KTH pairs 1 and 2,
+LEGO Human1; held out ADL004, ADL005, KTH pair 4, LEGO Human2.
 A sequence holds people of one split only (`check_split`); nothing is fitted here, and what is
 tuned on this benchmark must read the tuning split only.
 
@@ -51,7 +55,13 @@ from planner.io.mocap import (
 from planner.io.synth import recorded_people as rp
 from planner.io.synth.capsule_caster import CapsuleScene
 from planner.io.synth.kinect_model import pixel_subset, ray_cast_depth
-from planner.io.synth.kinect_simulator import code_digest, generator_id, spec_scene, workcell_primitives
+from planner.io.synth.kinect_simulator import (
+    RECORDED_PEOPLE_MODULES,
+    code_digest,
+    generator_id,
+    spec_scene,
+    workcell_primitives,
+)
 from planner.io.synth.parked_robot import parked_joints, robot_meshes
 from planner.io.synth.primitives import make_raycaster, primitive_bounds, primitive_mesh
 from planner.io.synth.recorded_people import frame_primitives, person_capsules, person_frame
@@ -67,6 +77,11 @@ STARTS = (11, 3, 22)  # 1-based, the paper's, as the random benchmark
 LEGO_RATE_HZ = 30.0  # the LEGO data state no rate: the D415's usual one (docs/mocap.md)
 HANDOVER_LEAD_S = 3.0  # the handover's first frame held this long before it starts
 SEED = 7000
+#: s, predictive's per-view occlusion history on this benchmark (`PolicySettings.history_s`;
+#: `dnbv track --history`): chosen on the tuning split (any memory of 10–60 s and horizon of
+#: 1–6 s gave the same runs there: 152 → 139 occluded frames over 18 runs, 15 → 13 moves), then
+#: kept for the held-out one (100 → 92, 13 → 12 moves). The random benchmark keeps it off.
+HISTORY_S = 30.0
 TUNING = ("ADL001", "ADL003", "KTH-P1-giver", "KTH-P1-taker", "KTH-P2-giver", "KTH-P2-taker", "LEGO-Human1")
 HELD_OUT = ("ADL004", "ADL005", "KTH-P4-giver", "KTH-P4-taker", "LEGO-Human2")
 Progress = Callable[[str, float], None]
@@ -76,7 +91,8 @@ Progress = Callable[[str, float], None]
 class Actor:
     """One recorded part of a sequence: ``kind`` "ue_adl" (``who`` a participant, chained at
     ``station``), "lego" (``who`` the participant, ``trial`` the trial, at ``station``) or
-    "handover" (``trial`` the handover's folder; across the corner)."""
+    "handover" (``trial`` the handover's folder; across the corner ``station``, "near" the
+    target or "far")."""
 
     kind: str
     who: str = ""
@@ -108,23 +124,23 @@ def _lego(who, trial, station):
     return Actor("lego", who=who, trial=trial, station=station)
 
 
-def _handover(trial):
-    return Actor("handover", trial=trial)
+def _handover(trial, corner="near"):
+    return Actor("handover", trial=trial, station=corner)
 
 
 SEQUENCES: tuple[MocapSequence, ...] = (
     MocapSequence("adl001-south", "tuning", (_adl("ADL001", "south"),)),
-    MocapSequence("adl001-adl003", "tuning", (_adl("ADL001", "south"), _adl("ADL003", "north"))),
-    MocapSequence("kth-p1-2-adl003", "tuning", (_handover("P1_S1_handover_2"), _adl("ADL003", "south"))),
+    MocapSequence("adl001-adl003", "tuning", (_adl("ADL001", "south"), _adl("ADL003", "east"))),
+    MocapSequence("kth-p1-adl003", "tuning", (_handover("P1_S1_handover_2"), _adl("ADL003", "north"))),
     MocapSequence(
-        "kth-p2-lego1", "tuning", (_handover("P2_S1_handover_27"), _lego("LEGO-Human1", "Task3-trial1", "south"))
+        "kth-p2-lego1", "tuning", (_handover("P2_S1_handover_27"), _lego("LEGO-Human1", "Task3-trial1", "north"))
     ),
     MocapSequence("lego1-task1", "tuning", (_lego("LEGO-Human1", "Task1-trial1", "south"),)),
     MocapSequence("lego1-task3", "tuning", (_lego("LEGO-Human1", "Task3-trial1", "east"),)),
     MocapSequence("adl004-south", "held-out", (_adl("ADL004", "south"),)),
     MocapSequence("adl005-east", "held-out", (_adl("ADL005", "east"),)),
-    MocapSequence("adl004-adl005", "held-out", (_adl("ADL004", "south"), _adl("ADL005", "north"))),
-    MocapSequence("kth-p4-adl004", "held-out", (_handover("P4_S3_handover_10"), _adl("ADL004", "south"))),
+    MocapSequence("adl004-adl005", "held-out", (_adl("ADL004", "south"), _adl("ADL005", "east"))),
+    MocapSequence("kth-p4-adl004", "held-out", (_handover("P4_S3_handover_10"), _adl("ADL004", "north"))),
     MocapSequence("lego2-task1", "held-out", (_lego("LEGO-Human2", "Task1-trial1", "south"),)),
     MocapSequence("lego2-task5", "held-out", (_lego("LEGO-Human2", "Task5-trial1", "east"),)),
 )
@@ -180,7 +196,7 @@ def place_actors(sequence: MocapSequence, folder, duration_s: float) -> list:
                         tracks.participant, tracks.source, chain.joints, rp.height_of(tracks), tracks.sides, chain.parts
                     )
                 )
-            people += rp.place_handover(*pair)
+            people += rp.place_handover(*pair, rp.CORNERS[actor.station or "near"], actor.station or "near")
             continue
         tracks = [load_mocap_trial(t, LEGO_RATE_HZ).resampled(RATE_HZ) for t in trials]
         sheet = read_ue_adl_participants(folder.participant_sheet) if folder.participant_sheet else {}
@@ -201,7 +217,8 @@ def _in_person_frame(tracks):
 
 def base_spec(name: str = "mocap"):
     """The datasets' workcell as a `planner.io.synth.synth_spec.SynthSpec` (four corner Kinect
-    V2, the default noise, the parked UR10), no obstacles."""
+    V2 aimed at the target, the default noise, the parked UR10), no obstacles, its target the
+    people's workpiece (`planner.io.synth.recorded_people.MOCAP_TARGET`)."""
 
     keyframe = {"description": "the workcell", "obstacles": []}
     spec = {
@@ -209,6 +226,7 @@ def base_spec(name: str = "mocap"):
         "name": name,
         "description": "recorded people",
         "seed": SEED,
+        "target": list(rp.MOCAP_TARGET),
         "keyframes": [{"key": "a", **keyframe}, {"key": "b", **keyframe}],
     }
     return parse_sequence_spec(spec, f"<mocap benchmark {name}>").base
@@ -279,11 +297,13 @@ class FastRenderer:
 
 
 def code_id() -> str:
-    """The code the cache depends on: the simulator's (`generator_id`), the mocap loaders, this
-    module and the live planner's perception and core (AST digests, docstrings aside)."""
+    """The code the cache depends on: the simulator's (`generator_id`), the recorded people's
+    (`RECORDED_PEOPLE_MODULES`), the mocap loaders, this module and the live planner's
+    perception and core (AST digests, docstrings aside)."""
 
     planner = Path(__file__).resolve().parents[1]
     paths = [
+        *(planner / "io" / "synth" / name for name in RECORDED_PEOPLE_MODULES),
         *sorted((planner / "io" / "mocap").glob("*.py")),
         Path(__file__).resolve(),
         *sorted((planner / "perception").glob("*.py")),

@@ -214,6 +214,7 @@ def oracle_path(
     move_penalty: float = 1.0,
     transit_views: np.ndarray | None = None,
     blocked: np.ndarray | None = None,
+    transit_cost: np.ndarray | None = None,
 ) -> ViewPath:
     """The optimal path with the future known: min occluded frames + λ · Σ move_cost.
 
@@ -222,7 +223,9 @@ def oracle_path(
     rad; inf forbids); transit_frames: (N, N) int frames in transit per move (None: all 0);
     move_penalty: λ ≥ 0; transit_views: (N, N, D) int, the view judged at each transit frame of
     each move, −1 counted occluded (None: every transit frame occluded); blocked: (K, N, N) bool,
-    moves that may not start at frame k (a swept volume meeting that frame's occupied voxels).
+    moves that may not start at frame k (a swept volume meeting that frame's occupied voxels);
+    transit_cost: (K, N, N) the problem's `PathProblem.transit_cost_table` when already computed
+    (it does not depend on ``blocked``: a caller planning again with more moves blocked reuses it).
     Ties: fewest moves, then staying, then the lowest view.
 
     Dynamic programming over C[r, j], the best cost of frames 0..r−1 ending on view j (row 0: the
@@ -238,7 +241,9 @@ def oracle_path(
     best[0, problem.start] = 0.0
     source = np.broadcast_to(np.arange(n)[:, None], (n, n))  # [i, j] = i
     target = source.T  # [i, j] = j
-    in_transit = problem.transit_cost_table()  # [k, i, j]: occluded transit frames leaving at k
+    in_transit = problem.transit_cost_table() if transit_cost is None else transit_cost  # [k, i, j]: leaving at k
+    if in_transit.shape != (n_frames, n, n):
+        raise ValueError(f"transit_cost: expected ({n_frames}, {n}, {n}), got {in_transit.shape}")
     allowed = np.isfinite(problem.move_cost) & problem.holdable[None, :]
     big = np.iinfo(np.int64).max // 4
     for r in range(1, n_frames + 1):

@@ -58,7 +58,7 @@ from planner.tracking.arm_stepper import (
     transit_meets,
     transits_for,
 )
-from planner.tracking.oracle_path import move_count_cost, oracle_path
+from planner.tracking.oracle_path import move_count_cost, oracle_path, path_problem
 from planner.tracking.predict.cluster_tracks import OcclusionPredictor
 from planner.tracking.predict.fronts import FrontPredictor, FrontSettings
 from planner.tracking.predict.hazard import (
@@ -404,16 +404,14 @@ def oracle_chooser(
     transit_frames, transit_views = transits.tables()
     blocked = np.zeros((n_frames, n, n), dtype=bool)
     checked: dict[tuple[int, int, int], bool] = {}
+    problem = (occluded, kin.reachable, int(start), move_count_cost(n), transit_frames, settings.move_penalty)
+    in_transit = path_problem(*problem, transit_views).transit_cost_table()  # the same for every plan
     for _ in range(ORACLE_REPLANS):
         path = oracle_path(
-            occluded,
-            kin.reachable,
-            int(start),
-            move_count_cost(n),
-            transit_frames,
-            settings.move_penalty,
+            *problem,
             transit_views,  # the simulation's own model of the camera in transit
             blocked,
+            in_transit,
         )
         # the DP dates a move at its first transit frame, one after the simulation decides it
         planned = [(max(first_in_transit - 1, 0), i, j) for first_in_transit, i, j in path.move_list]

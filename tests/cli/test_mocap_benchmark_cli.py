@@ -30,6 +30,7 @@ def test_the_mocap_benchmark_json_on_a_tiny_configuration(tmp_path, capsys):
     assert code == 0, err
     data = json.loads(out)
     assert data["benchmark"] == "mocap" and data["n_sequences"] == 2
+    assert data["history_s"] == 30.0  # predictive's occlusion history: on for this benchmark unless --history
     assert [(s["name"], s["split"], s["participants"], s["duration_s"]) for s in data["sequences"]] == [
         ("lego1-task1", "tuning", ["LEGO-Human1"], 0.5),
         ("lego2-task1", "held-out", ["LEGO-Human2"], 0.5),

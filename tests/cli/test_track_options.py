@@ -140,6 +140,7 @@ def sample(dest: str, world, out: Path) -> list[str]:
         "benchmark_dir": ["--benchmark-dir", str(out / "benchmark")],
         "mocap": ["--mocap", str(out / "mocap")],
         "duration": ["--duration", "2"],
+        "history": ["--history", "12"],
         "policy": ["--policy", "hysteresis"],
         "live": ["--live"],
         "world_frame": ["--world-frame", "world"],
@@ -372,6 +373,8 @@ def check_effect(dest: str, mode: str, world, out: Path, result, calls, labeller
         assert Path(calls[benchmark_runner(mode)][0]["folder"]) == out / "benchmark"
     elif dest == "mocap":
         assert calls["run_mocap_benchmark"][0]["mocap_dir"] == str(out / "mocap")
+    elif dest == "history":
+        assert all(s.history_s == 12.0 for s in settings_of(mode, calls))
     elif dest == "duration":
         assert calls["run_mocap_benchmark"][0]["duration_s"] == 2.0
     elif dest == "policy":
@@ -391,7 +394,15 @@ def check_effect(dest: str, mode: str, world, out: Path, result, calls, labeller
     elif dest == "benchmark":  # what the recorder ran
         if mode == "benchmark mocap":
             assert calls["run_mocap_benchmark"] and "run_benchmark" not in calls
-            assert data == {"benchmark": "mocap", "n_sequences": 0, "sequences": [], "runs": [], "summary": []}
+            (settings,) = settings_of(mode, calls)
+            assert data == {
+                "benchmark": "mocap",
+                "n_sequences": 0,
+                "history_s": settings.history_s,  # 30 s unless --history is given too
+                "sequences": [],
+                "runs": [],
+                "summary": [],
+            }
         else:  # the bare --benchmark: the random benchmark, as before
             assert calls["run_benchmark"] and data == {"runs": [], "summary": []}
     else:  # pragma: no cover - a new option without a check

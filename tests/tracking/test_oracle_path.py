@@ -118,6 +118,12 @@ def test_oracle_equals_brute_force_when_transit_frames_are_judged_by_view(instan
     # never worse than counting every transit frame occluded; never better than with no move blocked
     assert oracle.cost <= oracle_path(occluded, reachable, start, cost, transit, lam, None, blocked).cost + 1e-9
     assert oracle.cost >= oracle_path(occluded, reachable, start, cost, transit, lam, views).cost - 1e-9
+    # the transit table computed once (without ``blocked``: it does not depend on it) gives the same path
+    table = path_problem(occluded, reachable, start, cost, transit, lam, views).transit_cost_table()
+    reused = oracle_path(occluded, reachable, start, cost, transit, lam, views, blocked, table)
+    assert reused.views.tolist() == oracle.views.tolist() and reused.cost == oracle.cost
+    with pytest.raises(ValueError, match="transit_cost"):
+        oracle_path(occluded, reachable, start, cost, transit, lam, views, blocked, table[:-1])
 
 
 def test_a_transit_frame_over_a_free_view_is_not_occluded():

@@ -206,16 +206,23 @@ def workcell_primitives(target) -> list[tuple[str, object]]:
     return parts
 
 
+#: Modules of `planner.io.synth` only the recorded people use (the mocap benchmark's cache id
+#: covers them, `planner.io.mocap_benchmark.code_id`): a change to them rebuilds no dataset.
+RECORDED_PEOPLE_MODULES = ("recorded_people.py", "capsule_caster.py")
+
+
 @lru_cache(maxsize=1)
 def generator_id() -> str:
-    """Identifies the simulator's code: a change to the code of `planner.io.synth`, of the camera
-    model it renders and back-projects with (`planner.cell.pinhole_camera`) or of the fusion it
-    applies (`planner.perception.fusion`), not to comments or docstrings, invalidates built
-    data. sha256 over those modules' ASTs, docstrings removed, in a fixed order."""
+    """Identifies the simulator's code: a change to the code of `planner.io.synth` (but
+    `RECORDED_PEOPLE_MODULES`), of the camera model it renders and back-projects with
+    (`planner.cell.pinhole_camera`) or of the fusion it applies (`planner.perception.fusion`),
+    not to comments or docstrings, invalidates built data. sha256 over those modules' ASTs,
+    docstrings removed, in a fixed order."""
     synth = Path(__file__).resolve().parent
     planner = synth.parents[1]
     camera, fusion = planner / "cell" / "pinhole_camera.py", planner / "perception" / "fusion.py"
-    return "planner.io.synth@" + code_digest([*sorted(synth.glob("*.py")), camera, fusion])
+    modules = [path for path in sorted(synth.glob("*.py")) if path.name not in RECORDED_PEOPLE_MODULES]
+    return "planner.io.synth@" + code_digest([*modules, camera, fusion])
 
 
 def code_digest(paths) -> str:

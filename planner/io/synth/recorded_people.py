@@ -24,8 +24,8 @@ LEGO) sits at a `Station` (a point on the table's edge and the direction into th
 person's forward turned onto the station's facing, the median shoulder mid-point (xy) on the
 station's line, moved back from the edge just as far as the trunk (head, neck, shoulders, torso)
 clears the table by `TRUNK_CLEARANCE` over every frame. The KTH handover is placed whole across
-the table's corner (`CORNER`): the giver → taker line (their median hips) turned onto the
-corner's diagonal, their mid-point on the corner's bisector, moved in as far as both trunks
+a table corner (`CORNERS`: "near" the target or "far" from it): the giver → taker line (their
+median hips) turned onto the corner's diagonal, their mid-point on the corner's bisector, moved in as far as both trunks
 clear the table. Recorded 1.25 m apart, they cannot stand at opposite long sides (1.2 m of
 table + two bodies) without being moved apart, so they stand at the two sides of a corner and
 meet over it. Then, if any capsule would go into the table (a hand or forearm resting on it
@@ -90,13 +90,22 @@ class Station:
     facing: tuple[float, float]
 
 
+#: The recorded-people cell's target (`planner.io.mocap_benchmark`): the workpiece where the
+#: seated people's hands work — `WORK_DISTANCE_M` in front of the south and the east edge, on
+#: each station's mid-line. Seated table work is done 0.1–0.45 m in front of the edge (UE-ADL's
+#: reaches end 0.17–0.43 m forward, ../shared/mocap/README.md); a target 0.65 m in, as the
+#: datasets' (0.25, 0.05), is out of every seated person's reach, and with views ≥ 45° above
+#: the table a hand occludes only within about its height of the target.
+WORK_DISTANCE_M = 0.25
+MOCAP_TARGET = (0.8 - WORK_DISTANCE_M - 0.1, -0.6 + WORK_DISTANCE_M, 0.03)  # (0.45, -0.35, 0.03)
+
 STATIONS: Mapping[str, Station] = {
-    "south": Station("south", (0.25, -0.6), (0.0, 1.0)),
-    "north": Station("north", (0.25, 0.6), (0.0, -1.0)),
-    "east": Station("east", (0.8, 0.05), (-1.0, 0.0)),
+    "south": Station("south", (MOCAP_TARGET[0], -0.6), (0.0, 1.0)),  # the target 0.25 m ahead
+    "east": Station("east", (0.8, MOCAP_TARGET[1]), (-1.0, 0.0)),  # the target 0.35 m ahead
+    "north": Station("north", (MOCAP_TARGET[0], 0.6), (0.0, -1.0)),  # across the table: 0.95 m
 }
-#: The table corner a handover is placed across: (x, y) m; its outward bisector is (1, 1)/√2.
-CORNER = (0.8, 0.6)
+#: Table corners a handover is placed across: (x, y) m; the outward bisector is (sign x, sign y)/√2.
+CORNERS: Mapping[str, tuple[float, float]] = {"near": (0.8, -0.6), "far": (0.8, 0.6)}
 
 
 # ---------------------------------------------------------------- the person frame
@@ -252,7 +261,7 @@ class PlacedPerson:
     """One person in the workcell over a sequence: ``joints`` name → (T, 3) world m (placed,
     lifted); ``participant``, ``source``, ``trials`` (the chain's parts); ``height_m`` and
     ``height_from``; ``segment_lengths`` (m, median over the frames, `segment_lengths`);
-    ``seated``; ``where``: the station or "corner"; ``lift_m``: how far the placement was lifted
+    ``seated``; ``where``: the station, or the corner ("near", "far"); ``lift_m``: how far the placement was lifted
     to clear the table; ``sides``: the arms present."""
 
     participant: str
@@ -461,13 +470,16 @@ def place_at_station(person: PlacedPerson, station: Station) -> PlacedPerson:
     return at(back, lift)[0]
 
 
-def place_handover(giver: PlacedPerson, taker: PlacedPerson, corner=CORNER) -> tuple[PlacedPerson, PlacedPerson]:
-    """A handover's two people (person frame, standing) across the table's corner (module
-    docstring): one rigid transform for both."""
+def place_handover(
+    giver: PlacedPerson, taker: PlacedPerson, corner: tuple[float, float] = CORNERS["near"], where: str = "near"
+) -> tuple[PlacedPerson, PlacedPerson]:
+    """A handover's two people (person frame, standing) across the table's ``corner`` (module
+    docstring): one rigid transform for both; ``where`` names the corner."""
     hips = [np.nanmedian(p.joints["hip"], axis=0) for p in (giver, taker)]
     direction = hips[1] - hips[0]
-    out = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
-    along = np.array([-1.0, 1.0, 0.0]) / math.sqrt(2.0)  # from the +x side to the +y side
+    sx, sy = math.copysign(1.0, corner[0]), math.copysign(1.0, corner[1])
+    out = np.array([sx, sy, 0.0]) / math.sqrt(2.0)
+    along = np.array([-sx, sy, 0.0]) / math.sqrt(2.0)  # from the x side to the y side
     yaw = _yaw_onto(direction, along)
     c, s = math.cos(yaw), math.sin(yaw)
     mid = 0.5 * (hips[0] + hips[1])
@@ -476,7 +488,7 @@ def place_handover(giver: PlacedPerson, taker: PlacedPerson, corner=CORNER) -> t
     recorded = [(giver, giver.joints), (taker, taker.joints)]
 
     def at(offset: float, lift: float = 0.0) -> list[PlacedPerson]:
-        return _people(recorded, [giver.joints, taker.joints], yaw, anchor + offset * out - turned, lift, "corner")
+        return _people(recorded, [giver.joints, taker.joints], yaw, anchor + offset * out - turned, lift, where)
 
     offset = _bisect(lambda o: _trunk_clear(at(o)), -1.0, 1.0)
     lift = _bisect(lambda h: _all_clear(at(offset, h)), 0.0, 0.5)

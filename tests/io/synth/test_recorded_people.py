@@ -174,3 +174,21 @@ def test_no_placed_person_ever_penetrates_the_table(folder, seated):
     assert np.median(giver.joints["hip"][:, 2]) == pytest.approx(
         np.median(handover.giver.joint("hip")[:, 2]) - 0.75 + giver.lift_m
     )
+
+
+@needs_mocap
+def test_the_cells_target_is_where_a_seated_persons_hands_work(seated):
+    """The recorded-people cell's target lies in the seated person's work: the hands come within
+    0.25 m of it (horizontally), and over the 12 s a hand rises into the cone of the views
+    (≥ 45° above the table, seen from the target), where a hand can occlude one. Station,
+    target and table agree: the target on the table top, the station's edge on the table's."""
+    *_, person = seated
+    target = np.asarray(rp.MOCAP_TARGET)
+    assert rp.TABLE_MIN[0] < target[0] < rp.TABLE_MAX[0] and rp.TABLE_MIN[1] < target[1] < rp.TABLE_MAX[1]
+    south = rp.STATIONS["south"]
+    assert south.edge[1] == rp.TABLE_MIN[1] and target[1] - south.edge[1] == pytest.approx(rp.WORK_DISTANCE_M)
+    hands = np.concatenate([person.joints[f"{side}_hand"] for side in person.sides])
+    offset = hands - target
+    horizontal = np.linalg.norm(offset[:, :2], axis=1)
+    assert horizontal.min() < 0.25
+    assert np.any(offset[:, 2] >= horizontal)  # elevation ≥ 45°: inside the views' cone
