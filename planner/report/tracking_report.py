@@ -112,7 +112,9 @@ def figure_benchmark(summary: Sequence[dict], path: Path) -> str:
 
 
 def read_benchmark(path: Path | str) -> list[dict]:
-    """The summary rows of a `dnbv track --benchmark --json` file (InputError naming it if not one)."""
+    """The summary rows of a `dnbv track --benchmark [random|mocap] --json` file, each with the
+    file's ``benchmark`` ("random" where the file does not say: the random benchmark's output
+    has no such key) — InputError naming the file if it is not one."""
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -128,7 +130,25 @@ def read_benchmark(path: Path | str) -> list[dict]:
         or not all(isinstance(r, dict) and needed <= set(r) for r in summary)
     ):
         raise InputError(f"{path}: expected the output of `dnbv track --benchmark --json` (a summary list)")
-    return summary
+    kind = data.get("benchmark", "random")
+    if kind not in BENCHMARK_HEADINGS:
+        raise InputError(f"{path}: benchmark {kind!r}: expected one of {', '.join(BENCHMARK_HEADINGS)}")
+    return [{**row, "benchmark": kind} for row in summary]
+
+
+#: benchmark → (the report's heading, where it comes from)
+BENCHMARK_HEADINGS = {
+    "random": (
+        "The benchmark of dynamic scenes",
+        "From `dnbv track --benchmark --json` (`planner.io.benchmark_scenes`: seeded sequences; the "
+        "held-out seeds were never tuned on).",
+    ),
+    "mocap": (
+        "The recorded people's benchmark",
+        "From `dnbv track --benchmark mocap --json` (`planner.io.mocap_benchmark`: recorded arm motion "
+        "placed in the cell; split by participant, the held-out participants never tuned on).",
+    ),
+}
 
 
 def markdown(
@@ -153,14 +173,8 @@ def markdown(
             "",
         ]
     if benchmark:
-        lines += [
-            "### The benchmark of dynamic scenes",
-            "",
-            "From `dnbv track --benchmark --json` (`planner.io.benchmark_scenes`: seeded sequences; the "
-            "held-out seeds were never tuned on).",
-            "",
-            "```",
-        ]
+        heading, source = BENCHMARK_HEADINGS[benchmark[0].get("benchmark", "random")]
+        lines += [f"### {heading}", "", source, "", "```"]
         for split in ("tuning", "held-out"):
             part = [r for r in benchmark if r["split"] == split]
             if part:

@@ -73,6 +73,23 @@ def test_read_benchmark_names_the_file(tmp_path):
         assert str(bad) in str(error.value) and "\n" not in str(error.value)
     with pytest.raises(InputError, match="not found"):
         tracking_report.read_benchmark(tmp_path / "missing.json")
+    unknown = tmp_path / "unknown.json"
+    unknown.write_text(json.dumps({"benchmark": "other", "summary": json.loads(good.read_text())["summary"]}))
+    with pytest.raises(InputError, match="benchmark 'other'"):
+        tracking_report.read_benchmark(unknown)
+
+
+def test_the_report_names_the_benchmark_it_was_given(tmp_path):
+    """A random benchmark's file (no ``benchmark`` key) and a mocap one get their own headings."""
+    row = {"split": "held-out", "policy": "paper", "occluded_fraction": 0.011, "moves": 0.9, "runs": 18}
+    for kind, heading in (("random", "The benchmark of dynamic scenes"), ("mocap", "The recorded people's benchmark")):
+        path = tmp_path / f"{kind}.json"
+        data = {"summary": [row]} if kind == "random" else {"benchmark": "mocap", "n_sequences": 12, "summary": [row]}
+        path.write_text(json.dumps(data))
+        summary = tracking_report.read_benchmark(path)
+        assert summary[0]["benchmark"] == kind
+        text = "\n".join(tracking_report.markdown({}, {"benchmark": "b.png"}, summary, "dynamic"))
+        assert f"### {heading}" in text and "held-out (18 runs per policy)" in text
 
 
 def test_dnbv_report_plots_the_policies_and_a_benchmark_file(built_datasets, tmp_path, capsys):
