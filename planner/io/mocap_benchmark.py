@@ -196,7 +196,8 @@ def place_actors(sequence: MocapSequence, folder, duration_s: float) -> list:
                         tracks.participant, tracks.source, chain.joints, rp.height_of(tracks), tracks.sides, chain.parts
                     )
                 )
-            people += rp.place_handover(*pair, rp.CORNERS[actor.station or "near"], actor.station or "near")
+            corner = actor.station or "near"
+            people += rp.place_handover(pair[0], pair[1], rp.CORNERS[corner], corner)
             continue
         tracks = [load_mocap_trial(t, LEGO_RATE_HZ).resampled(RATE_HZ) for t in trials]
         sheet = read_ue_adl_participants(folder.participant_sheet) if folder.participant_sheet else {}
