@@ -1,12 +1,13 @@
 """A live cell for the node's tests (tests/io/ros/test_live_node.py, test_ros2_transport.py,
-test_ros1_transport.py): a bag of the built dynamic sequence's frames as depth images, the
-reference moves of `dnbv track --bag … --policy P --live` on it, and the comparison of a node's
-decisions and trajectories with them."""
+test_ros1_transport.py, test_live_view.py): a bag of the built dynamic sequence's frames as depth
+images, the reference moves of `dnbv track --bag … --policy P --live` on it, the comparison of a
+node's decisions and trajectories with them, and the app watching a live cell."""
 
 from __future__ import annotations
 
 import copy
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -123,3 +124,38 @@ def looped(messages, seconds: float, period_ns: int = round(len(FRAMES) / 30.0 *
                 return
             yield topic, at, (_stamped(message, loop * period_ns) if loop else message)
         loop += 1
+
+
+def live_studio(folder: Path, extra: dict):
+    """The app (server-side, one session) with the live cell's catalogue entries ``extra``."""
+    from dnbv_viz import sources
+    from dnbv_viz.app import Studio
+    from dnbv_viz.state import Display
+
+    return Studio(
+        dataset_dir=folder,
+        port=0,
+        catalog=sources.Catalog(folder, extra=extra),
+        preload=False,
+        per_client=False,
+        display=Display(animate=False, max_points=20_000),
+    )
+
+
+def follow_live_cell(session, view, seconds: float = 6.0) -> tuple[set[int], list[tuple], float]:
+    """Play the live cell ``view`` in ``session`` for ``seconds``: (the frame indices shown; per
+    sample whose frame has the node's decision, (that decision, the held view shown, the chosen
+    view shown), 0-based; the frames drawn per second at the end)."""
+    session.playback.set_playing(True)
+    seen, held = set(), []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        state = session.state
+        seen.add(state.shown.frame_index)
+        decision = view.decision(state.shown.frame_index)
+        if decision is not None and state.shown.decision is not None:
+            held.append((decision, session.planning.held_view(state), state.shown.decision.next))
+        time.sleep(0.05)
+    fps = session.state.playback.fps
+    session.playback.set_playing(False)
+    return seen, held, fps

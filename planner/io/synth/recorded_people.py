@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -406,25 +406,14 @@ def _all_clear(people: list[PlacedPerson]) -> bool:
     return all(np.nanmin(table_clearance(person_capsules(p))) >= 0.0 for p in people)
 
 
-def _people(recorded, joints_list, yaw, shift, lift, where) -> list[PlacedPerson]:
+def _people(templates: Sequence[PlacedPerson], yaw, shift, lift, where) -> list[PlacedPerson]:
+    """The people ``templates`` (person frame) turned by ``yaw``, moved by ``shift`` and lifted by
+    ``lift`` (m): their joints, segment lengths, place and lift those of the placement."""
     out = []
-    for (template, _), joints in zip(recorded, joints_list, strict=True):
-        placed = _transform(joints, yaw, shift + [0.0, 0.0, lift])
-        out.append(
-            PlacedPerson(
-                participant=template.participant,
-                source=template.source,
-                joints=placed,
-                height_m=template.height_m,
-                height_from=template.height_from,
-                seated=template.seated,
-                where=where,
-                sides=template.sides,
-                trials=template.trials,
-                lift_m=lift,
-                segment_lengths=segment_lengths(placed, template.sides),
-            )
-        )
+    for template in templates:
+        placed = _transform(template.joints, yaw, shift + [0.0, 0.0, lift])
+        lengths = segment_lengths(placed, template.sides)
+        out.append(replace(template, joints=placed, where=where, lift_m=lift, segment_lengths=lengths))
     return out
 
 
@@ -460,10 +449,9 @@ def place_at_station(person: PlacedPerson, station: Station) -> PlacedPerson:
     c, s = math.cos(yaw), math.sin(yaw)
     turned = np.array([c * reference[0] - s * reference[1], s * reference[0] + c * reference[1], 0.0])
     edge = np.array([*station.edge, 0.0])
-    recorded = [(person, j)]
 
     def at(back: float, lift: float = 0.0) -> list[PlacedPerson]:
-        return _people(recorded, [j], yaw, edge - back * facing - turned, lift, station.name)
+        return _people([person], yaw, edge - back * facing - turned, lift, station.name)
 
     back = _bisect(lambda b: _trunk_clear(at(b)), 0.0, 1.5)
     lift = _bisect(lambda h: _all_clear(at(back, h)), 0.0, 0.5)
@@ -485,10 +473,9 @@ def place_handover(
     mid = 0.5 * (hips[0] + hips[1])
     turned = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1], 0.0])
     anchor = np.array([*corner, 0.0])
-    recorded = [(giver, giver.joints), (taker, taker.joints)]
 
     def at(offset: float, lift: float = 0.0) -> list[PlacedPerson]:
-        return _people(recorded, [giver.joints, taker.joints], yaw, anchor + offset * out - turned, lift, where)
+        return _people([giver, taker], yaw, anchor + offset * out - turned, lift, where)
 
     offset = _bisect(lambda o: _trunk_clear(at(o)), -1.0, 1.0)
     lift = _bisect(lambda h: _all_clear(at(offset, h)), 0.0, 0.5)

@@ -9,14 +9,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("cyclonedds", reason="the ROS 2 transport needs the cyclonedds package (pip install '.[ros]')")
 
-from live_cell import POLICY, START, topics_option, write_live_bag  # noqa: E402
+from live_cell import POLICY, START, follow_live_cell, live_studio, topics_option, write_live_bag  # noqa: E402
 
 TESTS = Path(__file__).resolve().parents[2]
 ROOT = TESTS.parent
@@ -31,11 +30,8 @@ def domain(monkeypatch):
 
 
 def test_the_app_watches_a_live_ros2_cell(built_datasets, tmp_path, domain):
-    from dnbv_viz import sources
-    from dnbv_viz.app import Studio
     from dnbv_viz.cli import register  # noqa: F401  (the serve options the test's argv uses)
     from dnbv_viz.live import LIVE_NAME, start_live
-    from dnbv_viz.state import Display
     from planner.cli.main import build_parser
 
     bag, sensors = write_live_bag(built_datasets, tmp_path)
@@ -52,31 +48,13 @@ def test_the_app_watches_a_live_ros2_cell(built_datasets, tmp_path, domain):
         stderr=subprocess.PIPE,
         text=True,
     )
-    studio = Studio(
-        dataset_dir=tmp_path,
-        port=0,
-        catalog=sources.Catalog(tmp_path, extra=extra),
-        preload=False,
-        per_client=False,
-        display=Display(animate=False, max_points=20_000),
-    )
+    studio = live_studio(tmp_path, extra)
     try:
         session = studio.session
         assert first == LIVE_NAME and session.planning.select_scene(LIVE_NAME)  # waits for the cell's first frame
         view = session.state.shown.sequence
         assert view is not None and view.live and view.cell is not None
-        session.playback.set_playing(True)
-        seen, held = set(), []
-        deadline = time.monotonic() + 6
-        while time.monotonic() < deadline:
-            state = session.state
-            seen.add(state.shown.frame_index)
-            decision = view.decision(state.shown.frame_index)
-            if decision is not None and state.shown.decision is not None:
-                held.append((decision, session.planning.held_view(state), state.shown.decision.next))
-            time.sleep(0.05)
-        fps = session.state.playback.fps
-        session.playback.set_playing(False)
+        seen, held, fps = follow_live_cell(session, view)
         print(f"live: {len(seen)} frames shown of {view.n_frames}, {fps:.1f} frames drawn per second")
         assert len(seen) >= 10 and max(seen) > min(seen)  # it follows the cell
         assert session.state.shown.display_clouds is not None and session.state.shown.frame is not None

@@ -19,7 +19,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from live_cell import POLICY, START, assert_moves_equal, reference_run, topics_option, write_live_bag
+from live_cell import (
+    POLICY,
+    START,
+    assert_moves_equal,
+    follow_live_cell,
+    live_studio,
+    reference_run,
+    topics_option,
+    write_live_bag,
+)
 
 ROS1 = Path("/usr/lib/python3/dist-packages/rospy")
 pytestmark = pytest.mark.skipif(
@@ -140,11 +149,8 @@ def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatc
     """`dnbv serve --live ros1` (dnbv_viz/live.py with ros1_transport.watch): the node in its
     own process, the app's watcher a rospy node in this one; `rosbag play` at 0.25× (8 s). The
     app follows the cell's frames and shows the view the node holds at each."""
-    from dnbv_viz import sources
-    from dnbv_viz.app import Studio
     from dnbv_viz.cli import register  # noqa: F401  (the serve options the test's argv uses)
     from dnbv_viz.live import LIVE_NAME, start_live
-    from dnbv_viz.state import Display
     from planner.cli.main import build_parser
 
     path, sensors, _ = ros1_bag
@@ -160,14 +166,7 @@ def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatc
     )
     args = build_parser().parse_args(["serve", "--live", "ros1", "--no-node", *options, "--dry-run"])
     extra, first, stop = start_live(args)
-    studio = Studio(
-        dataset_dir=tmp_path,
-        port=0,
-        catalog=sources.Catalog(tmp_path, extra=extra),
-        preload=False,
-        per_client=False,
-        display=Display(animate=False, max_points=20_000),
-    )
+    studio = live_studio(tmp_path, extra)
     play = None
     try:
         wait_until_subscribed(node)
@@ -177,18 +176,8 @@ def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatc
         assert first == LIVE_NAME and session.planning.select_scene(LIVE_NAME)  # waits for the cell's first frame
         view = session.state.shown.sequence
         assert view is not None and view.live and view.cell is not None
-        session.playback.set_playing(True)
-        seen, held = set(), []
-        deadline = time.monotonic() + 6
-        while time.monotonic() < deadline:
-            state = session.state
-            seen.add(state.shown.frame_index)
-            decision = view.decision(state.shown.frame_index)
-            if decision is not None and state.shown.decision is not None:
-                held.append((decision, session.planning.held_view(state), state.shown.decision.next))
-            time.sleep(0.05)
-        session.playback.set_playing(False)
-        print(f"live ros1: {len(seen)} frames shown of {view.n_frames}")
+        seen, held, fps = follow_live_cell(session, view)
+        print(f"live ros1: {len(seen)} frames shown of {view.n_frames}, {fps:.1f} frames drawn per second")
         assert len(seen) >= 10 and max(seen) > min(seen)  # it follows the cell
         assert session.state.shown.display_clouds is not None
         decisions = view.decisions()
