@@ -459,7 +459,7 @@ def add_parser(sub) -> None:
         choices=("random", "mocap"),
         help="every --policy over a benchmark of dynamic scenes, tuning and held-out reported apart: random "
         "(the default; the seeded random hands, planner/io/benchmark_scenes.py, built on first use into "
-        "datasets/benchmark/, about an hour) or mocap (recorded people, planner/io/mocap_benchmark.py, built on "
+        "datasets/benchmark/, about an hour) or mocap (recorded people, planner/io/mocap_benchmark/, built on "
         "first use into datasets/benchmark-mocap/)",
     )
     track.add_argument("--seeds", help="random benchmark seeds, e.g. 0,1,2 (default all 25)")

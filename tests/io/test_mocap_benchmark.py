@@ -2,6 +2,8 @@
 planner reads on the full images, and a cache is built once. Uses the shared motion-capture
 folder; skips without it."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -112,3 +114,12 @@ def test_a_folder_without_usable_trials_is_refused_naming_it(tmp_path):
         mb.ensure_built(tmp_path / "bench", tmp_path)
     with pytest.raises(InputError, match="folder not found"):
         mb.ensure_built(tmp_path / "bench", tmp_path / "missing")
+
+
+def test_the_caches_id_covers_every_build_module_and_not_the_runs():
+    from planner.io.mocap_benchmark import sequence_cache
+
+    package = Path(sequence_cache.__file__).parent
+    modules = {p.name for p in package.glob("*.py")} - {"__init__.py", "benchmark_runs.py"}
+    assert set(sequence_cache.BUILD_MODULES) == modules  # a new build module must join the id
+    assert "benchmark_runs.py" not in sequence_cache.BUILD_MODULES
