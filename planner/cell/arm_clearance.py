@@ -123,15 +123,19 @@ def _near_capsules(centres_in_world, starts, ends, low, high, reach) -> np.ndarr
     return near
 
 
-def near_motion(centres_in_world, robot: UR10, q_before, q_now, padding: float) -> np.ndarray:
+def near_motion(centres_in_world, robot: UR10, q_before, q_now, padding: float, segments=None) -> np.ndarray:
     """(M,) bool: a superset of the points (M, 3) m, world, within ``padding`` m of the arm swept
     from q_before to q_now ((6,) rad, one frame apart): those within padding + twice the largest
     capsule-end displacement + 1 cm of the arm at either end (a rigid link's points move no more
     than its ends; the joint-space path between two close configurations bows out little). A crop
-    before a short sweep's obstacles are built: the result of the sweep is the same."""
+    before a short sweep's obstacles are built: the result of the sweep is the same. segments: the
+    capsules at both configurations (`capsule_segments` of [q_before, q_now]: starts, ends (2, C, 3)
+    m) when the caller has them (a move's frames computed at once), else computed here."""
     arm = swept_arm(robot)
-    q = np.stack([np.asarray(q_before, dtype=np.float64).reshape(6), np.asarray(q_now, dtype=np.float64).reshape(6)])
-    starts, ends = capsule_segments(arm, q)  # (2, C, 3) each: the capsules at both configurations
+    if segments is None:
+        q = np.stack([np.asarray(q_before, float).reshape(6), np.asarray(q_now, float).reshape(6)])
+        segments = capsule_segments(arm, q)  # (2, C, 3) each: the capsules at both configurations
+    starts, ends = segments
     moved = max(
         float(np.linalg.norm(ends[1] - ends[0], axis=1).max()),
         float(np.linalg.norm(starts[1] - starts[0], axis=1).max()),

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.cell.arm_capsules import capsule_segments, swept_arm
 from planner.cell.arm_clearance import near_motion, occupied_obstacles
 from planner.cell.motion_timing import JointLimits, Trajectory, move_delta, move_duration, time_path
 from planner.cell.swept_volume import DEFAULT_MARGIN, detour, sweep_collides
@@ -311,23 +312,43 @@ def move_collides(robot, kinematics, at: int, target: int, occupied: Sequence[np
 
 def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame):
     """Whether the arm's motion from ``q_before`` (frame k − 1's configuration, rad) to ``q_now``
-    (frame k's) meets frame k's occupied voxels that frame k − 1 had too (the voxel or a face
-    neighbour: `planner.tracking.predict.fronts.fresh_voxels`), self-filtered at q_now: a move checked safe when it
-    left can still meet a hand that came into its path since. Checked every frame of a move, a
-    single frame's stray returns (a speck, gone the next frame) would stop the arm for nothing;
-    a hand is there in both."""
+    (frame k's) meets frame k's occupied voxels that frame k − 1 had too (`lasting_voxels`),
+    self-filtered at q_now: a move checked safe when it left can still meet a hand that came into
+    its path since."""
+    return motion_meets(robot, q_before, q_now, lasting_voxels(occupied, k, frame.grid.voxel_size), occupied, k, frame)
 
-    voxel = frame.grid.voxel_size
+
+def lasting_voxels(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
+    """Frame k's obstacle sets (`_voxel_sets`) less the voxels fresh since frame k − 1 (neither the
+    voxel nor a face neighbour occupied then: `planner.tracking.predict.fronts.fresh_voxels`). Checked
+    every frame of a move, a single frame's stray returns (a speck, gone the next frame) would stop
+    the arm for nothing; a hand is there in both."""
     before = {size: centres for centres, size in (_voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
-    lasting = [
+    return [
         (centres[~fresh_voxels(centres, before.get(size, np.zeros((0, 3))), size)], size)
         for centres, size in _voxel_sets(occupied, k, voxel)
     ]
+
+
+def motion_meets(
+    robot,
+    q_before: np.ndarray,
+    q_now: np.ndarray,
+    lasting: list[tuple[np.ndarray, float]],
+    occupied: Sequence[np.ndarray],
+    k: int,
+    frame,
+    segments=None,
+) -> bool:
+    """Whether the arm's motion from ``q_before`` to ``q_now`` ((6,) rad, one frame apart) meets the
+    voxel sets ``lasting`` (frame k's, `lasting_voxels`), self-filtered at q_now; segments: the
+    arm's capsules at both (`planner.cell.arm_clearance.near_motion`), or None."""
+    voxel = frame.grid.voxel_size
     # only what the arm could reach in one frame's motion: the obstacles' trees stay small
     reach = DEFAULT_MARGIN + 0.5 * math.sqrt(3.0) * max((size for _, size in lasting), default=voxel)
     together = np.concatenate([c for c, _ in lasting]) if lasting else np.zeros((0, 3))
     within = np.split(
-        near_motion(together, robot, q_before, q_now, reach), np.cumsum([len(c) for c, _ in lasting])[:-1]
+        near_motion(together, robot, q_before, q_now, reach, segments), np.cumsum([len(c) for c, _ in lasting])[:-1]
     )
     nearby = [(c[keep], size) for (c, size), keep in zip(lasting, within, strict=True) if keep.any()]
     if not nearby:
@@ -336,13 +357,40 @@ def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Se
     return sweep_collides(robot, q_before, q_now, obstacles).collides
 
 
-def transit_meets(robot, kinematics, move: Move, i: int, k: int, occupied: Sequence[np.ndarray], frame) -> bool:
+def transit_meets(
+    robot,
+    kinematics,
+    move: Move,
+    i: int,
+    k: int,
+    occupied: Sequence[np.ndarray],
+    frame,
+    lasting: Callable[[int], list[tuple[np.ndarray, float]]] | None = None,
+) -> bool:
     """Whether the move from view i (``move``, leaving at frame k) meets, on some frame up to its
-    arrival (over the frames ``occupied`` holds), that frame's occupied voxels (`transit_contact`):
-    what `ArmStepper` would count in ``contacts`` for it."""
+    arrival (over the frames ``occupied`` holds), that frame's lasting voxels (`transit_contact`):
+    what `ArmStepper` would count in ``contacts`` for it. lasting: frame → `lasting_voxels`, for a
+    caller checking many moves over the same frames (e.g. a memo); None computes them here."""
     q = np.asarray(kinematics.joints[i], dtype=np.float64) + np.vstack([move.offsets, move.delta])  # + the end
     last = min(len(move.facets), len(occupied) - 1 - k)  # the arrival frame, k + d, included
-    return any(transit_contact(robot, q[step - 1], q[step], occupied, k + step, frame) for step in range(1, last + 1))
+    voxel = frame.grid.voxel_size
+    sets = lasting if lasting is not None else (lambda j: lasting_voxels(occupied, j, voxel))
+    if last < 1:
+        return False
+    starts, ends = capsule_segments(swept_arm(robot), q[: last + 1])  # every frame's capsules at once
+    return any(
+        motion_meets(
+            robot,
+            q[step - 1],
+            q[step],
+            sets(k + step),
+            occupied,
+            k + step,
+            frame,
+            (starts[step - 1 : step + 1], ends[step - 1 : step + 1]),
+        )
+        for step in range(1, last + 1)
+    )
 
 
 def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):

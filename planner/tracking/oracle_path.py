@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -76,16 +77,30 @@ class PathProblem:
         depth = self.transit_views.shape[2]
         if np.all(self.transit_views == n):  # every transit frame counted occluded
             return np.broadcast_to(self.transit.astype(np.float64), (n_frames, n, n))
-        padded = np.ones((n_frames + depth, n + 1), dtype=bool)  # past the end, and column N: occluded
-        padded[:n_frames, :n] = self.occluded
-        table = np.zeros((n_frames, n, n))
-        rows = np.arange(n_frames)[:, None, None]
-        for s in range(depth):
-            in_move = s < self.transit  # (N, N)
-            if not in_move.any():
-                break
-            table += in_move * padded[rows + s, self.transit_views[None, :, :, s]]
-        return table
+        # Per view, the occluded frames before each row (past the end and column N: occluded): a
+        # move's transit is a few runs of frames over one view each, a run costing one difference.
+        padded = np.ones((n + 1, n_frames + depth), dtype=np.int32)  # per view, its frames contiguous
+        padded[:n, :n_frames] = self.occluded.T
+        before = np.zeros((n + 1, n_frames + depth + 1), dtype=np.int32)
+        np.cumsum(padded, axis=1, out=before[:, 1:])
+        window = np.lib.stride_tricks.sliding_window_view(before, n_frames, axis=1)  # [v, s] = before[v, s:s + K]
+        views = self.transit_views
+        within = np.arange(depth)[None, None, :] < self.transit[:, :, None]  # (N, N, D)
+        first = within & np.concatenate([np.ones((n, n, 1), bool), views[:, :, 1:] != views[:, :, :-1]], axis=2)
+        i, j, run_start = np.nonzero(first)  # the runs, in (i, j, s) order
+        table = np.zeros((n * n, n_frames))  # [i·N + j, k]
+        if len(i):
+            pair = i * n + j
+            last = np.r_[pair[1:] != pair[:-1], True]
+            run_end = np.where(last, self.transit[i, j], np.r_[run_start[1:], 0])
+            run_view = views[i, j, run_start]
+            pair_first = np.flatnonzero(np.r_[True, last[:-1]])
+            bounds = np.r_[pair_first, len(i)]
+            for group in np.array_split(np.arange(len(pair_first)), max(1, len(i) * n_frames // 2_000_000)):
+                a, b = bounds[group[0]], bounds[group[-1] + 1]
+                runs = window[run_view[a:b], run_end[a:b]] - window[run_view[a:b], run_start[a:b]]  # (S', K)
+                table[pair[pair_first[group]]] = np.add.reduceat(runs, pair_first[group] - a, axis=0)
+        return table.T.reshape(n_frames, n, n)
 
 
 def path_problem(
@@ -239,31 +254,24 @@ def oracle_path(
     moves = np.zeros((n_frames + 1, n), dtype=np.int64)
     came_from = np.zeros((n_frames + 1, n), dtype=np.int64)
     best[0, problem.start] = 0.0
-    source = np.broadcast_to(np.arange(n)[:, None], (n, n))  # [i, j] = i
-    target = source.T  # [i, j] = j
     in_transit = problem.transit_cost_table() if transit_cost is None else transit_cost  # [k, i, j]: leaving at k
     if in_transit.shape != (n_frames, n, n):
         raise ValueError(f"transit_cost: expected ({n_frames}, {n}, {n}), got {in_transit.shape}")
     allowed = np.isfinite(problem.move_cost) & problem.holdable[None, :]
+    blocked = problem.blocked if problem.blocked is not None else np.zeros((1, 1, 1), dtype=bool)
+    _fill_path_table(
+        best,
+        moves,
+        came_from,
+        np.ascontiguousarray(occ),
+        np.ascontiguousarray(problem.transit),
+        np.ascontiguousarray(in_transit, dtype=np.float64),
+        np.ascontiguousarray(problem.move_cost),
+        np.ascontiguousarray(allowed),
+        np.ascontiguousarray(blocked),
+        problem.blocked is not None,
+    )
     big = np.iinfo(np.int64).max // 4
-    for r in range(1, n_frames + 1):
-        rows = r - 1 - problem.transit  # [i, j]: the row the move leaves from
-        valid = allowed & (rows >= 0)
-        safe_rows = np.where(valid, rows, 0)
-        if problem.blocked is not None:  # a move starts at its row (the first transit frame, or arrival)
-            valid &= ~problem.blocked[safe_rows, source, target]
-        step = in_transit[safe_rows, source, target] + problem.move_cost
-        total = np.where(valid, best[safe_rows, source] + step, np.inf)
-        n_moves = moves[safe_rows, source] + (source != source.T)
-        lowest = total.min(axis=0)  # (N,)
-        near = np.isfinite(total) & (total <= lowest + 1e-9 * (1.0 + np.abs(lowest)))
-        fewest = np.where(near, n_moves, big).min(axis=0)
-        candidates = near & (n_moves == fewest)
-        stay = candidates[np.arange(n), np.arange(n)]
-        choice = np.where(stay, np.arange(n), np.argmax(candidates, axis=0))
-        best[r] = np.where(np.isfinite(lowest), lowest + occ[r - 1], np.inf)
-        moves[r] = np.where(np.isfinite(lowest), n_moves[choice, np.arange(n)], 0)
-        came_from[r] = choice
     final = best[n_frames]
     near = final <= final.min() + 1e-9 * (1.0 + abs(final.min()))
     j = int(np.argmin(np.where(near, moves[n_frames], big)))
@@ -277,3 +285,50 @@ def oracle_path(
     path = walk_path(views, problem)
     assert path is not None and abs(path.cost - final.min()) <= 1e-6 * (1.0 + abs(path.cost))
     return path
+
+
+@njit(cache=True)
+def _fill_path_table(best, moves, came_from, occ, transit, in_transit, move_cost, allowed, blocked, use_blocked):
+    """`oracle_path`'s recursion, rows 1..K of best, moves, came_from (K + 1, N) in place: per frame
+    and view j, the lowest cost over the views i it is reached from (a move leaving at row
+    r − 1 − d_ij, or staying), ties to the fewest moves, then staying, then the lowest i. A loop
+    over (N, N) per frame: the numpy version's dozen gathers per frame cost 10× more."""
+    n_frames, n = occ.shape
+    big = np.iinfo(np.int64).max // 4
+    total = np.empty(n)
+    n_moves = np.empty(n, dtype=np.int64)
+    for r in range(1, n_frames + 1):
+        for j in range(n):
+            lowest = np.inf
+            for i in range(n):
+                row = r - 1 - transit[i, j]
+                total[i] = np.inf
+                if not allowed[i, j] or row < 0:
+                    continue
+                if use_blocked and blocked[row, i, j]:
+                    continue
+                total[i] = best[row, i] + (in_transit[row, i, j] + move_cost[i, j])
+                n_moves[i] = moves[row, i] + (1 if i != j else 0)
+                if total[i] < lowest:
+                    lowest = total[i]
+            if not np.isfinite(lowest):
+                best[r, j] = np.inf
+                moves[r, j] = 0
+                came_from[r, j] = 0  # as argmax of no candidate
+                continue
+            tolerance = lowest + 1e-9 * (1.0 + abs(lowest))
+            fewest = big
+            for i in range(n):
+                if np.isfinite(total[i]) and total[i] <= tolerance and n_moves[i] < fewest:
+                    fewest = n_moves[i]
+            choice = -1
+            if np.isfinite(total[j]) and total[j] <= tolerance and n_moves[j] == fewest:
+                choice = j  # staying wins a tie
+            else:
+                for i in range(n):
+                    if np.isfinite(total[i]) and total[i] <= tolerance and n_moves[i] == fewest:
+                        choice = i
+                        break
+            best[r, j] = lowest + occ[r - 1, j]
+            moves[r, j] = n_moves[choice]
+            came_from[r, j] = choice

@@ -54,6 +54,7 @@ from planner.tracking.arm_stepper import (
     Chooser,
     Occupancy,
     WatchingChooser,
+    lasting_voxels,
     move_collides,
     transit_meets,
     transits_for,
@@ -406,6 +407,14 @@ def oracle_chooser(
     checked: dict[tuple[int, int, int], bool] = {}
     problem = (occluded, kin.reachable, int(start), move_count_cost(n), transit_frames, settings.move_penalty)
     in_transit = path_problem(*problem, transit_views).transit_cost_table()  # the same for every plan
+    lasting_of: dict[int, list] = {}  # frame → its lasting voxels: the moves checked share their frames
+
+    def lasting(k: int) -> list:
+        if k not in lasting_of:
+            assert occluders is not None
+            lasting_of[k] = lasting_voxels(occluders, k, first.grid.voxel_size)
+        return lasting_of[k]
+
     for _ in range(ORACLE_REPLANS):
         path = oracle_path(
             *problem,
@@ -423,7 +432,7 @@ def oracle_chooser(
                 k, i, j = move
                 robot, frame = transits.robot, frames.frames[k]
                 checked[move] = move_collides(robot, kin, i, j, occluders, k, frame) or transit_meets(
-                    robot, kin, transits.move(i, j), i, k, occluders, frame
+                    robot, kin, transits.move(i, j), i, k, occluders, frame, lasting
                 )  # the future known: a hand coming into the path blocks the move too
             return checked[move]
 

@@ -126,6 +126,27 @@ def test_oracle_equals_brute_force_when_transit_frames_are_judged_by_view(instan
         oracle_path(occluded, reachable, start, cost, transit, lam, views, blocked, table[:-1])
 
 
+@settings(max_examples=150, deadline=None)
+@given(instances(), st.integers(0, 2**32 - 1))
+def test_the_transit_table_is_every_moves_occluded_transit_frames(instance, seed):
+    # the table (runs of a view summed by differences of per-view counts) against the frames counted one by one
+    occluded, reachable, start, cost, transit, lam = instance
+    n, n_frames = occluded.shape[1], len(occluded)
+    rng = np.random.default_rng(seed)
+    longest = 0 if transit is None else int(np.max(transit, initial=0))
+    views = rng.integers(-1, n, (n, n, longest + 1))
+    repeat = rng.random(views[..., 1:].shape) < 0.5  # runs of one view, as a real move's
+    views[..., 1:][repeat] = views[..., :-1][repeat]
+    problem = path_problem(occluded, reachable, start, cost, transit, lam, views)
+    table = problem.transit_cost_table()
+    assert table.shape == (n_frames, n, n)
+    for k, i, j in np.ndindex(table.shape):  # a frame past the end, or on view N (−1), counts occluded
+        on = problem.transit_views[i, j, : problem.transit[i, j]]
+        frames = k + np.arange(len(on))
+        expected = sum(f >= n_frames or v == n or bool(occluded[f, v]) for f, v in zip(frames, on, strict=True))
+        assert table[k, i, j] == expected
+
+
 def test_a_transit_frame_over_a_free_view_is_not_occluded():
     # View 0 is occluded on frames 0-2; the move 0 → 1 takes 2 frames and passes over view 2 (free).
     occluded = np.array([[1, 1, 0], [1, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=bool)
