@@ -169,10 +169,14 @@ def serve(
     port: int = 8080,
     extra: dict | None = None,
     first: str | None = None,
+    mocap_benchmark: Path | None = None,
+    mocap_dir: Path | None = None,
 ) -> int:
     """`dnbv serve`: start the app, print its URL, run until Ctrl-C. extra: more catalogue entries
-    (`Catalog`'s), e.g. a recording; first: the entry each browser opens on."""
-    studio = Studio(dataset_dir=dataset_dir, host=host, port=port, catalog=Catalog(dataset_dir, extra=extra))
+    (`Catalog`'s), e.g. a recording; first: the entry each browser opens on; mocap_benchmark,
+    mocap_dir: the recorded people's built caches and their recordings (`Catalog`'s)."""
+    catalog = Catalog(dataset_dir, extra=extra, mocap_benchmark=mocap_benchmark, mocap_dir=mocap_dir)
+    studio = Studio(dataset_dir=dataset_dir, host=host, port=port, catalog=catalog)
     print(f"DNBV Studio: {studio.url}", flush=True)
     if not is_loopback(host):
         print(

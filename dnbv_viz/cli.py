@@ -37,7 +37,19 @@ def command_serve(args) -> int:
         extra, first = {sequence.name: ("sequence", lambda progress=None: sequence)}, sequence.name
     from dnbv_viz.app import serve
 
-    return serve(Path(args.dataset) if args.dataset else None, host=args.host, port=args.port, extra=extra, first=first)
+    for option in ("mocap_benchmark_dir", "mocap"):
+        value = getattr(args, option)
+        if value is not None and not Path(value).is_dir():
+            raise InputError(f"--{option.replace('_', '-')} {value}: folder not found")
+    return serve(
+        Path(args.dataset) if args.dataset else None,
+        host=args.host,
+        port=args.port,
+        extra=extra,
+        first=first,
+        mocap_benchmark=Path(args.mocap_benchmark_dir) if args.mocap_benchmark_dir else None,
+        mocap_dir=Path(args.mocap) if args.mocap else None,
+    )
 
 
 def register(subcommands) -> None:
@@ -63,4 +75,11 @@ def register(subcommands) -> None:
     serve.add_argument("--start", type=int, default=11, help="--live: the 1-based view the arm is at (default 11)")
     serve.add_argument("--dry-run", action="store_true", help="--live: the node publishes no trajectory")
     serve.add_argument("--no-node", action="store_true", help="--live: watch a `dnbv live` already running")
+    serve.add_argument(
+        "--mocap-benchmark-dir",
+        metavar="DIR",
+        help="the recorded people's benchmark: its built sequences (DIR/generated) in the Scene folder as "
+        "mocap-<name> (default <dataset>/benchmark-mocap)",
+    )
+    serve.add_argument("--mocap", metavar="DIR", help="their motion-capture recordings (default ../shared/mocap)")
     serve.set_defaults(run=command_serve)

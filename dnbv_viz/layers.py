@@ -19,7 +19,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from dnbv_viz.render import Clouds, ramp, thin_clouds
+from dnbv_viz.render import Clouds, capsule_mesh, ramp, thin_clouds
 from planner.core.dome import Dome
 
 FREE = (250, 212, 45)
@@ -32,6 +32,7 @@ TARGET = (255, 255, 255)
 LABELLER = (0, 170, 220)  # this labeller's own labels, drawn against the compared file's (SUPERVISOR)
 SELECTED_EDGE = (20, 20, 20)
 PATH_COLOURS = ((255, 140, 0), (0, 180, 200), (220, 0, 180), (90, 90, 255), (120, 180, 0))
+PERSON = (200, 120, 110)  # a recorded person's capsules: ≥ 25 ΔE from every dome colour (tests/app/test_app.py)
 VOXEL_COLOURS = {"seen": (40, 90, 220), "empty": (170, 220, 255), "unseen": (90, 90, 90), "occluders": (25, 25, 25)}
 
 #: What each colour means, for the colour key (dnbv_viz.panels.scene).
@@ -44,6 +45,7 @@ LEGEND = (
     (SUPERVISOR, "label of the compared file: arrow"),
     (LABELLER, "your own label (disagreements): arrow"),
     (TARGET, "the target (◎)"),
+    (PERSON, "a recorded person: the capsules the sensors saw (mocap sequences)"),
 )
 
 FACET_OPACITY = 0.55
@@ -227,6 +229,43 @@ class CloudLayer:
         (self.hidden.discard if visible else self.hidden.add)(key)
         if key in self.nodes:
             self.nodes[key].visible = visible
+
+
+# ---------------------------------------------------------------- recorded people
+
+
+class PeopleLayer:
+    """The recorded people of a sequence frame as the capsules it was rendered with (one mesh
+    per person, replaced each frame; `planner.io.mocap_benchmark.CachedSequence.people`)."""
+
+    def __init__(self, scene: viser.SceneApi):
+        self.scene = scene
+        self.nodes: list[viser.MeshHandle] = []
+
+    def clear(self) -> None:
+        for node in self.nodes:
+            node.remove()
+        self.nodes = []
+
+    def draw(self, people) -> None:
+        """``people``: per person (starts (C, 3), ends (C, 3), radii (C,), names), or () for none."""
+        nodes = []
+        for i, (starts, ends, radii, _names) in enumerate(people):
+            vertices, faces = capsule_mesh(starts, ends, radii)
+            nodes.append(
+                self.scene.add_mesh_simple(
+                    f"/people/{i + 1}",
+                    vertices,
+                    faces,
+                    color=PERSON,
+                    side="double",
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
+            )
+        for node in self.nodes[len(nodes) :]:
+            node.remove()
+        self.nodes = nodes
 
 
 # ---------------------------------------------------------------- the dome

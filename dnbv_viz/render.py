@@ -120,3 +120,54 @@ def render_points(
     nearest = d == depth[pixel]
     image.reshape(-1, 3)[pixel[nearest]] = c[nearest]
     return image
+
+
+# ---------------------------------------------------------------- people as capsules
+
+CAPSULE_AROUND = 12  # vertices around a capsule's axis
+CAPSULE_RINGS = 4  # rings per end cap, from its pole to its equator
+
+
+def _capsule_template() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A capsule's vertices as directions in its own frame (z along the axis): (R, A, 3), which
+    end each ring sits on ((R,) bool: the end), and its faces (F, 3) over the R × A grid."""
+    top = np.linspace(0.0, np.pi / 2, CAPSULE_RINGS + 1)
+    theta = np.concatenate([top, top + np.pi / 2])  # the end's cap, then the start's: the equator twice
+    phi = np.linspace(0.0, 2 * np.pi, CAPSULE_AROUND, endpoint=False)
+    directions = np.stack(
+        [np.sin(theta)[:, None] * np.cos(phi), np.sin(theta)[:, None] * np.sin(phi), np.cos(theta)[:, None] + 0 * phi],
+        axis=-1,
+    )
+    at_end = theta <= np.pi / 2
+    rings, around = len(theta), CAPSULE_AROUND
+    i, j = np.meshgrid(np.arange(rings - 1), np.arange(around), indexing="ij")
+    a, b = i * around + j, i * around + (j + 1) % around
+    c, d = a + around, b + around
+    faces = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)])
+    return directions, at_end, faces
+
+
+_TEMPLATE = _capsule_template()
+
+
+def capsule_mesh(starts: np.ndarray, ends: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One triangle mesh of capsules (a cylinder between two half spheres; a sphere where start
+    = end) for drawing: starts, ends (C, 3) m, radii (C,) m → (vertices (V, 3) float32, faces
+    (F, 3) uint32)."""
+    starts, ends = np.asarray(starts, np.float64).reshape(-1, 3), np.asarray(ends, np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, np.float64).reshape(-1)
+    directions, at_end, faces = _TEMPLATE
+    axis = ends - starts
+    length = np.linalg.norm(axis, axis=1, keepdims=True)
+    z = np.where(length > 1e-9, axis / np.maximum(length, 1e-12), [[0.0, 0.0, 1.0]])
+    helper = np.where(np.abs(z[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    frames = np.stack([x, y, z], axis=1)  # (C, 3 local axes, 3 world)
+    offsets = np.einsum("raj,cjk->crak", directions, frames) * radii[:, None, None, None]
+    centres = np.where(at_end[None, :, None, None], ends[:, None, None, :], starts[:, None, None, :])
+    vertices = (centres + offsets).reshape(-1, 3).astype(np.float32)
+    per = directions.shape[0] * directions.shape[1]
+    all_faces = (faces[None] + per * np.arange(len(starts))[:, None, None]).reshape(-1, 3).astype(np.uint32)
+    return vertices, all_faces

@@ -16,6 +16,7 @@ from dnbv_viz.layers import (
     SUPERVISOR,
     CloudLayer,
     DomeLayer,
+    PeopleLayer,
     RobotLayer,
     VoxelLayer,
     WorkcellLayer,
@@ -69,6 +70,8 @@ class SceneView:
         self.clouds = CloudLayer(scene)
         self.dome = DomeLayer(scene, on_click or (lambda view0, event: None))
         self.voxels = VoxelLayer(scene)
+        self.people = PeopleLayer(scene)
+        self._people_key: tuple | None = None
         self.robot = RobotLayer(target, meshes=store.snapshot().display.robot_meshes, animator=robot_thread)
         self._workcell_key: tuple | None = None
         self._cloud_key: tuple | None = None
@@ -134,13 +137,25 @@ class SceneView:
         clouds = state.shown.display_clouds
         if clouds is None and frame.scene.clouds:
             clouds = self._thinned(prepared, state.display.max_points)
-        clouds = dict(clouds) if clouds is not None else None
+        elif clouds is None:  # a frame without clouds (a cached sequence's): none of the frame before stays
+            clouds = {}
+        clouds = dict(clouds)
         cloud_key = (id(clouds), state.display.point_size, state.display.hidden_sensors)
         if clouds is not None and cloud_key != self._cloud_key:
             self.clouds.point_size = state.display.point_size
             self.clouds.hidden = set(state.display.hidden_sensors)
             self.clouds.show(clouds)
             self._cloud_key = cloud_key
+        self._draw_people(state)
+
+    def _draw_people(self, state: AppState) -> None:
+        """The shown frame's recorded people as their capsules (a sequence that has them)."""
+        sequence, k = state.shown.sequence, state.shown.frame_index
+        people = getattr(sequence, "people", None)
+        key = (id(sequence), k) if callable(people) else None
+        if key != self._people_key:
+            self.people.draw(people(k) if callable(people) else ())
+            self._people_key = key
 
     def _thinned(self, prepared, max_points: int) -> Clouds:
         """The static frame's clouds thinned for drawing, kept for the frame shown."""

@@ -8,7 +8,9 @@ Pinocchio data, the robot and IK caches), and path checks for the files the GUI 
 
 A new data source is a planner reader plus one `Entry` in `Catalog` (``kind`` "scene": a loader
 returning a `planner.cell.scene_spec.Scene`; "sequence": one returning an object with ``n_frames``,
-``rate_hz``, ``keyframes``, ``starts`` and ``frame(k)``, as `planner.io.datasets.Sequence`).
+``rate_hz``, ``keyframes``, ``starts`` and ``frame(k)``, as `planner.io.datasets.Sequence`). A
+sequence read from a cache (`planner.io.mocap_benchmark.CachedSequence`: the recorded people's
+benchmark) also has ``cached_frame(k)``: its counts are read from there, never from images.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ LOAD_LOCK = threading.Lock()
 Progress = Callable[[str, float], None]
 
 EXPORT_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+MOCAP_PREFIX = "mocap-"  # the recorded people's sequences in the scene dropdown: mocap-<sequence>
 
 
 def describe_error(error: BaseException) -> str:
@@ -154,15 +157,25 @@ class Entry:
 
 
 class Catalog:
-    """What the scene dropdown offers: the dataset's scenes and sequences (`planner.io.datasets`)
-    and the built-in demo scene.
+    """What the scene dropdown offers: the dataset's scenes and sequences (`planner.io.datasets`),
+    the recorded people's sequences whose caches are built (`planner.io.mocap_benchmark`, named
+    ``mocap-<sequence>``) and the built-in demo scene.
 
     status: one line for the GUI when something is missing ("datasets not built ...").
     extra: more entries, name → loader(progress) returning a Scene, or name → ("sequence", loader)
         returning a sequence; for tests and benchmarks.
+    mocap_benchmark: the recorded people's benchmark folder (caches in its generated/; default
+        <dataset>/benchmark-mocap); mocap_dir: their recordings (default ../shared/mocap).
     """
 
-    def __init__(self, dataset_dir: Path | None = None, include_demo: bool = True, extra: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        dataset_dir: Path | None = None,
+        include_demo: bool = True,
+        extra: dict[str, Any] | None = None,
+        mocap_benchmark: Path | None = None,
+        mocap_dir: Path | None = None,
+    ):
         self.dataset_dir = Path(dataset_dir) if dataset_dir is not None else None
         self.status = ""
         self.entries: list[Entry] = []
@@ -179,11 +192,45 @@ class Catalog:
         if not names and not self.status:
             folder = self.dataset_dir if self.dataset_dir is not None else dataset_paths.resolve_dataset_dir()
             self.status = f"datasets not built: no scene spec in {folder}"
+        self.entries += self._mocap_entries(mocap_benchmark, mocap_dir)
         for name, loader in (extra or {}).items():
             kind, loader = loader if isinstance(loader, tuple) else ("scene", loader)
             self.entries.append(Entry(name, kind, loader))
         if include_demo:
             self.entries.append(Entry(DEMO, "scene", _load_demo))
+
+    def _mocap_entries(self, folder: Path | None, mocap_dir: Path | None) -> list[Entry]:
+        """The recorded people's sequences whose caches are built and current; nothing (and nothing
+        said) where none is built; a stale cache or unreadable recordings said in ``status``."""
+        default = dataset_paths.resolve_dataset_dir(self.dataset_dir) / "benchmark-mocap"
+        root = Path(folder) if folder is not None else default
+        if not any(dataset_paths.generated_dir(root).glob("*.npz")):
+            return []
+        from planner.io import mocap_benchmark
+
+        try:
+            statuses = mocap_benchmark.cache_status(root, mocap_dir)
+        except Exception as error:  # the recordings moved: the rest of the app stays usable
+            self._add_status(f"recorded people's sequences not usable: {describe_error(error)}")
+            return []
+        stale = [s.sequence.name for s in statuses if s.state == "stale"]
+        if stale:
+            self._add_status(f"recorded people's caches stale (not listed): {', '.join(stale)}")
+
+        def loader(status):
+            def load(progress=None):
+                if progress:
+                    progress(f"reading {status.path.name} and placing its people", 0.2)
+                return mocap_benchmark.CachedSequence(status.sequence, status.path, mocap_dir)
+
+            return load
+
+        return [
+            Entry(f"{MOCAP_PREFIX}{s.sequence.name}", "sequence", loader(s)) for s in statuses if s.state == "built"
+        ]
+
+    def _add_status(self, line: str) -> None:
+        self.status = f"{self.status}; {line}" if self.status else line
 
     def _scene_loader(self, name: str):
         return lambda progress=None: datasets.load_dataset_scene(name, self.dataset_dir, progress=progress)
@@ -218,6 +265,12 @@ class Catalog:
             return entry.load(progress)
 
 
+def is_cached(sequence) -> bool:
+    """Whether ``sequence`` is read from a cache (`planner.io.mocap_benchmark.CachedSequence`):
+    its frames' counts are there (``cached_frame``), it has no images to read them from."""
+    return callable(getattr(sequence, "cached_frame", None))
+
+
 _DEMO_SCENE = None
 
 
@@ -248,6 +301,7 @@ class Library:
         self.counts: dict[tuple[str, int], np.ndarray] = {}  # (sequence, k) → m_t, from the live planner
         self._live: dict[str, tuple[LivePlanner, np.ndarray]] = {}  # sequence → (planner, camera poses)
         self._display: dict[tuple[str, int, int], Clouds] = {}  # (sequence, k, points) → thinned clouds
+        self._cached_poses: dict[str, np.ndarray] = {}  # a cached sequence (`is_cached`) → its views' camera poses
         self.scene_errors: dict[str, str] = {}
         self._lock = threading.Lock()
         self._label_listeners: list[Callable[[], None]] = []
@@ -323,7 +377,10 @@ class Library:
 
     def plan_raw(self, name: str, sequence, k: int) -> tuple[Prepared, float]:
         """Frame k planned from its raw sensor data now, nothing cached (playback at sensor
-        rate): (its planner frame without clouds, ms spent reading + labelling + counting)."""
+        rate): (its planner frame without clouds, ms spent reading + labelling + counting). A
+        sequence read from a cache has no raw data: its cached frame, and NaN ms."""
+        if is_cached(sequence):
+            return self.light_frame(name, sequence, k), float("nan")
         started = time.perf_counter()
         planner, poses = self.live(name, sequence)
         counts = planner.counts(self.raw_frame(sequence, k))
@@ -335,6 +392,14 @@ class Library:
     def light_frame(self, name: str, sequence, k: int) -> Prepared:
         """Frame k of the sequence without its clouds: its counts (kept, 44 numbers a frame, for
         the tracked paths) from the live planner."""
+        if is_cached(sequence):  # the counts as the cache keeps them
+            frame = sequence.cached_frame(int(k))
+            with self._lock:
+                poses = self._cached_poses.get(name)
+            if poses is None:
+                with self._lock:
+                    poses = self._cached_poses.setdefault(name, camera_poses(frame))
+            return Prepared(frame, poses)
         key = (name, int(k))
         with self._lock:
             counts = self.counts.get(key)
@@ -359,7 +424,7 @@ class Library:
 
     def has_light_frame(self, name: str, k: int) -> bool:
         with self._lock:
-            return (name, int(k)) in self.counts
+            return (name, int(k)) in self.counts or name in self._cached_poses
 
     def forget_sequence_frames(self, name: str) -> None:
         with self._lock:

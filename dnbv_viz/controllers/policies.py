@@ -19,6 +19,14 @@ from planner.tracking.policies import POLICIES, PolicySettings, occluding_voxels
 from planner.tracking.sequence_tracking import SequenceFrames
 
 
+def policy_settings(sequence, weights, m0: int) -> PolicySettings:
+    """The policies' settings at the GUI's w and m0: the sequence's own where it has them (the
+    recorded people's, `planner.io.mocap_benchmark.CachedSequence.policy_settings`: as
+    `dnbv track --benchmark mocap` runs them), else the defaults."""
+    own = getattr(sequence, "policy_settings", None)
+    return own(weights=weights, m0=m0) if callable(own) else PolicySettings(weights=weights, m0=m0)
+
+
 class PoliciesController:
     def __init__(self, ctx: Context):
         self.ctx = ctx
@@ -66,10 +74,12 @@ class PoliciesController:
                 frames.append(self.library.light_frame(name, sequence, k).frame)
             if self._occluders is None or self._occluders[0] != generation:
                 progress("occluding voxels (the predictor's input, the sweeps' obstacles)", 0.3)
-                self._occluders = (generation, occluding_voxels(sequence, np.arange(sequence.n_frames)))
+                cached = getattr(sequence, "occupancy", None)  # a cache keeps them (planner.io.mocap_benchmark)
+                occupancy = cached if cached is not None else occluding_voxels(sequence, np.arange(sequence.n_frames))
+                self._occluders = (generation, occupancy)
             occluders = self._occluders[1]
             seq = SequenceFrames(name, "full", float(sequence.rate_hz), np.arange(len(frames)), tuple(frames), {})
-            settings = PolicySettings(weights=weights, m0=state.inputs.m0)
+            settings = policy_settings(sequence, weights, state.inputs.m0)
             runs = {}
             for i, policy in enumerate(POLICIES):
                 progress(f"policy {policy}", 0.4 + 0.6 * i / len(POLICIES))

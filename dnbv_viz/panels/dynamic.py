@@ -14,6 +14,7 @@ from dnbv_viz.state import AppState, Store
 from planner.tracking.policies import POLICIES
 
 KEYFRAMES = ("a", "b", "c", "d", "e")
+CHOOSE_A_SEQUENCE = "choose **dynamic** (or a **mocap-…** sequence of recorded people) in the Scene folder"
 
 
 def legend_html(state: AppState) -> str:
@@ -50,11 +51,13 @@ def status_markdown(state: AppState) -> str:
         if math.isfinite(state.shown.label_ms):
             playing += f"; frame planned from its depth images in {state.shown.label_ms:.0f} ms"
     keyframes = ", ".join(f"{key} = {v}" for key, v in sorted(sequence.keyframes.items()))
+    about = getattr(sequence, "description", "")  # a recorded people's sequence says who is where
     return (
         f"frame **{k}** of {sequence.n_frames - 1}"
         + (f" (keyframe **{key_at[0]}**)" if key_at else "")
         + f" · {sequence.rate_hz:g} Hz{playing}  \n"
-        + f"keyframes: {keyframes}"
+        + (f"keyframes: {keyframes}" if keyframes else "no keyframes")
+        + (f"  \n{about}" if about else "")
     )
 
 
@@ -121,7 +124,7 @@ class DynamicPanel:
     ):
         self.binder = binder
         with gui.add_folder("Dynamic", expand_by_default=False):
-            self.status = gui.add_markdown("choose **dynamic** in the Scene folder")
+            self.status = gui.add_markdown(CHOOSE_A_SEQUENCE)
             self.play = binder.on_click(
                 gui.add_button("▶ play", disabled=True),
                 lambda e: playback.set_playing(not store.snapshot().playback.playing),
@@ -167,14 +170,14 @@ class DynamicPanel:
         active = sequence is not None
         self.progress.render(state)
         set_prop(self.play, "disabled", not active)
-        set_prop(self.keyframes, "visible", active)
+        set_prop(self.keyframes, "visible", sequence is not None and bool(sequence.keyframes))
         set_prop(self.track_from, "visible", active)
         set_prop(self.frame, "disabled", not active)
         set_prop(self.play, "label", "❚❚ pause" if playback.playing else "▶ play")
         if not active:
             with self.binder.quiet():  # no frame of the sequence shown before stays on the slider
                 set_prop(self.frame, "value", 0)
-            set_prop(self.status, "content", "choose **dynamic** in the Scene folder")
+            set_prop(self.status, "content", CHOOSE_A_SEQUENCE)
             set_prop(self.legend, "content", "")
             set_prop(self.timeline, "content", "")
             return

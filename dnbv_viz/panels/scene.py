@@ -94,7 +94,8 @@ class ScenePanel:
                     "scene",
                     names,
                     initial_value=names[0],
-                    hint="the dataset's 8 scenes, the dynamic sequence, the built-in demo",
+                    hint="the dataset's 8 scenes, the dynamic sequence, the recorded people's sequences (mocap-…, "
+                    "where their caches are built), the built-in demo",
                 ),
                 lambda e: planning.select_scene(self.scene.value),
                 "Scene",

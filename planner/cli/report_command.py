@@ -27,6 +27,7 @@ def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
         with ProgressBar(f"sequence {mode}") as bar:
             sequences[mode] = scene_inputs.load_sequence_frames(args.sequence, mode, dataset_dir, bar, args.labeller)
     runs = _report_policy_runs(args, sequences.get("full"), dataset_dir)
+    mocap, mocap_note = _report_mocap_timelines(args)
     with ProgressBar("training") as bar:
         data = report.compute_report(
             frames,
@@ -38,6 +39,8 @@ def write_report(args, frames, labels, label_path, dataset_dir) -> Path:
             bar,
             runs,
             benchmark,
+            mocap,
+            mocap_note,
         )
     root = REPO_DIR
     try:
@@ -87,6 +90,38 @@ def _report_policy_runs(args, full, dataset_dir) -> dict:
         )
 
 
+def _report_mocap_timelines(args):
+    """(the recorded people's built sequences run from one start each, or None; one line on them):
+    run with --mocap-timelines (--mocap-build builds the missing or stale caches first, about 25
+    minutes for all); else the line says what is built and how to add them."""
+    from planner.base.errors import InputError
+    from planner.io import mocap_benchmark
+    from planner.tracking import policies
+
+    given = getattr(args, "mocap_benchmark_dir", None)  # `dnbv evaluate --report` has none of these options
+    folder = Path(given) if given else mocap_benchmark.DEFAULT_FOLDER
+    recordings, build = getattr(args, "mocap", None), getattr(args, "mocap_build", False)
+    choice = getattr(args, "policy", None) or "none"
+    try:
+        if build:
+            with ProgressBar("mocap benchmark build") as bar:
+                mocap_benchmark.ensure_built(folder, recordings, progress=bar)
+        statuses = mocap_benchmark.cache_status(folder, recordings)
+    except InputError as error:
+        return None, f"The recorded people's sequences: not shown ({error})."
+    line = mocap_benchmark.status_line(statuses, folder)
+    if not (getattr(args, "mocap_timelines", False) or build):
+        return None, f"{line}; their per-sequence timelines: `dnbv report --mocap-timelines` (minutes)."
+    if choice == "none":
+        return None, f"{line}; no policy run (--policy none)."
+    if not any(s.state == "built" for s in statuses):
+        return None, f"{line}."
+    names = policies.POLICIES if choice == "all" else (choice,)
+    settings = policies.PolicySettings(m0=args.m0, history_s=mocap_benchmark.HISTORY_S)
+    with ProgressBar("recorded people's sequences") as bar:
+        return mocap_benchmark.sequence_timelines(folder, recordings, names, settings, bar), ""
+
+
 def command_report(args) -> int:
     from planner.report.markdown_report import check_report_folder
 
@@ -134,4 +169,22 @@ def add_parser(sub) -> None:
         metavar="FILE",
         help="plot a `dnbv track --benchmark --json` output too (the benchmark takes minutes: run it apart)",
     )
+    rep.add_argument(
+        "--mocap-timelines",
+        action="store_true",
+        help="per-sequence policy timelines of the recorded people's benchmark, from its built caches "
+        "(one start each; minutes: the policies run through every 30 s sequence)",
+    )
+    rep.add_argument(
+        "--mocap-build",
+        action="store_true",
+        help="build the recorded people's missing or stale caches first (about 25 minutes for all), then "
+        "--mocap-timelines",
+    )
+    rep.add_argument(
+        "--mocap-benchmark-dir",
+        metavar="DIR",
+        help="the recorded people's benchmark folder, caches in DIR/generated (default datasets/benchmark-mocap)",
+    )
+    rep.add_argument("--mocap", metavar="DIR", help="the motion-capture recordings (default ../shared/mocap)")
     rep.set_defaults(run=command_report)

@@ -19,7 +19,7 @@ import platform
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -74,6 +74,8 @@ class ReportData:
     readings: Comparison | None = None  # the protocol under each reading of eqs. 13-14 (planner.learning.eq_readings)
     policy_runs: dict = field(default_factory=dict)  # {0-based start: {policy: Run}} (planner.report.tracking_report)
     benchmark: list = field(default_factory=list)  # summary rows of `dnbv track --benchmark --json`
+    mocap: Any = None  # the recorded people's per-sequence runs (planner.io.mocap_benchmark.SequenceTimelines)
+    mocap_note: str = ""  # one line on them where they were not run (not built, not asked for)
 
 
 def _sha256(path: Path) -> str:
@@ -94,10 +96,14 @@ def compute_report(
     progress: Progress | None = None,
     policy_runs: dict | None = None,
     benchmark: list | None = None,
+    mocap=None,
+    mocap_note: str = "",
 ) -> ReportData:
     """Everything the report shows. ``sequences``: {mode: SequenceFrames} already prepared;
     policy_runs: `planner.report.tracking_report.policy_runs` of the full sequence; benchmark: the
-    summary of `dnbv track --benchmark --json` (`planner.report.tracking_report.read_benchmark`)."""
+    summary of `dnbv track --benchmark --json` (`planner.report.tracking_report.read_benchmark`);
+    mocap: `planner.io.mocap_benchmark.sequence_timelines` (the recorded people's built
+    sequences run, one start each), or ``mocap_note`` saying in a line why not."""
     import time
 
     frames = list(frames)
@@ -135,6 +141,8 @@ def compute_report(
             "paper": readings.paper_tracking[mode],
             "ours": readings.result(DEFAULT_READING).tracking[mode],
         }
+    if mocap is not None:
+        timings["recorded people's timelines"] = mocap.seconds
     info: dict[str, object] = {}
     if label_path is not None and Path(label_path).is_file():
         info = {"path": str(label_path), "sha256": _sha256(Path(label_path))}
@@ -161,6 +169,8 @@ def compute_report(
         readings,
         dict(policy_runs or {}),
         list(benchmark or []),
+        mocap,
+        mocap_note,
     )
 
 
@@ -615,6 +625,8 @@ def markdown(data: ReportData, figures: dict, inputs: dict) -> str:
     if data.policy_runs or data.benchmark:
         sequence = data.sequences["full"].name if "full" in data.sequences else "the sequence"
         lines += tracking_report.markdown(data.policy_runs, figures, data.benchmark, sequence)
+    if data.mocap is not None or data.mocap_note:
+        lines += tracking_report.mocap_markdown(data.mocap, data.mocap_note, figures)
     lines += ["## Inputs", ""]
     for key, value in inputs.items():
         lines.append(f"* {key}: {value}")
@@ -635,6 +647,7 @@ def results_json(data: ReportData) -> dict:
         "tracking": {mode: {w: r.to_json() for w, r in by.items()} for mode, by in data.tracking.items()},
         "readings": None if data.readings is None else data.readings.to_json(),
         "policies": tracking_report.results_json(data.policy_runs, data.benchmark),
+        "mocap_sequences": tracking_report.mocap_results(data.mocap),
         "paper": {"weights": Weights.paper().as_dict(), "alphas": list(PAPER_ALPHAS), **PAPER},
     }
 
@@ -693,6 +706,10 @@ def write_report(
     if data.benchmark:
         figures["benchmark"] = "figures/" + tracking_report.figure_benchmark(
             data.benchmark, figures_dir / "policy_benchmark.png"
+        )
+    if data.mocap is not None and data.mocap.runs:
+        figures["mocap_timelines"] = "figures/" + tracking_report.figure_sequence_timelines(
+            data.mocap, figures_dir / "mocap_timelines.png"
         )
     text = markdown(data, figures, inputs)
     path = directory / "report.md"

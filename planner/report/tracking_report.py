@@ -5,7 +5,9 @@ Pure pieces `planner.report.markdown_report` assembles: `policy_runs` (every pol
 `planner.tracking.policies.run_policy` as `dnbv track --policy`), `figure_timelines` (per start, one strip
 per policy: the target occluded in the camera, the arm in transit, each move's departure),
 `figure_benchmark` (a `dnbv track --benchmark --json` summary: occluded fraction and moves per
-policy, tuning and held-out seeds apart), `read_benchmark` (that file, checked) and `markdown`.
+policy, tuning and held-out seeds apart), `read_benchmark` (that file, checked) and `markdown`;
+for the recorded people's built sequences (`planner.io.mocap_benchmark.sequence_timelines`),
+`figure_sequence_timelines` (a panel per sequence) and `mocap_markdown`.
 """
 
 from __future__ import annotations
@@ -54,14 +56,34 @@ def timeline_rows(run: Run) -> np.ndarray:
 def figure_timelines(runs: dict[int, dict[str, Run]], rate_hz: float, path: Path) -> str:
     """Per start a panel, per policy two strips over time (s): occluded (red) and moving (blue)."""
 
+    panels = [
+        (f"from view {start + 1}: occluded in the camera (red), arm moving (blue)", by) for start, by in runs.items()
+    ]
+    return _figure_strips(panels, rate_hz, path)
+
+
+def figure_sequence_timelines(timelines, path: Path) -> str:
+    """The recorded people's sequences (`planner.io.mocap_benchmark.SequenceTimelines`): per
+    sequence a panel, per policy its strips as `figure_timelines` draws them."""
+
+    panels = [
+        (f"{name} ({split}), from view {start + 1}: occluded (red), moving (blue)", by)
+        for name, (split, start, by) in timelines.runs.items()
+    ]
+    return _figure_strips(panels, timelines.rate_hz, path)
+
+
+def _figure_strips(panels: list[tuple[str, dict[str, Run]]], rate_hz: float, path: Path) -> str:
+    """One panel per (title, {policy: Run}), per policy two strips over time (s): occluded (red)
+    and moving (blue), with its occluded share and moves."""
+
     plt = pyplot()
-    starts = list(runs)
-    policies = list(next(iter(runs.values()))) if runs else []
-    fig, axes = plt.subplots(len(starts) or 1, 1, figsize=(9, 0.55 * len(policies) * max(len(starts), 1) + 1.2))
+    policies = list(panels[0][1]) if panels else []
+    fig, axes = plt.subplots(len(panels) or 1, 1, figsize=(9, 0.55 * len(policies) * max(len(panels), 1) + 1.2))
     axes = np.atleast_1d(axes)
-    for ax, start in zip(axes, starts, strict=False):
+    for ax, (title, by) in zip(axes, panels, strict=False):
         for row, policy in enumerate(policies):
-            run = runs[start][policy]
+            run = by[policy]
             strips = timeline_rows(run)
             t = np.arange(strips.shape[1] + 1) / rate_hz
             y = len(policies) - 1 - row
@@ -79,8 +101,8 @@ def figure_timelines(runs: dict[int, dict[str, Run]], rate_hz: float, path: Path
             )
         ax.set_yticks([len(policies) - 1 - r + 0.3 for r in range(len(policies))], policies, fontsize=8)
         ax.set_ylim(-0.1, len(policies) + 0.1)
-        ax.set_xlim(0, (len(next(iter(runs[start].values())).held)) / rate_hz * 1.25)
-        ax.set_title(f"from view {start + 1}: occluded in the camera (red), arm moving (blue)", fontsize=9)
+        ax.set_xlim(0, (len(next(iter(by.values())).held)) / rate_hz * 1.25)
+        ax.set_title(title, fontsize=9)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     return save_figure(fig, path)
@@ -182,6 +204,43 @@ def markdown(
                 lines += format_metrics([{**_complete(r), "start": "all"} for r in part]).splitlines()
         lines += ["```", "", f"![benchmark]({figures['benchmark']})", ""]
     return lines
+
+
+def mocap_markdown(timelines, note: str, figures: dict) -> list[str]:
+    """The report's lines on the recorded people's sequences: ``timelines``
+    (`planner.io.mocap_benchmark.SequenceTimelines`) as a table and a figure, or ``note`` alone
+    (one line: not built, or not asked for)."""
+    lines = ["### The recorded people's sequences", ""]
+    if timelines is None or not timelines.runs:
+        return [*lines, note or (timelines.note if timelines is not None else ""), ""]
+    policies = list(next(iter(timelines.runs.values()))[2])
+    count = len(timelines.runs)
+    lines += [
+        f"Each built sequence of `dnbv track --benchmark mocap` (`planner.io.mocap_benchmark`: recorded arm motion "
+        "placed in the cell, the counts and occupied space as cached), every policy from one start (the first "
+        f"reachable of views 11, 3, 22), predictive with its occlusion history: {count} sequences × "
+        f"{len(policies)} policies ran in {timelines.seconds:.0f} s (`dnbv report --mocap-timelines`). "
+        f"{timelines.note}.",
+        "",
+        "| sequence | split | start | " + " | ".join(f"{p}: occluded, moves" for p in policies) + " |",
+        "|---|---|---|" + "---|" * len(policies),
+    ]
+    for name, (split, start, by) in timelines.runs.items():
+        cells = [f"{100 * by[p].occluded.mean():.0f} %, {len(by[p].moves)}" for p in policies]
+        lines.append(f"| {name} | {split} | {start + 1} | " + " | ".join(cells) + " |")
+    lines += ["", f"![recorded people's timelines]({figures['mocap_timelines']})", ""]
+    return lines
+
+
+def mocap_results(timelines) -> list[dict]:
+    """Per (sequence, policy) the run's metrics, with ``sequence`` and ``split`` (results.json)."""
+    if timelines is None:
+        return []
+    return [
+        {"sequence": name, "split": split, **run.metrics()}
+        for name, (split, _, by) in timelines.runs.items()
+        for run in by.values()
+    ]
 
 
 def _complete(row: dict) -> dict:

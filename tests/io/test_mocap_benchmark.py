@@ -120,6 +120,7 @@ def test_the_caches_id_covers_every_build_module_and_not_the_runs():
     from planner.io.mocap_benchmark import sequence_cache
 
     package = Path(sequence_cache.__file__).parent
-    modules = {p.name for p in package.glob("*.py")} - {"__init__.py", "benchmark_runs.py"}
+    readers = {"benchmark_runs.py", "cached_sequences.py"}  # the runs, and the caches read back for the app and report
+    modules = {p.name for p in package.glob("*.py")} - {"__init__.py", *readers}
     assert set(sequence_cache.BUILD_MODULES) == modules  # a new build module must join the id
-    assert "benchmark_runs.py" not in sequence_cache.BUILD_MODULES
+    assert not readers & set(sequence_cache.BUILD_MODULES)

@@ -16,10 +16,19 @@ tuned on this benchmark must read the tuning split only.
 The package by job: `sequences` (the sequences, the split, placing their people),
 `fast_renderer` (the cell and the fast path of rendering a frame), `sequence_cache` (building,
 checking and reading the per-sequence caches; `code_id` covers these three modules only) and
-`benchmark_runs` (running the policies on them: editing it never rebuilds a cache).
+`benchmark_runs` (running the policies on them) and `cached_sequences` (the built sequences read back
+with their people, for the app and the report); editing those two never rebuilds a cache.
 """
 
 from planner.io.mocap_benchmark.benchmark_runs import HISTORY_S, run_mocap_benchmark
+from planner.io.mocap_benchmark.cached_sequences import (
+    CachedSequence,
+    CacheStatus,
+    SequenceTimelines,
+    cache_status,
+    sequence_timelines,
+    status_line,
+)
 from planner.io.mocap_benchmark.fast_renderer import FastRenderer, base_spec, read_pixels, renderer
 from planner.io.mocap_benchmark.sequence_cache import (
     code_id,
@@ -51,10 +60,14 @@ __all__ = [
     "SEQUENCES",
     "STARTS",
     "TUNING",
+    "SequenceTimelines",
     "Actor",
+    "CacheStatus",
+    "CachedSequence",
     "FastRenderer",
     "MocapSequence",
     "base_spec",
+    "cache_status",
     "check_split",
     "code_id",
     "ensure_built",
@@ -66,5 +79,7 @@ __all__ = [
     "renderer",
     "run_mocap_benchmark",
     "sequence_digest",
+    "sequence_timelines",
+    "status_line",
     "usable_sequences",
 ]
