@@ -21,6 +21,7 @@ SLOW_FILES = {
     "test_bad_input.py",
     "test_datasets.py",
     "test_live_node.py",
+    "test_mocap_app.py",
     "test_ros2_transport.py",
     "test_ros1_transport.py",
 }
@@ -32,7 +33,7 @@ SLOW_NAME_PARTS = ("cli", "dnbv_", "process")
 #: browser (chromium takes both cores while it renders).
 XDIST_GROUPS = {
     "ros": {"test_live_node.py", "test_ros2_transport.py", "test_ros1_transport.py", "test_live_view.py"},
-    "browser": {"test_browser.py"},
+    "browser": {"test_browser.py", "test_mocap_app.py"},
 }
 
 
@@ -80,3 +81,14 @@ def dataset_frames(built_datasets):
     from planner.perception.frame_preparation import prepare_frame
 
     return [prepare_frame(built_datasets.load_dataset_scene(n)) for n in built_datasets.list_scenes()]
+
+
+@pytest.fixture(scope="session")
+def small_mocap_cache(tmp_path_factory):
+    """`mocap_cache.build_small_cache`: one recorded people's sequence of 15 frames, built once a
+    session (skips without the shared motion-capture folder)."""
+    import mocap_cache
+
+    if not mocap_cache.TRIAL.is_file():
+        pytest.skip(f"the shared mocap folder is not here ({mocap_cache.TRIAL})")
+    return mocap_cache.build_small_cache(tmp_path_factory.mktemp("mocap-cache"))

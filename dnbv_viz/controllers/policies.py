@@ -24,7 +24,11 @@ def policy_settings(sequence, weights, m0: int) -> PolicySettings:
     recorded people's, `planner.io.mocap_benchmark.CachedSequence.policy_settings`: as
     `dnbv track --benchmark mocap` runs them), else the defaults."""
     own = getattr(sequence, "policy_settings", None)
-    return own(weights=weights, m0=m0) if callable(own) else PolicySettings(weights=weights, m0=m0)
+    if not callable(own):
+        return PolicySettings(weights=weights, m0=m0)
+    settings = own(weights=weights, m0=m0)
+    assert isinstance(settings, PolicySettings), f"{type(sequence).__name__}.policy_settings"
+    return settings
 
 
 class PoliciesController:

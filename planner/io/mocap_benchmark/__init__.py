@@ -22,6 +22,7 @@ with their people, for the app and the report); editing those two never rebuilds
 
 from planner.io.mocap_benchmark.benchmark_runs import HISTORY_S, run_mocap_benchmark
 from planner.io.mocap_benchmark.cached_sequences import (
+    DEFAULT_FOLDER,
     CachedSequence,
     CacheStatus,
     SequenceTimelines,
@@ -53,6 +54,7 @@ from planner.io.mocap_benchmark.sequences import (
 )
 
 __all__ = [
+    "DEFAULT_FOLDER",
     "DURATION_S",
     "HELD_OUT",
     "HISTORY_S",
