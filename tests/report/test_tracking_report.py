@@ -111,3 +111,33 @@ def test_dnbv_report_plots_the_policies_and_a_benchmark_file(built_datasets, tmp
     assert "figures/policy_benchmark.png" in text and (tmp_path / "r" / "figures" / "policy_timelines.png").is_file()
     saved = json.loads((tmp_path / "r" / "results.json").read_text())["policies"]
     assert {r["policy"] for r in saved["runs"]} == set(POLICIES) and len(saved["benchmark"]) == len(POLICIES)
+
+
+def test_dnbv_report_draws_the_recorded_peoples_timelines_when_asked(built_datasets, small_mocap_cache, tmp_path):
+    """`--mocap-timelines`: a table row, a panel per built sequence and its runs in results.json;
+    without it, one line on what is built."""
+    from planner.cli.main import main
+
+    cache = small_mocap_cache
+    mocap = ["--mocap-benchmark-dir", str(cache.benchmark), "--mocap", str(cache.mocap)]
+    argv = [
+        "report",
+        str(tmp_path / "r"),
+        "--scenes",
+        "scene1,scene2",
+        "--tracking",
+        "none",
+        "--policy",
+        "paper",
+        *mocap,
+    ]
+    assert main([*argv, "--mocap-timelines"]) == 0
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert "### The recorded people's sequences" in text and "| lego1-task1 | tuning | 11 | " in text
+    assert "figures/mocap_timelines.png" in text and (tmp_path / "r" / "figures" / "mocap_timelines.png").is_file()
+    saved = json.loads((tmp_path / "r" / "results.json").read_text())["mocap_sequences"]
+    assert [(r["sequence"], r["policy"]) for r in saved] == [("lego1-task1", "paper")]
+    assert main(argv) == 0
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert "1 of 1 recorded people's sequences built in" in text and "`dnbv report --mocap-timelines`" in text
+    assert "| lego1-task1 |" not in text
