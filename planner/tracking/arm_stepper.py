@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.cell.arm_capsules import capsule_segments, swept_arm
-from planner.cell.arm_clearance import near_motion, occupied_obstacles
+from planner.cell.arm_clearance import distance_to_capsules, near_motion, occupied_obstacles
 from planner.cell.motion_timing import JointLimits, Trajectory, move_delta, move_duration, time_path
 from planner.cell.swept_volume import DEFAULT_MARGIN, detour, sweep_collides
 from planner.cell.view_kinematics import robot_for
 from planner.perception.watch_region import WATCH_VOXEL
-from planner.tracking.predict.fronts import fresh_voxels
+from planner.tracking.predict.fronts import Fronts, fresh_voxels
 from planner.tracking.sequence_tracking import SequenceFrames
 
 Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
@@ -278,17 +278,17 @@ class ArmStepper:
         return q_at + chosen.profile.sample(min((k - left) / self.rate_hz, chosen.duration))
 
 
-def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
+def voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
     """Frame k's (centres (M, 3) world m, voxel size m) sets: the cone's SEEN voxels (a plain list
     of them: those alone) and the space beyond the cone (`Occupancy.obstacle_voxels`)."""
     return occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
 
 
 def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, sets=None) -> tuple:
-    """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`_voxel_sets`, or ``sets``), the arm at ``q_arm``
+    """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`voxel_sets`, or ``sets``), the arm at ``q_arm``
     (6,) rad self-filtered."""
 
-    sets = _voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
+    sets = voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
     return tuple(
         occupied_obstacles(
             centres,
@@ -319,14 +319,14 @@ def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Se
 
 
 def lasting_voxels(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
-    """Frame k's obstacle sets (`_voxel_sets`) less the voxels fresh since frame k − 1 (neither the
+    """Frame k's obstacle sets (`voxel_sets`) less the voxels fresh since frame k − 1 (neither the
     voxel nor a face neighbour occupied then: `planner.tracking.predict.fronts.fresh_voxels`). Checked
     every frame of a move, a single frame's stray returns (a speck, gone the next frame) would stop
     the arm for nothing; a hand is there in both."""
-    before = {size: centres for centres, size in (_voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
+    before = {size: centres for centres, size in (voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
     return [
         (centres[~fresh_voxels(centres, before.get(size, np.zeros((0, 3))), size)], size)
-        for centres, size in _voxel_sets(occupied, k, voxel)
+        for centres, size in voxel_sets(occupied, k, voxel)
     ]
 
 
@@ -391,6 +391,54 @@ def transit_meets(
         )
         for step in range(1, last + 1)
     )
+
+
+def move_meets_fronts(
+    robot,
+    kinematics,
+    move: Move,
+    i: int,
+    fronts: Fronts,
+    rate_hz: float,
+    horizon_s: float,
+    voxel_size: float,
+    still: Sequence[tuple[np.ndarray, float]] = (),
+    slack: float = 0.0,
+) -> bool:
+    """Whether the move from view i (``move``) would meet the moving fronts (`planner.tracking.predict.fronts`):
+    at each of its frames s (τ = s / rate s after leaving) the front voxels moved on at their
+    velocities for min(τ, ``horizon_s``) (a hand's velocity holds for tenths of a second; beyond,
+    where they would be then) against the arm's capsules there, within the sweep's margin, the
+    voxel's ball (``voxel_size`` m, the fronts' lattice) and half the capsules' motion over a frame.
+    What a hand coming into the path of a move checked free when it leaves looks like, seen
+    before it comes. still: the obstacles now, as (centres (M, 3) world m, voxel size m) sets (a
+    sweep's, `voxel_sets`, self-filtered), checked at every frame with ``slack`` m more (a
+    surface's jitter by a voxel: a move that skims it at the sweep's margin meets it a frame later)."""
+    if (len(fronts.positions) == 0 and not any(len(c) for c, _ in still)) or len(move.facets) == 0:
+        return False
+    q = np.asarray(kinematics.joints[i], dtype=np.float64) + np.vstack([move.offsets, move.delta])  # (d + 1, 6)
+    arm = swept_arm(robot)
+    starts, ends = capsule_segments(arm, q)  # (d + 1, C, 3)
+    moved = np.maximum(np.linalg.norm(np.diff(starts, axis=0), axis=2), np.linalg.norm(np.diff(ends, axis=0), axis=2))
+    half_step = 0.5 * np.r_[0.0, moved.max(axis=1)]  # (d + 1,) m: a frame's motion, half either side
+    radius = np.asarray(arm.capsules.radius)[None, :] + DEFAULT_MARGIN
+    reach = radius + 0.5 * math.sqrt(3.0) * voxel_size
+    low, high = np.minimum(starts, ends).min(axis=(0, 1)), np.maximum(starts, ends).max(axis=(0, 1))
+    near = []  # (centres, reach (1, C)): only what the arm comes near on the way
+    for centres, size in still:
+        pad = radius + 0.5 * math.sqrt(3.0) * size + slack
+        bound = float(pad.max() + half_step.max())
+        inside = np.all((centres >= low - bound) & (centres <= high + bound), axis=1)
+        if inside.any():
+            near.append((centres[inside], pad))
+    for s in range(len(q)):
+        at = fronts.positions + min(s / rate_hz, horizon_s) * fronts.velocities
+        if len(at) and (distance_to_capsules(at, starts[s], ends[s]) < reach + half_step[s]).any():
+            return True
+        for centres, pad in near:
+            if (distance_to_capsules(centres, starts[s], ends[s]) < pad + half_step[s]).any():
+                return True
+    return False
 
 
 def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):

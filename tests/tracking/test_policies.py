@@ -265,3 +265,41 @@ def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_g
         speck = list(passing)
         speck[k] = blob
         assert run_policy("hysteresis", frames, a, occluders=speck).contacts == 0
+
+
+def test_a_move_meets_the_fronts_heading_into_its_path_and_not_those_heading_away(base_frame):
+    """A blob of front voxels 30 cm in from the camera's position half-way along the move a → b
+    (towards the target: the arm is all outside the dome, so at least 30 cm from it throughout):
+    moving towards it at the speed that brings it there by then, the move meets it; a tenth as
+    fast, moving away, or not moved on (no horizon), it does not; as still obstacles it does only
+    with a slack that bridges the 30 cm."""
+    from planner.cell.view_kinematics import robot_for
+    from planner.tracking.arm_stepper import move_meets_fronts, transits_for
+    from planner.tracking.predict.fronts import Fronts
+
+    views = reachable(base_frame)
+    a, b = views[0], views[-1]
+    frames = frames_with(base_frame, [[]] * 3)
+    transits = transits_for(frames, PolicySettings().limits)
+    move, robot, kin = transits.move(a, b), robot_for(base_frame.scene.mount), base_frame.kinematics
+    half = len(move.facets) // 2
+    camera = move.positions_in_world[half]
+    outward = camera - base_frame.dome.target_in_world
+    outward /= np.linalg.norm(outward)
+    blob = camera - 0.3 * outward + np.stack(np.meshgrid(*[np.arange(-1, 2) * 0.02] * 3), axis=-1).reshape(-1, 3)
+
+    def meets(velocity, horizon_s=0.2, still=(), slack=0.0):
+        fronts = Fronts(blob, np.broadcast_to(velocity, blob.shape).copy())
+        return move_meets_fronts(robot, kin, move, a, fronts, frames.rate_hz, horizon_s, 0.02, still, slack)
+
+    time_there = half / frames.rate_hz
+    towards = outward * 0.3 / time_there
+    assert meets(towards, horizon_s=10.0)
+    assert not meets(towards * 0.1, horizon_s=10.0)  # a fifth of the way by the move's end
+    assert not meets(-towards, horizon_s=10.0)
+    assert not meets(towards, horizon_s=0.0)  # not moved on: where they are now is clear
+    nothing = Fronts(np.zeros((0, 3)), np.zeros((0, 3)))
+    assert not move_meets_fronts(robot, kin, move, a, nothing, frames.rate_hz, 0.2, 0.02)
+    still = [(blob, 0.02)]
+    assert not move_meets_fronts(robot, kin, move, a, nothing, frames.rate_hz, 0.2, 0.02, still, 0.0)
+    assert move_meets_fronts(robot, kin, move, a, nothing, frames.rate_hz, 0.2, 0.02, still, 0.3)
