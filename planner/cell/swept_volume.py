@@ -143,7 +143,7 @@ caches (capsules per URDF, arm model per mount) are filled once.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -231,6 +231,9 @@ class SweepResult:
     link: str | None
     min_clearance: float
     n_samples: int
+    #: an obstacle the path meets (its ball's centre (3,) world m and radius m), None if free: any
+    #: set of obstacles holding it makes the same path collide (`detour`'s witnesses); not compared.
+    witness: tuple[np.ndarray, float] | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -240,6 +243,49 @@ class _MoveCheck:
     capsule: int
     min_clearance: float
     n_samples: int
+    witness: tuple[np.ndarray, float] | None = field(default=None, compare=False)
+
+
+def _witness(obstacles: Obstacles, start: np.ndarray, end: np.ndarray, radius: float, margin: float):
+    """(centre (3,) m, ball radius m) of an obstacle whose ball comes within ``margin`` of the
+    capsule start → end (3,) of ``radius`` m, the nearest; None if none does."""
+    assert obstacles.tree is not None
+    length = float(np.linalg.norm(end - start))
+    count = max(int(np.ceil(length / max(radius, 1e-3))), 1) + 1
+    centres = start + np.linspace(0.0, 1.0, count)[:, None] * (end - start)
+    reach = radius + obstacles.radius + margin + 0.5 * length / (count - 1)  # the foot within half a spacing
+    lists = obstacles.tree.query_ball_point(centres, reach)
+    indices = np.unique(np.concatenate([np.asarray(items, dtype=np.int64) for items in lists]))
+    if len(indices) == 0:
+        return None
+    points = obstacles.centres_in_world[indices]
+    distances = segment_distances(points, np.broadcast_to(start, points.shape), np.broadcast_to(end, points.shape))
+    nearest = int(np.argmin(distances))
+    if distances[nearest] - radius - obstacles.radius >= margin:
+        return None
+    return points[nearest].copy(), float(obstacles.radius)
+
+
+#: witnesses a memo keeps per path (`remember_witness`): the last ones found, a voxel flickering
+#: off for a frame leaves the others
+MAX_WITNESSES = 8
+
+
+def holds_witness(obstacles: ObstacleSets, witnesses: list[tuple[np.ndarray, float]]) -> bool:
+    """Whether one of the obstacle sets holds one of the witnesses (`SweepResult.witness`): a ball
+    of that radius at exactly that centre (voxel centres are computed alike every frame)."""
+    for o in obstacle_sets(obstacles):
+        centres = [centre for centre, radius in witnesses if radius == o.radius]
+        if centres and len(o.centres_in_world):
+            if (o.centres_in_world[:, None, :] == np.array(centres)[None]).all(axis=2).any():
+                return True
+    return False
+
+
+def remember_witness(memo: dict, key, result: SweepResult) -> None:
+    """Keep a colliding sweep's witness for ``key`` in ``memo`` (the last `MAX_WITNESSES`)."""
+    if result.witness is not None:
+        memo[key] = [*memo.get(key, [])[-(MAX_WITNESSES - 1) :], result.witness]
 
 
 def _covering(length: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +346,10 @@ def _check_move(
         first, first_capsule, clearance = _check_instances(arm, plan, starts, ends, capsule, sample, obstacles, margin)
         min_clearance = min(min_clearance, clearance)
         if first >= 0:
-            return _MoveCheck(True, float(plan.fractions[first]), first_capsule, min_clearance, hi)
+            radius = float(arm.capsules.radius[first_capsule])
+            a, b = starts[first, first_capsule], ends[first, first_capsule]
+            witness = _witness(obstacles, a, b, radius, margin)
+            return _MoveCheck(True, float(plan.fractions[first]), first_capsule, min_clearance, hi, witness)
         lo = hi
     return _MoveCheck(False, math.nan, -1, min_clearance, n_total)
 
@@ -456,6 +505,7 @@ def _check_move_sets(
         first.capsule,
         min(c.min_clearance for c in checks),
         max(c.n_samples for c in checks),
+        first.witness,
     )
 
 
@@ -494,13 +544,14 @@ def trajectory_collides(
     n_samples = 0
     min_clearance = math.inf
     first: tuple[int, float, int] | None = None  # (move, fraction, capsule)
+    witness = None
     for k in range(trajectory.n_waypoints - 1):
         delta = positions[k + 1] - positions[k]
         check = _check_move_sets(arm, positions[k], delta, sets, margin, step, stop_at_collision)
         n_samples += check.n_samples
         min_clearance = min(min_clearance, check.min_clearance)
         if check.collides and first is None:
-            first = (k, check.fraction, check.capsule)
+            first, witness = (k, check.fraction, check.capsule), check.witness
             if stop_at_collision:
                 break
     if first is None:
@@ -510,7 +561,7 @@ def trajectory_collides(
     moment = float(trajectory.departures[move]) + _time_of_progress(
         fraction, total, float(trajectory.accel_times[move])
     )
-    return SweepResult(True, moment, fraction, move, arm.capsules.links[capsule], min_clearance, n_samples)
+    return SweepResult(True, moment, fraction, move, arm.capsules.links[capsule], min_clearance, n_samples, witness)
 
 
 def sweep_collides(
@@ -578,6 +629,7 @@ def detour(
     step_m: float = DEFAULT_STEP,
     limits: JointLimits = UR10_LIMITS,
     max_vias: int | None = None,
+    witnesses: dict | None = None,
 ) -> Detour | None:
     """A collision-free path from ``start_view`` to ``goal_view`` (0-based, reachable), or None.
 
@@ -585,7 +637,10 @@ def detour(
     reachable views in `detour_order` (at most ``max_vias`` of them; the leg to the via view is
     checked first), the arm stopping at the via view. kinematics: the views' configurations
     (``solve_views``). Each check stops at its first contact (`trajectory_collides`), so the
-    returned path's sweep covers all its samples.
+    returned path's sweep covers all its samples. witnesses: a memo the caller keeps over frames
+    (path → the obstacle it met, `SweepResult.witness`): a path whose witness the obstacles still
+    hold collides again without a sweep (exactly: the verdict is the same, the frames of a blocked
+    arm's retries share most voxels).
     """
     start, goal = int(start_view), int(goal_view)
     reachable = np.asarray(kinematics.reachable, dtype=bool)
@@ -593,16 +648,29 @@ def detour(
         if not 0 <= view < kinematics.n_views or not reachable[view]:
             raise ValueError(f"{name}: view {view} is not a reachable view (0-based, of {kinematics.n_views})")
     joints = kinematics.joints
+    memo = {} if witnesses is None else witnesses
+
+    def collides(views: tuple[int, ...], path: Trajectory) -> SweepResult | None:
+        """None if the path collides (a held witness, or swept), else its free sweep."""
+        key = (views, float(margin), float(step_m))
+        if key in memo and holds_witness(obstacles, memo[key]):
+            return None
+        result = trajectory_collides(robot, path, obstacles, margin, step_m)
+        if not result.collides:
+            return result
+        remember_witness(memo, key, result)
+        return None
+
     direct = time_path(np.stack([joints[start], joints[goal]]), limits)
-    result = trajectory_collides(robot, direct, obstacles, margin, step_m)
-    if not result.collides:
+    result = collides((start, goal), direct)
+    if result is not None:
         return Detour((start, goal), direct, 0.0, result)
     distances = kinematics.joint_distances
     order = detour_order(kinematics, start, goal)
     for via in order if max_vias is None else order[: int(max_vias)]:
         path = time_path(np.stack([joints[start], joints[via], joints[goal]]), limits)
-        result = trajectory_collides(robot, path, obstacles, margin, step_m)
-        if not result.collides:
+        result = collides((start, int(via), goal), path)
+        if result is not None:
             extra = float(distances[start, via] + distances[via, goal] - distances[start, goal])
             return Detour((start, int(via), goal), path, extra, result)
     return None

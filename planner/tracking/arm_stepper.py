@@ -14,7 +14,7 @@ import numpy as np
 from planner.cell.arm_capsules import capsule_segments, swept_arm
 from planner.cell.arm_clearance import distance_to_capsules, near_motion, occupied_obstacles
 from planner.cell.motion_timing import JointLimits, Trajectory, move_delta, move_duration, time_path
-from planner.cell.swept_volume import DEFAULT_MARGIN, detour, sweep_collides
+from planner.cell.swept_volume import DEFAULT_MARGIN, detour, holds_witness, remember_witness, sweep_collides
 from planner.cell.view_kinematics import robot_for
 from planner.perception.watch_region import WATCH_VOXEL
 from planner.tracking.predict.fronts import Fronts, fresh_voxels
@@ -97,6 +97,12 @@ class Move:
     positions_in_world: np.ndarray
     path_m: float
     offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+
+    def staying(self) -> Move:
+        """The arm held where the move leaves from over the move's frames (no motion): what
+        waiting instead looks like to a check over them."""
+        still = np.zeros_like(self.offsets)
+        return Move(self.duration, np.zeros(6), self.profile, self.facets, self.positions_in_world, 0.0, still)
 
 
 class Transits:
@@ -221,6 +227,7 @@ class ArmStepper:
         self.path_m, self.joint_rad, self.collisions = 0.0, 0.0, 0
         self.contacts = 0  # frames in transit whose arm motion met that frame's occupied voxels
         self._met = False  # the move under way has met occupied voxels (counted once in collisions)
+        self._witnesses: dict = {}  # path → the obstacle it last met (`_safe_target`)
 
     def step(self, k: int, choose: Chooser) -> ArmStep:
         """Frame k (0, 1, … in order): the arm's motion since the last frame checked against this
@@ -248,7 +255,7 @@ class ArmStepper:
             if target != self.at and self.occupied is not None:
                 kin = self.frame.kinematics
                 target, collided = _safe_target(
-                    self.transits.robot, kin, self.at, target, self.occupied, k, self.frame, self.avoid
+                    self.transits.robot, kin, self.at, target, self.occupied, k, self.frame, self.avoid, self._witnesses
                 )
                 self.collisions += collided
             if target != self.at:
@@ -278,7 +285,7 @@ class ArmStepper:
         return q_at + chosen.profile.sample(min((k - left) / self.rate_hz, chosen.duration))
 
 
-def voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
+def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
     """Frame k's (centres (M, 3) world m, voxel size m) sets: the cone's SEEN voxels (a plain list
     of them: those alone) and the space beyond the cone (`Occupancy.obstacle_voxels`)."""
     return occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
@@ -288,7 +295,7 @@ def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int,
     """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`voxel_sets`, or ``sets``), the arm at ``q_arm``
     (6,) rad self-filtered."""
 
-    sets = voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
+    sets = _voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
     return tuple(
         occupied_obstacles(
             centres,
@@ -323,10 +330,10 @@ def lasting_voxels(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list
     voxel nor a face neighbour occupied then: `planner.tracking.predict.fronts.fresh_voxels`). Checked
     every frame of a move, a single frame's stray returns (a speck, gone the next frame) would stop
     the arm for nothing; a hand is there in both."""
-    before = {size: centres for centres, size in (voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
+    before = {size: centres for centres, size in (_voxel_sets(occupied, k - 1, voxel) if k > 0 else [])}
     return [
         (centres[~fresh_voxels(centres, before.get(size, np.zeros((0, 3))), size)], size)
-        for centres, size in voxel_sets(occupied, k, voxel)
+        for centres, size in _voxel_sets(occupied, k, voxel)
     ]
 
 
@@ -402,8 +409,6 @@ def move_meets_fronts(
     rate_hz: float,
     horizon_s: float,
     voxel_size: float,
-    still: Sequence[tuple[np.ndarray, float]] = (),
-    slack: float = 0.0,
 ) -> bool:
     """Whether the move from view i (``move``) would meet the moving fronts (`planner.tracking.predict.fronts`):
     at each of its frames s (τ = s / rate s after leaving) the front voxels moved on at their
@@ -411,45 +416,49 @@ def move_meets_fronts(
     where they would be then) against the arm's capsules there, within the sweep's margin, the
     voxel's ball (``voxel_size`` m, the fronts' lattice) and half the capsules' motion over a frame.
     What a hand coming into the path of a move checked free when it leaves looks like, seen
-    before it comes. still: the obstacles now, as (centres (M, 3) world m, voxel size m) sets (a
-    sweep's, `voxel_sets`, self-filtered), checked at every frame with ``slack`` m more (a
-    surface's jitter by a voxel: a move that skims it at the sweep's margin meets it a frame later)."""
-    if (len(fronts.positions) == 0 and not any(len(c) for c, _ in still)) or len(move.facets) == 0:
+    before it comes (`PolicySettings.avoid_fronts`)."""
+    if len(fronts.positions) == 0 or len(move.facets) == 0:
         return False
     q = np.asarray(kinematics.joints[i], dtype=np.float64) + np.vstack([move.offsets, move.delta])  # (d + 1, 6)
     arm = swept_arm(robot)
     starts, ends = capsule_segments(arm, q)  # (d + 1, C, 3)
     moved = np.maximum(np.linalg.norm(np.diff(starts, axis=0), axis=2), np.linalg.norm(np.diff(ends, axis=0), axis=2))
     half_step = 0.5 * np.r_[0.0, moved.max(axis=1)]  # (d + 1,) m: a frame's motion, half either side
-    radius = np.asarray(arm.capsules.radius)[None, :] + DEFAULT_MARGIN
-    reach = radius + 0.5 * math.sqrt(3.0) * voxel_size
-    low, high = np.minimum(starts, ends).min(axis=(0, 1)), np.maximum(starts, ends).max(axis=(0, 1))
-    near = []  # (centres, reach (1, C)): only what the arm comes near on the way
-    for centres, size in still:
-        pad = radius + 0.5 * math.sqrt(3.0) * size + slack
-        bound = float(pad.max() + half_step.max())
-        inside = np.all((centres >= low - bound) & (centres <= high + bound), axis=1)
-        if inside.any():
-            near.append((centres[inside], pad))
+    reach = np.asarray(arm.capsules.radius)[None, :] + DEFAULT_MARGIN + 0.5 * math.sqrt(3.0) * voxel_size
     for s in range(len(q)):
         at = fronts.positions + min(s / rate_hz, horizon_s) * fronts.velocities
-        if len(at) and (distance_to_capsules(at, starts[s], ends[s]) < reach + half_step[s]).any():
+        if (distance_to_capsules(at, starts[s], ends[s]) < reach + half_step[s]).any():
             return True
-        for centres, pad in near:
-            if (distance_to_capsules(centres, starts[s], ends[s]) < pad + half_step[s]).any():
-                return True
     return False
 
 
-def _safe_target(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame, avoid: bool):
-    """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0)."""
+def _safe_target(
+    robot,
+    kinematics,
+    at: int,
+    target: int,
+    occupied: Sequence[np.ndarray],
+    k: int,
+    frame,
+    avoid: bool,
+    witnesses: dict | None = None,
+):
+    """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0).
+    witnesses: the caller's memo over frames of the obstacle each path met
+    (`planner.cell.swept_volume.detour`): a blocked arm retrying every frame sweeps again only
+    when that obstacle is gone."""
 
+    memo = {} if witnesses is None else witnesses
     obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
-    if not sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides:
-        return target, 0
+    key = ("movej", at, target)
+    if not (key in memo and holds_witness(obstacles, memo[key])):
+        direct = sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles)
+        if not direct.collides:
+            return target, 0
+        remember_witness(memo, key, direct)
     if not avoid:
         return target, 1
-    way = detour(robot, at, target, kinematics, obstacles, max_vias=8)
+    way = detour(robot, at, target, kinematics, obstacles, max_vias=8, witnesses=memo)
     return (at if way is None else way.views[1]), 0
 
 

@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.base.errors import InputError
-from planner.cell.arm_clearance import DEFAULT_SELF_PADDING, occupied_obstacles
 from planner.cell.motion_timing import UR10_LIMITS, JointLimits, Trajectory, time_path
 from planner.core.decision import next_view, occluded_views
 from planner.core.objective import PAPER_M0, Weights
@@ -60,7 +59,6 @@ from planner.tracking.arm_stepper import (
     move_meets_fronts,
     transit_meets,
     transits_for,
-    voxel_sets,
 )
 from planner.tracking.oracle_path import move_count_cost, oracle_path, path_problem
 from planner.tracking.predict.cluster_tracks import OcclusionPredictor
@@ -131,8 +129,6 @@ class PolicySettings:
     #: a predictive move is not made when the moving fronts would meet it on its way
     #: (`planner.tracking.arm_stepper.move_meets_fronts`): the next best, or staying.
     avoid_fronts: bool = True
-    #: m more than the sweep's margin a predictive move keeps from what is occupied now (0: the margin alone).
-    still_slack: float = 0.02
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,12 +342,8 @@ def predictive_chooser(
                 history.observe(occluded_views(frames.frames[j], settings.m0))
             observed.add(j)
 
-    obstacle_sets_now: list[tuple[np.ndarray, float]] = []
-
     def choose(k: int, held: int, rested: float) -> int:
-        nonlocal obstacle_sets_now
         observe_up_to(k)
-        obstacle_sets_now = voxel_sets(occluders, k, first.grid.voxel_size)
         decision = next_view(frames.frames[k], held, settings.weights, settings.m0)
         if predictor is not None:
             predicted = predictor.predict(horizons).occluded  # (T, N)
@@ -395,30 +387,15 @@ def predictive_chooser(
         return held
 
     def meets_fronts(held: int, view: int) -> bool:
-        """The move held → view would meet the fronts on its way (`move_meets_fronts`)."""
+        """The move held → view would meet the fronts on its way (`move_meets_fronts`) where staying
+        would not: a move away from a hand heading for the arm is no worse than waiting for it."""
         if not settings.avoid_fronts or fronts is None:
             return False
-        move = transits.move(held, view)
-        front = settings.fronts
-        still = []
-        if settings.still_slack > 0:  # the sweep's obstacles now, less the arm at rest padded by the slack too
-            q_held, padding = first.kinematics.joints[held], DEFAULT_SELF_PADDING + settings.still_slack
-            target, clearance = first.dome.target_in_world, first.scene.projection.target_clearance
-            for centres, size in obstacle_sets_now:
-                kept = occupied_obstacles(centres, target, size, clearance, transits.robot, q_held, padding)
-                still.append((kept.centres_in_world, size))
-        return move_meets_fronts(
-            transits.robot,
-            first.kinematics,
-            move,
-            held,
-            fronts.fronts,
-            rate,
-            front.horizon_s,
-            front.voxel_size,
-            still,
-            settings.still_slack,
-        )
+        move, front = transits.move(held, view), settings.fronts
+        args = (rate, front.horizon_s, front.voxel_size)
+        if not move_meets_fronts(transits.robot, first.kinematics, move, held, fronts.fronts, *args):
+            return False
+        return not move_meets_fronts(transits.robot, first.kinematics, move.staying(), held, fronts.fronts, *args)
 
     return WatchingChooser(choose, observe_up_to)  # observed every frame; a plain call catches up
 

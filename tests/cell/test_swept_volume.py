@@ -355,6 +355,32 @@ def test_detour_is_the_direct_move_when_free_and_none_when_boxed_in(base_frame, 
         S.detour(robot, WALL_START, unreachable, kinematics, empty)
 
 
+def test_a_paths_witness_makes_it_collide_again_only_while_the_obstacles_hold_it(base_frame, robot, arm):
+    """A colliding sweep names an obstacle within the margin (its witness); a detour remembering
+    the witnesses gives what a fresh one does, frame after frame: the wall still there (the paths
+    it blocked blocked again without a sweep), then gone (swept again, free)."""
+    kinematics = base_frame.kinematics
+    centres, _, _ = wall_across(base_frame, arm, WALL_START, WALL_GOAL, 0.10)
+    obstacles = arm_clearance.obstacles_from_centres(centres)
+    hit = S.sweep_collides(robot, kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL], obstacles)
+    assert hit.collides and hit.witness is not None
+    centre, radius = hit.witness
+    assert radius == obstacles.radius and (centres == centre).all(axis=1).any()
+    # within the margin of the arm somewhere along the move: alone it blocks the move too
+    alone = arm_clearance.obstacles_from_centres(centre[None])
+    assert S.sweep_collides(robot, kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL], alone).collides
+    assert S.holds_witness(obstacles, [hit.witness]) and not S.holds_witness(
+        arm_clearance.obstacles_from_centres(centres[(centres != centre).any(axis=1)]), [hit.witness]
+    )
+    memo: dict = {}
+    empty = arm_clearance.obstacles_from_centres(np.zeros((0, 3)))
+    for frame_obstacles in (obstacles, obstacles, empty, obstacles):
+        fresh = S.detour(robot, WALL_START, WALL_GOAL, kinematics, frame_obstacles)
+        remembered = S.detour(robot, WALL_START, WALL_GOAL, kinematics, frame_obstacles, witnesses=memo)
+        assert fresh is not None and remembered is not None and remembered.views == fresh.views
+    assert memo  # the blocked paths' witnesses were kept
+
+
 # -- obstacles ------------------------------------------------------------------------------
 def test_obstacles_at_the_target_are_ignored(scene, base_frame, robot):
     target = scene.target_in_world

@@ -271,8 +271,7 @@ def test_a_move_meets_the_fronts_heading_into_its_path_and_not_those_heading_awa
     """A blob of front voxels 30 cm in from the camera's position half-way along the move a → b
     (towards the target: the arm is all outside the dome, so at least 30 cm from it throughout):
     moving towards it at the speed that brings it there by then, the move meets it; a tenth as
-    fast, moving away, or not moved on (no horizon), it does not; as still obstacles it does only
-    with a slack that bridges the 30 cm."""
+    fast, moving away, or not moved on (no horizon), it does not; nor with no fronts."""
     from planner.cell.view_kinematics import robot_for
     from planner.tracking.arm_stepper import move_meets_fronts, transits_for
     from planner.tracking.predict.fronts import Fronts
@@ -288,9 +287,9 @@ def test_a_move_meets_the_fronts_heading_into_its_path_and_not_those_heading_awa
     outward /= np.linalg.norm(outward)
     blob = camera - 0.3 * outward + np.stack(np.meshgrid(*[np.arange(-1, 2) * 0.02] * 3), axis=-1).reshape(-1, 3)
 
-    def meets(velocity, horizon_s=0.2, still=(), slack=0.0):
+    def meets(velocity, horizon_s=0.2):
         fronts = Fronts(blob, np.broadcast_to(velocity, blob.shape).copy())
-        return move_meets_fronts(robot, kin, move, a, fronts, frames.rate_hz, horizon_s, 0.02, still, slack)
+        return move_meets_fronts(robot, kin, move, a, fronts, frames.rate_hz, horizon_s, 0.02)
 
     time_there = half / frames.rate_hz
     towards = outward * 0.3 / time_there
@@ -300,6 +299,3 @@ def test_a_move_meets_the_fronts_heading_into_its_path_and_not_those_heading_awa
     assert not meets(towards, horizon_s=0.0)  # not moved on: where they are now is clear
     nothing = Fronts(np.zeros((0, 3)), np.zeros((0, 3)))
     assert not move_meets_fronts(robot, kin, move, a, nothing, frames.rate_hz, 0.2, 0.02)
-    still = [(blob, 0.02)]
-    assert not move_meets_fronts(robot, kin, move, a, nothing, frames.rate_hz, 0.2, 0.02, still, 0.0)
-    assert move_meets_fronts(robot, kin, move, a, nothing, frames.rate_hz, 0.2, 0.02, still, 0.3)
