@@ -126,9 +126,11 @@ class PolicySettings:
     history_s: float = 0.0
     #: s beyond the predictions' window a candidate counts visible for its expected share (1 − history).
     history_horizon_s: float = 3.0
-    #: a predictive move is not made when the moving fronts would meet it on its way
-    #: (`planner.tracking.arm_stepper.move_meets_fronts`): the next best, or staying.
-    avoid_fronts: bool = True
+    #: a predictive move is not made when the moving fronts would meet it on its way and staying
+    #: would not (`planner.tracking.arm_stepper.move_meets_fronts`): the next best, or staying. Off:
+    #: on the recorded people it added occluded frames and plan time without fewer collisions
+    #: (docs/results/tracking.md).
+    avoid_fronts: bool = False
 
 
 @dataclass(frozen=True, eq=False)
