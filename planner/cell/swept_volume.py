@@ -143,6 +143,7 @@ caches (capsules per URDF, arm model per mount) are filled once.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -271,15 +272,22 @@ def _witness(obstacles: Obstacles, start: np.ndarray, end: np.ndarray, radius: f
 MAX_WITNESSES = 8
 
 
-def holds_witness(obstacles: ObstacleSets, witnesses: list[tuple[np.ndarray, float]]) -> bool:
-    """Whether one of the obstacle sets holds one of the witnesses (`SweepResult.witness`): a ball
-    of that radius at exactly that centre (voxel centres are computed alike every frame)."""
-    for o in obstacle_sets(obstacles):
-        centres = [centre for centre, radius in witnesses if radius == o.radius]
-        if centres and len(o.centres_in_world):
-            if (o.centres_in_world[:, None, :] == np.array(centres)[None]).all(axis=2).any():
-                return True
+def holds_witness(balls: Sequence[tuple[np.ndarray, float]], witnesses: list[tuple[np.ndarray, float]]) -> bool:
+    """Whether one of the sets of balls (centres (M, 3) world m, radius m: `balls_of` a sweep's
+    obstacles) holds one of the witnesses (`SweepResult.witness`): a ball of that radius at exactly
+    that centre (voxel centres are computed alike every frame)."""
+    for held, ball in balls:
+        for centre, radius in witnesses:
+            if radius == ball and len(held):
+                rows = np.flatnonzero(held[:, 0] == centre[0])  # one coordinate first: a few rows
+                if len(rows) and bool((held[rows, 1:] == centre[1:]).all(axis=1).any()):
+                    return True
     return False
+
+
+def balls_of(obstacles: ObstacleSets) -> list[tuple[np.ndarray, float]]:
+    """The obstacle sets as (centres (M, 3) world m, ball radius m), as `holds_witness` reads them."""
+    return [(o.centres_in_world, o.radius) for o in obstacle_sets(obstacles)]
 
 
 def remember_witness(memo: dict, key, result: SweepResult) -> None:
@@ -649,11 +657,12 @@ def detour(
             raise ValueError(f"{name}: view {view} is not a reachable view (0-based, of {kinematics.n_views})")
     joints = kinematics.joints
     memo = {} if witnesses is None else witnesses
+    balls = balls_of(obstacles)
 
     def collides(views: tuple[int, ...], path: Trajectory) -> SweepResult | None:
         """None if the path collides (a held witness, or swept), else its free sweep."""
         key = (views, float(margin), float(step_m))
-        if key in memo and holds_witness(obstacles, memo[key]):
+        if key in memo and holds_witness(balls, memo[key]):
             return None
         result = trajectory_collides(robot, path, obstacles, margin, step_m)
         if not result.collides:

@@ -291,8 +291,8 @@ def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tu
     return occupied.obstacle_voxels(k, voxel) if isinstance(occupied, Occupancy) else [(occupied[k], voxel)]
 
 
-def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, sets=None) -> tuple:
-    """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`voxel_sets`, or ``sets``), the arm at ``q_arm``
+def frame_obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, sets=None) -> tuple:
+    """Frame k's `planner.cell.arm_clearance.Obstacles` sets (`_voxel_sets`, or ``sets``), the arm at ``q_arm``
     (6,) rad self-filtered."""
 
     sets = _voxel_sets(occupied, k, frame.grid.voxel_size) if sets is None else sets
@@ -309,12 +309,39 @@ def _obstacles(robot, q_arm: np.ndarray, occupied: Sequence[np.ndarray], k: int,
     )
 
 
-def move_collides(robot, kinematics, at: int, target: int, occupied: Sequence[np.ndarray], k: int, frame) -> bool:
-    """Whether the move at → target's swept volume (the links' capsules) meets frame k's occupied
-    voxels (`_obstacles`)."""
+def frame_balls(occupied: Sequence[np.ndarray], k: int, frame) -> list[tuple[np.ndarray, float]]:
+    """Frame k's voxel sets (`_voxel_sets`) as balls (centres, √3/2 · voxel size m), unfiltered: a
+    witness found among a move's filtered obstacles passes the same filters (the target's
+    clearance, the arm at the same view) whenever its voxel is occupied again, so membership here
+    is membership there (`planner.cell.swept_volume.holds_witness`)."""
+    return [(centres, 0.5 * math.sqrt(3.0) * size) for centres, size in _voxel_sets(occupied, k, frame.grid.voxel_size)]
 
-    obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)
-    return sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles).collides
+
+def move_collides(
+    robot,
+    kinematics,
+    at: int,
+    target: int,
+    occupied: Sequence[np.ndarray],
+    k: int,
+    frame,
+    witnesses: dict | None = None,
+    obstacles: tuple | None = None,
+) -> bool:
+    """Whether the move at → target's swept volume (the links' capsules) meets frame k's occupied
+    voxels (`frame_obstacles`; ``obstacles`` when the caller has them, e.g. for every move from ``at``).
+    witnesses: a memo over frames of the obstacles the move met (as `_safe_target`'s): while frame
+    k holds one, it collides without a sweep."""
+
+    key = ("movej", at, target)
+    if witnesses is not None and key in witnesses and holds_witness(frame_balls(occupied, k, frame), witnesses[key]):
+        return True
+    if obstacles is None:
+        obstacles = frame_obstacles(robot, kinematics.joints[at], occupied, k, frame)
+    result = sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles)
+    if witnesses is not None:
+        remember_witness(witnesses, key, result)
+    return result.collides
 
 
 def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame):
@@ -360,7 +387,7 @@ def motion_meets(
     nearby = [(c[keep], size) for (c, size), keep in zip(lasting, within, strict=True) if keep.any()]
     if not nearby:
         return False  # nothing lasting within reach: no trees to build, no sweep
-    obstacles = _obstacles(robot, q_now, occupied, k, frame, nearby)
+    obstacles = frame_obstacles(robot, q_now, occupied, k, frame, nearby)
     return sweep_collides(robot, q_before, q_now, obstacles).collides
 
 
@@ -449,9 +476,9 @@ def _safe_target(
     when that obstacle is gone."""
 
     memo = {} if witnesses is None else witnesses
-    obstacles = _obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
+    obstacles = frame_obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
     key = ("movej", at, target)
-    if not (key in memo and holds_witness(obstacles, memo[key])):
+    if not (key in memo and holds_witness(frame_balls(occupied, k, frame), memo[key])):
         direct = sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles)
         if not direct.collides:
             return target, 0

@@ -54,6 +54,7 @@ from planner.tracking.arm_stepper import (
     Chooser,
     Occupancy,
     WatchingChooser,
+    frame_obstacles,
     lasting_voxels,
     move_collides,
     move_meets_fronts,
@@ -429,6 +430,8 @@ def oracle_chooser(
     problem = (occluded, kin.reachable, int(start), move_count_cost(n), transit_frames, settings.move_penalty)
     in_transit = path_problem(*problem, transit_views).transit_cost_table()  # the same for every plan
     lasting_of: dict[int, list] = {}  # frame → its lasting voxels: the moves checked share their frames
+    witnesses: dict = {}  # move → the obstacles it met: a move blocked frame after frame is swept again rarely
+    obstacles_of: dict[tuple[int, int], tuple] = {}  # (frame, view) → its obstacles, the arm there self-filtered
 
     def lasting(k: int) -> list:
         if k not in lasting_of:
@@ -452,7 +455,12 @@ def oracle_chooser(
             if move not in checked:
                 k, i, j = move
                 robot, frame = transits.robot, frames.frames[k]
-                checked[move] = move_collides(robot, kin, i, j, occluders, k, frame) or transit_meets(
+                if (k, i) not in obstacles_of:  # every move from view i at frame k sweeps the same
+                    obstacles_of[k, i] = frame_obstacles(robot, kin.joints[i], occluders, k, frame)
+                from_i = obstacles_of[k, i]
+                checked[move] = move_collides(
+                    robot, kin, i, j, occluders, k, frame, witnesses, from_i
+                ) or transit_meets(
                     robot, kin, transits.move(i, j), i, k, occluders, frame, lasting
                 )  # the future known: a hand coming into the path blocks the move too
             return checked[move]

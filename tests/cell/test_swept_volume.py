@@ -369,9 +369,9 @@ def test_a_paths_witness_makes_it_collide_again_only_while_the_obstacles_hold_it
     # within the margin of the arm somewhere along the move: alone it blocks the move too
     alone = arm_clearance.obstacles_from_centres(centre[None])
     assert S.sweep_collides(robot, kinematics.joints[WALL_START], kinematics.joints[WALL_GOAL], alone).collides
-    assert S.holds_witness(obstacles, [hit.witness]) and not S.holds_witness(
-        arm_clearance.obstacles_from_centres(centres[(centres != centre).any(axis=1)]), [hit.witness]
-    )
+    others = arm_clearance.obstacles_from_centres(centres[(centres != centre).any(axis=1)])
+    assert S.holds_witness(S.balls_of(obstacles), [hit.witness])
+    assert not S.holds_witness(S.balls_of(others), [hit.witness])
     memo: dict = {}
     empty = arm_clearance.obstacles_from_centres(np.zeros((0, 3)))
     for frame_obstacles in (obstacles, obstacles, empty, obstacles):
