@@ -336,14 +336,6 @@ def figures(repeats: int = 5) -> dict:
     }
 
 
-if __name__ == "__main__":
-    if "--json" in sys.argv:
-        print(json.dumps(figures()))
-    else:
-        for label, value in run():
-            print(f"  {label:<110} {value:10.3f}")
-
-
 def tracker_rows(repeats: int) -> list[tuple[str, float]]:
     """The live tracker end to end (`planner.tracking.live_tracker.LiveTracker.step`: read the frame, watch,
     choose, check a move's sweep, advance the arm) over the built dynamic sequence's frames (their
@@ -408,3 +400,11 @@ def tracker_rows(repeats: int) -> list[tuple[str, float]]:
             )
         )
     return out
+
+
+if __name__ == "__main__":
+    if "--json" in sys.argv:
+        print(json.dumps(figures()))
+    else:
+        for label, value in run():
+            print(f"  {label:<110} {value:10.3f}")
