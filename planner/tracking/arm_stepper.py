@@ -477,12 +477,8 @@ def _safe_target(
 
     memo = {} if witnesses is None else witnesses
     obstacles = frame_obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
-    key = ("movej", at, target)
-    if not (key in memo and holds_witness(frame_balls(occupied, k, frame), memo[key])):
-        direct = sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles)
-        if not direct.collides:
-            return target, 0
-        remember_witness(memo, key, direct)
+    if not move_collides(robot, kinematics, at, target, occupied, k, frame, memo, obstacles):
+        return target, 0
     if not avoid:
         return target, 1
     way = detour(robot, at, target, kinematics, obstacles, max_vias=8, witnesses=memo)
