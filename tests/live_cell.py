@@ -62,6 +62,51 @@ def reference_run(bag: Path, folder: Path, policy: str = POLICY, start: int = ST
     return records, np.loadtxt(trajectory, delimiter=",", skiprows=2, ndmin=2)
 
 
+def bag_messages_in_order(path: Path):
+    """(topic, decoded message) of a bag, in log order."""
+    from planner.io.ros.bag_messages import open_reader
+
+    reader = open_reader(path)
+    try:
+        for connection, _, raw in reader.messages():
+            yield connection.topic, reader.deserialize(raw, connection.msgtype)
+    finally:
+        reader.close()
+
+
+def run_node(path: Path, sensors, dry_run=False, keep=lambda topic, message: True, policy=POLICY, start=START):
+    """The live node's core (no ROS) fed the bag's messages that ``keep(topic, message)`` passes,
+    in log order: (the node, what it published as (topic, kind, message))."""
+    from planner.io.ros.live_node import LiveNode, NodeSettings, parse_sensor_topics
+
+    published = []
+    settings = NodeSettings("world", parse_sensor_topics(topics_option(sensors)), policy, start - 1, dry_run=dry_run)
+    node = LiveNode(settings, lambda topic, kind, message: published.append((topic, kind, message)))
+    for topic, message in bag_messages_in_order(path):
+        if keep(topic, message):
+            node.on_message(topic, message)
+    return node, published
+
+
+def held_messages(decisions: list[dict], rate: float = 30.0):
+    """The ``keep`` of `run_node` that leaves out each sensor's image at the frames where a live
+    node's ``decisions`` name it dropped: the node's core fed the messages the live node had in
+    time (a transport under load delays some past the wait, so the node holds those sensors at
+    those frames — as designed — and its later decisions follow from what it held)."""
+    dropped = {(name, int(d["frame"])) for d in decisions for name in d["dropped"]}
+    first: dict[str, int] = {}
+
+    def keep(topic: str, message) -> bool:
+        name = topic.split("/")[1]
+        if topic != SENSOR_TOPIC.format(name=name):
+            return True
+        stamp = message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
+        first.setdefault(name, stamp)
+        return (name, round((stamp - first[name]) / 1e9 * rate)) not in dropped
+
+    return keep
+
+
 SAME_FIELDS = ("policy", "start", "frame", "held", "view", "camera_view", "joints", "occluded", "reason")
 
 

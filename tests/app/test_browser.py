@@ -252,7 +252,10 @@ def play_the_stand_in_and_pause(page, session, play_ms: int) -> None:
     page.get_by_text("▶ play", exact=True).first.click()
     wait_for(lambda: session.state.playback.playing, what="playback")
     page.wait_for_timeout(play_ms)
-    page.get_by_text("❚❚ pause", exact=True).first.click()
+    # the button's own click event, not a pointer click: during playback the page redraws the
+    # scene at the playback rate, and on a loaded machine playwright's wait for a quiet frame to
+    # scroll and aim the pointer outlasts its timeout (seen in CI)
+    page.get_by_text("❚❚ pause", exact=True).first.dispatch_event("click")
     wait_for(lambda: not session.state.playback.playing, what="pause")
 
 

@@ -992,7 +992,13 @@ def test_counts_over_all_scenes_are_the_datasets_cases_not_the_demos(shared, tmp
         weights, m0 = state.inputs.weights(), state.inputs.m0
         ours = {c: next_view(small.frame, c[1] - 1, weights, m0).next + 1 == c[2] for c in cases}
         expected = (ours[cases[1]] + ours[cases[2]], 2, int(ours[cases[0]]), 1)
-        assert wait_for(lambda: store.snapshot().labelling.agreement == expected), store.snapshot().labelling.agreement
+        # agreement and between come from one background pass; an earlier pass (before the
+        # labeller's file was set) already has this agreement but no between yet
+        def settled() -> bool:
+            now = store.snapshot().labelling
+            return now.agreement == expected and now.between is not None
+
+        assert wait_for(settled), store.snapshot().labelling
         between = store.snapshot().labelling.between
         assert between.n_common == 1 and between.left_out == 4
     finally:

@@ -120,6 +120,10 @@ class NodeSettings:
     """What the node is told (the command line's `dnbv live` options; module docstring).
     start: 0-based view (None: the first reachable); tolerance_s: default half a period;
     wait_s: how far (s, on the sensors' clock) past the tolerance a late sensor is waited for;
+    ended_after_s: s of wall time with no sensor message after which the streams are taken to
+    have ended and the frames still open are decided with what came (so the last frame is
+    decided too); a shorter stall — a loaded machine, a publisher's hiccup — decides nothing
+    early, where a frame decided early would hold the sensors whose messages were still coming;
     calibration: frame → 4×4 world ← frame; template: the cell spec (None: the demo workcell)."""
 
     world_frame: str
@@ -129,6 +133,7 @@ class NodeSettings:
     rate_hz: float = FRAME_RATE_HZ
     tolerance_s: float | None = None
     wait_s: float = 0.05
+    ended_after_s: float = 0.5
     calibration: Mapping[str, np.ndarray] = field(default_factory=dict)
     base_frame: str | None = DEFAULT_BASE_FRAME
     joints_topic: str | None = DEFAULT_JOINTS_TOPIC
@@ -149,6 +154,8 @@ class NodeSettings:
             raise InputError(f"--tolerance: expected seconds ≥ 0, got {self.tolerance_s!r}")
         if not (math.isfinite(self.wait_s) and self.wait_s >= 0):
             raise InputError(f"--wait: expected seconds ≥ 0, got {self.wait_s!r}")
+        if not (math.isfinite(self.ended_after_s) and self.ended_after_s > 0):
+            raise InputError(f"live: ended_after_s: expected seconds > 0, got {self.ended_after_s!r}")
 
     @property
     def tolerance(self) -> float:
@@ -456,13 +463,13 @@ class LiveNode:
         }
 
     def tick(self) -> None:
-        """Now and then (the transport's loop): with no sensor message for the tolerance + wait
+        """Now and then (the transport's loop): with no sensor message for ``ended_after_s`` s
         (wall time), decide the frames still open with what came (`LiveFrameSync.flush`: the
         stream has ended, its last frame is not left undecided); with no frame for
         ``stale_after_s`` s, publish a decision that says what the node waits for (start-up) or
         which sensors are silent."""
         now = self.clock()
-        ended = self.settings.tolerance + self.settings.wait_s  # s of wall time with no sensor message
+        ended = self.settings.ended_after_s  # s of wall time with no sensor message
         heard = [t for t in self._last_arrival if not math.isnan(t)]
         if self.decoders is not None and heard and now - max(heard) > ended:
             for synced in self.sync.flush():  # the stream has ended: its last frame decided

@@ -15,14 +15,15 @@ from live_cell import (
     POLICY,
     START,
     assert_moves_equal,
+    bag_messages_in_order,
     reference_run,
+    run_node,
     topics_option,
     trajectory_points,
     write_live_bag,
 )
 
 from planner.base.errors import InputError
-from planner.io.ros.bag_messages import open_reader
 from planner.io.ros.frame_sync import LiveFrameSync, hold_stale, nearest_messages, plan_frames
 from planner.io.ros.live_node import LiveNode, NodeSettings, latency_summary, parse_sensor_topics
 
@@ -32,25 +33,6 @@ def live_bag(built_datasets, tmp_path_factory):
     folder = tmp_path_factory.mktemp("live")
     path, sensors = write_live_bag(built_datasets, folder)
     return path, sensors, reference_run(path, folder)
-
-
-def bag_messages_in_order(path):
-    reader = open_reader(path)
-    try:
-        for connection, _, raw in reader.messages():
-            yield connection.topic, reader.deserialize(raw, connection.msgtype)
-    finally:
-        reader.close()
-
-
-def run_node(path, sensors, dry_run=False, keep=lambda topic, message: True, policy=POLICY, start=START):
-    published = []
-    settings = NodeSettings("world", parse_sensor_topics(topics_option(sensors)), policy, start - 1, dry_run=dry_run)
-    node = LiveNode(settings, lambda topic, kind, message: published.append((topic, kind, message)))
-    for topic, message in bag_messages_in_order(path):
-        if keep(topic, message):
-            node.on_message(topic, message)
-    return node, published
 
 
 def test_the_node_fed_a_bag_moves_as_dnbv_track_bag_live(live_bag):
@@ -299,8 +281,9 @@ def test_the_node_fits_the_arm_before_its_first_frame(live_bag):
 
 def test_the_last_frame_is_decided_when_the_stream_ends(live_bag):
     """Without the steady rule the bag's last frame waits for messages that never come (three
-    sensors are stamped before its time); once no sensor message has come for the tolerance +
-    wait of wall time, `tick` decides it with what came: every frame of the bag, the last too."""
+    sensors are stamped before its time); once no sensor message has come for ``ended_after_s``
+    of wall time, `tick` decides it with what came: every frame of the bag, the last too; a
+    shorter stall (the tolerance + wait: a loaded machine's) decides nothing."""
     path, sensors, reference = live_bag
     now = [0.0]
     settings = NodeSettings("world", parse_sensor_topics(topics_option(sensors)), POLICY, START - 1)
@@ -313,6 +296,9 @@ def test_the_last_frame_is_decided_when_the_stream_ends(live_bag):
     node.tick()
     assert len(node.decisions) == len(FRAMES) - 1  # not yet: the stream may go on
     now[0] += settings.tolerance + settings.wait_s + 0.01
+    node.tick()
+    assert len(node.decisions) == len(FRAMES) - 1  # a stall, not the end
+    now[0] += settings.ended_after_s
     node.tick()
     assert [d["frame"] for d in node.decisions] == list(range(len(FRAMES)))
     assert {k: node.decisions[-1][k] for k in ("held", "view", "fresh")} == {

@@ -96,13 +96,68 @@ def wait_until_subscribed(node: subprocess.Popen, timeout: float = 180.0) -> Non
     assert ready.wait(timeout), "the node never subscribed: " + "".join(said)
 
 
+def heard_records(heard: Path) -> list[dict]:
+    """The listener's records so far (its last line may be half written)."""
+    records = []
+    for line in heard.read_text().splitlines() if heard.exists() else []:
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return records
+
+
+def wait_heard(heard: Path, enough, what: str, timeout: float = 180.0) -> list[dict]:
+    """Poll the listener's records until ``enough(records)``; fail, saying ``what``, after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        records = heard_records(heard)
+        if enough(records):
+            return records
+        assert time.monotonic() < deadline, f"{what}: not within {timeout:.0f} s; heard {len(records)} record(s)"
+        time.sleep(0.2)
+
+
+def frame_decisions(records: list[dict]) -> list[dict]:
+    return [r["decision"] for r in records if "decision" in r and r["decision"].get("frame") is not None]
+
+
+def start_the_cell(path: Path, sensors: list[str], env: dict, heard: Path) -> None:
+    """Give the node what it starts from — /tf_static, /tf and each sensor's CameraInfo, played
+    from the bag on their own — and wait until it says it tracks with no sensor data yet (its
+    "no frame: silent" decision), as tests/ros2_publisher.py waits: the node builds its tracker
+    (seconds on a loaded machine) before the images come, so none waits in its queue or is
+    decided late. The node reads only the first CameraInfo and the first tf, so the full play
+    after this one gives it the same cell."""
+    infos = [f"/{name}/depth/camera_info" for name in sensors]
+    subprocess.run(
+        ["rosbag", "play", "-q", str(path), "--topics", "/tf_static", "/tf", *infos],
+        env=env,
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+
+    def ready(records: list[dict]) -> bool:
+        return any(str(r.get("decision", {}).get("reason", "")).startswith("no frame") for r in records)
+
+    wait_heard(heard, ready, "the node never said it tracks")
+
+
+def listen(env: dict, heard: Path) -> subprocess.Popen:
+    """tests/ros1_listener.py writing what the node publishes to ``heard``, once it listens."""
+    listener = subprocess.Popen(
+        [sys.executable, str(TESTS / "ros1_listener.py"), str(heard)], env=env, stdout=subprocess.PIPE, text=True
+    )
+    assert listener.stdout is not None and listener.stdout.readline().strip() == "listening"
+    return listener
+
+
 def test_the_ros1_node_moves_as_dnbv_track_bag_live(ros1_bag, master, tmp_path):
     path, sensors, reference = ros1_bag
     env = master
     heard = tmp_path / "heard.jsonl"
-    listener = subprocess.Popen(
-        [sys.executable, str(TESTS / "ros1_listener.py"), str(heard)], env=env, stdout=subprocess.PIPE, text=True
-    )
+    listener = listen(env, heard)
     node = subprocess.Popen(
         [sys.executable, "-m", "planner.cli", "live", "--ros1", "--world-frame", "world"]
         + ["--topics", topics_option(sensors), "--policy", POLICY, "--start", str(START)],
@@ -111,10 +166,10 @@ def test_the_ros1_node_moves_as_dnbv_track_bag_live(ros1_bag, master, tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
+    records, _ = reference
     try:
-        assert listener.stdout is not None and listener.stdout.readline().strip() == "listening"
-        wait_until_subscribed(node)  # the planner built and every subscriber registered, however loaded the machine
-        time.sleep(1.0)
+        wait_until_subscribed(node)  # every subscriber registered, however loaded the machine
+        start_the_cell(path, sensors, env, heard)
         play = subprocess.run(
             ["rosbag", "play", "-q", "-d", "2", "-r", "0.25", str(path)],
             env=env,
@@ -123,7 +178,10 @@ def test_the_ros1_node_moves_as_dnbv_track_bag_live(ros1_bag, master, tmp_path):
             timeout=300,
         )
         assert play.returncode == 0, play.stderr
-        time.sleep(2.0)
+        # every frame decided (the node may leave out the last: nothing after it settles it), then a
+        # second more for the trajectories in flight
+        wait_heard(heard, lambda r: len(frame_decisions(r)) >= len(records) - 1, "the node never decided every frame")
+        time.sleep(1.0)
         node.send_signal(signal.SIGINT)
         out, err = node.communicate(timeout=60)
     finally:
@@ -134,11 +192,11 @@ def test_the_ros1_node_moves_as_dnbv_track_bag_live(ros1_bag, master, tmp_path):
         if node.poll() is None:
             node.kill()
     assert node.returncode == 0 and "Traceback" not in err and "dnbv: live: stopped" in err, err
-    records = [json.loads(line) for line in heard.read_text().splitlines()]
-    decisions = [r["decision"] for r in records if "decision" in r and r["decision"].get("frame") is not None]
+    heard_now = heard_records(heard)
+    decisions = frame_decisions(heard_now)
     moves = [
         (np.array([p["t"] for p in r["trajectory"]]), np.array([p["q"] for p in r["trajectory"]]))
-        for r in records
+        for r in heard_now
         if "trajectory" in r
     ]
     assert_moves_equal(decisions, moves, reference)
@@ -168,9 +226,11 @@ def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatc
     extra, first, stop = start_live(args)
     studio = live_studio(tmp_path, extra)
     play = None
+    listener = listen(master, tmp_path / "heard.jsonl")
     try:
         wait_until_subscribed(node)
         time.sleep(1.0)  # the watcher's subscribers registered too
+        start_the_cell(path, sensors, master, tmp_path / "heard.jsonl")
         play = subprocess.Popen(["rosbag", "play", "-q", "-r", "0.25", str(path)], env=master, stderr=subprocess.PIPE)
         session = studio.session
         assert first == LIVE_NAME and session.planning.select_scene(LIVE_NAME)  # waits for the cell's first frame
@@ -191,4 +251,6 @@ def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatc
             play.wait(60)
         node.send_signal(signal.SIGINT)
         node.communicate(timeout=60)
+        listener.send_signal(signal.SIGINT)
+        listener.wait(timeout=20)
     assert node.returncode == 0

@@ -17,15 +17,19 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("cyclonedds", reason="the ROS 2 transport needs the cyclonedds package (pip install '.[ros]')")
 
 from live_cell import (  # noqa: E402
     POLICY,
+    SAME_FIELDS,
     START,
     assert_moves_equal,
+    held_messages,
     reference_run,
+    run_node,
     topics_option,
     trajectory_points,
     write_live_bag,
@@ -147,11 +151,22 @@ def test_a_publisher_restarted_mid_run_and_a_malformed_message(live_bag, domain)
     )
     assert err.count(f"topic {image}: message skipped") == 1, err
     assert len(decisions) >= 55 and [d["frame"] for d in decisions] == list(range(len(decisions)))
-    spoilt = [d for d in decisions if not d["fresh"]]
-    assert spoilt and all(sensors[0] in d["dropped"] + d["stale"] for d in spoilt), spoilt  # held, not skipped
-    records, _ = reference
-    moves = [r["frame"] for r in records if r["held"] is not None and r["view"] != r["held"]]
-    assert [d["frame"] for d in decisions if d["moved"]] == [k for k in moves if k < len(decisions)]
+    malformed = decisions[2]  # the image topic's third message: frame 2's, skipped
+    assert not malformed["fresh"] and sensors[0] in malformed["dropped"] + malformed["stale"], malformed  # held
+    assert not any(d["moved"] for d in decisions if not d["fresh"])
+    # the node's core fed the messages the node had in time: the same decisions and moves (the
+    # dropped frames are the malformed image's and any a loaded machine's transport delayed)
+    core, published = run_node(path, sensors, keep=held_messages(decisions))
+    assert len(decisions) - 1 <= len(core.decisions) and len(core.decisions) >= 55
+    for mine, theirs in zip(decisions, core.decisions, strict=False):
+        assert {f: mine[f] for f in (*SAME_FIELDS, "fresh")} == {f: theirs[f] for f in (*SAME_FIELDS, "fresh")}
+    n = min(len(decisions), len(core.decisions))
+    assert [d["frame"] for d in decisions[:n] if d["moved"]] == [d["frame"] for d in core.decisions[:n] if d["moved"]]
+    expected = [trajectory_points(m) for _, kind, m in published if kind == "trajectory"]
+    assert len(trajectories) == len([d for d in decisions if d["moved"]]) <= len(expected)
+    for (times, positions), (times_core, positions_core) in zip(trajectories, expected, strict=False):
+        np.testing.assert_allclose(times, times_core, atol=1e-9)
+        np.testing.assert_allclose(positions, positions_core, atol=1e-9)
 
 
 def test_a_sensor_silent_for_one_second_holds_then_resumes(live_bag, domain):
