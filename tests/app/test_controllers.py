@@ -992,6 +992,7 @@ def test_counts_over_all_scenes_are_the_datasets_cases_not_the_demos(shared, tmp
         weights, m0 = state.inputs.weights(), state.inputs.m0
         ours = {c: next_view(small.frame, c[1] - 1, weights, m0).next + 1 == c[2] for c in cases}
         expected = (ours[cases[1]] + ours[cases[2]], 2, int(ours[cases[0]]), 1)
+
         # agreement and between come from one background pass; an earlier pass (before the
         # labeller's file was set) already has this agreement but no between yet
         def settled() -> bool:
