@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from planner.cell.joint_chain import JointChain, joint_chain, joint_frames
 from planner.cell.robot import CAMERA_BODY_MAX_IN_CAMERA, CAMERA_BODY_MIN_IN_CAMERA, UR10, ur10_urdf_path
 from planner.cell.robot_mount import default_mount
 from planner.cell.view_kinematics import robot_for
@@ -259,34 +260,19 @@ def link_capsules(pieces: tuple[tuple[str, int], ...] = DEFAULT_PIECES) -> LinkC
 class SweptArm:
     """What sweeping needs of one mounted UR10: its kinematic chain as arrays, and its capsules.
 
-    transform_base_to_world: (4, 4) world ← base_link. parents: (J,) int64 parent joint (J = 7,
-    joint 0 the fixed base_link). rotation_joint_to_parent, translation_joint_in_parent: (J, 3, 3),
-    (J, 3) the URDF joint placements (parent ← joint at q = 0). axis_index: (J,) int64, the joint
-    rotates about its frame's x, y or z axis (0, 1, 2; −1 for joint 0). q_index: (J,) int64, the
-    entry of q driving the joint (−1 for joint 0). capsules: `LinkCapsules`. reach: (6, C) m, R_jc
+    chain: `planner.cell.joint_chain.JointChain` (the mount's kinematics as arrays). capsules:
+    `LinkCapsules`. reach: (6, C) m, R_jc
     of the sampling bound: the furthest any point of capsule c can be from joint q_j's origin (0 if
     q_j does not move it).
     """
 
-    transform_base_to_world: np.ndarray
-    parents: np.ndarray
-    rotation_joint_to_parent: np.ndarray
-    translation_joint_in_parent: np.ndarray
-    axis_index: np.ndarray
-    q_index: np.ndarray
+    chain: JointChain
     capsules: LinkCapsules
     reach: np.ndarray
 
-
-_AXES = ("RX", "RY", "RZ")
-
-
-def _joint_axis(joint) -> int:
-    """0, 1, 2: the joint rotates about its frame's x, y, z axis (pinocchio RX, RY, RZ)."""
-    name = joint.shortname().removeprefix("JointModel")
-    if name not in _AXES:
-        raise ValueError(f"planner.cell.swept_volume: unsupported joint type {joint.shortname()} (RX, RY, RZ only)")
-    return _AXES.index(name)
+    @property
+    def transform_base_to_world(self) -> np.ndarray:
+        return self.chain.transform_base_to_world
 
 
 def camera_body_corners_in_joint(robot: UR10) -> tuple[int, np.ndarray]:
@@ -321,66 +307,22 @@ def swept_arm(robot: UR10, pieces: tuple[tuple[str, int], ...] = DEFAULT_PIECES)
     arm = ARMS.get(key)
     if arm is not None:
         return arm
-    model = robot.model
-    n_joints = model.njoints
-    parents = np.array([model.parents[j] for j in range(n_joints)], dtype=np.int64)
-    rotations = np.array([model.jointPlacements[j].rotation for j in range(n_joints)])
-    translations = np.array([model.jointPlacements[j].translation for j in range(n_joints)])
-    axis_index = np.full(n_joints, -1, dtype=np.int64)
-    q_index = np.full(n_joints, -1, dtype=np.int64)
-    for j in range(1, n_joints):
-        axis_index[j] = _joint_axis(model.joints[j])
-        q_index[j] = model.joints[j].idx_q
+    chain = joint_chain(robot)
+    parents, translations, q_index = chain.parents, chain.translation_joint_in_parent, chain.q_index
     capsules = _with_camera_body(link_capsules(pieces), robot)
     extent = np.maximum(
         np.linalg.norm(capsules.start_in_joint, axis=1), np.linalg.norm(capsules.end_in_joint, axis=1)
     ) + np.asarray(capsules.radius)
-    reach = np.zeros((model.nq, capsules.n_capsules))
+    reach = np.zeros((robot.model.nq, capsules.n_capsules))
     for c, joint in enumerate(capsules.joints):
         distance, j = float(extent[c]), int(joint)
         while j > 0:  # walk to the base: joint j's origin is within `distance` of every capsule point
             reach[q_index[j], c] = distance
             distance += float(np.linalg.norm(translations[j]))  # |o_j − o_parent|
             j = int(parents[j])
-    arm = SweptArm(
-        np.array(robot.mount.transform_base_to_world),
-        parents,
-        rotations,
-        translations,
-        axis_index,
-        q_index,
-        capsules,
-        reach,
-    )
+    arm = SweptArm(chain, capsules, reach)
     ARMS[key] = arm
     return arm
-
-
-def _rotate_about_axis(frame: np.ndarray, axis_index: int, angles: np.ndarray) -> np.ndarray:
-    """(S, 3, 3) frame @ R_k(angle) for frames (S, 3, 3), the coordinate axis k = ``axis_index`` and
-    angles (S,) rad. Only the other two columns i, j = k + 1, k + 2 (mod 3) change (R_k's entries
-    [i,i] = [j,j] = cos, [j,i] = sin, [i,j] = −sin): col_i ← cos·col_i + sin·col_j, col_j ← cos·col_j
-    − sin·col_i."""
-    i, j = (axis_index + 1) % 3, (axis_index + 2) % 3
-    cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    rotated = frame.copy()
-    rotated[:, :, i] = cos * frame[:, :, i] + sin * frame[:, :, j]
-    rotated[:, :, j] = cos * frame[:, :, j] - sin * frame[:, :, i]
-    return rotated
-
-
-def _joint_frames(arm: SweptArm, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per joint j: world ← joint rotations (S, 3, 3) and origins in world (S, 3) m at q (S, 6) rad."""
-    n = len(q)
-    rotations = [np.repeat(arm.transform_base_to_world[None, :3, :3], n, axis=0)]
-    translations = [np.repeat(arm.transform_base_to_world[None, :3, 3], n, axis=0)]
-    for j in range(1, len(arm.parents)):
-        parent = int(arm.parents[j])
-        rows = rotations[parent].reshape(-1, 3)  # (3S, 3): one BLAS product per constant matrix
-        translations.append(translations[parent] + (rows @ arm.translation_joint_in_parent[j]).reshape(n, 3))
-        placed = (rows @ arm.rotation_joint_to_parent[j]).reshape(n, 3, 3)
-        rotations.append(_rotate_about_axis(placed, int(arm.axis_index[j]), q[:, arm.q_index[j]]))
-    return rotations, translations
 
 
 def joint_transforms(arm: SweptArm, q) -> tuple[np.ndarray, np.ndarray]:
@@ -388,14 +330,14 @@ def joint_transforms(arm: SweptArm, q) -> tuple[np.ndarray, np.ndarray]:
 
     q: (S, 6) rad (or (6,)). Joint 0 is base_link (the mount). Equals pinocchio's oMi, mapped to world.
     """
-    rotations, translations = _joint_frames(arm, np.atleast_2d(np.asarray(q, dtype=np.float64)))
+    rotations, translations = joint_frames(arm.chain, np.atleast_2d(np.asarray(q, dtype=np.float64)))
     return np.stack(rotations, axis=1), np.stack(translations, axis=1)
 
 
 def capsule_segments(arm: SweptArm, q) -> tuple[np.ndarray, np.ndarray]:
     """The capsules' segments in world at each configuration q (S, 6) rad: starts, ends (S, C, 3) m."""
     q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-    rotations, translations = _joint_frames(arm, q)
+    rotations, translations = joint_frames(arm.chain, q)
     capsules = arm.capsules
     n, count = len(q), capsules.n_capsules
     ends_in_world = np.empty((n, 2 * count, 3))  # starts then ends

@@ -87,6 +87,7 @@ import shutil
 import sqlite3
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -217,6 +218,16 @@ def move_delta(q_from, q_to, limits: JointLimits = UR10_LIMITS) -> np.ndarray:
     return _move_delta(q_a, q_b, limits)
 
 
+def move_deltas(q_from: np.ndarray, q_to: np.ndarray, limits: JointLimits = UR10_LIMITS) -> np.ndarray:
+    """(P, 6) rad: `move_delta` of each row of q_from, q_to (P, 6) rad, at once."""
+    q_a = np.asarray(q_from, dtype=np.float64).reshape(-1, 6)
+    q_b = np.asarray(q_to, dtype=np.float64).reshape(-1, 6)
+    for name, q in (("q_from", q_a), ("q_to", q_b)):
+        if q.shape != q_a.shape or not np.all(np.isfinite(q)) or not limits.within(q):
+            raise ValueError(f"{name}: expected finite (P, 6) joint positions within the limits (rad)")
+    return _move_delta(q_a, q_b, limits)
+
+
 def _move_delta(q_a: np.ndarray, q_b: np.ndarray, limits: JointLimits) -> np.ndarray:
     delta = q_b - q_a
     delta = np.where(WRAPPED_JOINTS, wrap_to_pi(delta), delta)
@@ -227,22 +238,59 @@ def _move_delta(q_a: np.ndarray, q_b: np.ndarray, limits: JointLimits) -> np.nda
     return delta
 
 
-def _segment_timing(delta: np.ndarray, limits: JointLimits) -> tuple[float, float]:
-    """(duration T, acceleration time t_a) in s of the synchronised trapezoid for a move Δ (6,) rad.
-
-    t_a = T / 2 for a triangle; (0, 0) for a move of zero length.
-    """
-    distance = np.abs(delta)
+def segment_timings(deltas: np.ndarray, limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
+    """(durations T (P,), acceleration times t_a (P,)) in s of the synchronised trapezoids for
+    moves Δ (P, 6) rad: per move ṡ_max = min_j v_j / |Δ_j| and s̈_max = min_j a_j / |Δ_j| over its
+    moving joints; a triangle (t_a = T / 2 = 1 / √s̈_max) when ṡ_max² ≥ s̈_max, else
+    T = 1 / ṡ_max + t_a with t_a = ṡ_max / s̈_max; (0, 0) for a move of zero length."""
+    distance = np.abs(np.asarray(deltas, dtype=np.float64).reshape(-1, 6))
     moving = distance > 0.0
-    if not np.any(moving):
-        return 0.0, 0.0
-    rate_max = float(np.min(limits.speed[moving] / distance[moving]))  # 1/s, max ṡ
-    accel_max = float(np.min(limits.acceleration[moving] / distance[moving]))  # 1/s², max s̈
-    if rate_max * rate_max >= accel_max:  # triangular: the speed limit is never reached
-        accel_time = 1.0 / math.sqrt(accel_max)
-        return 2.0 * accel_time, accel_time
-    accel_time = rate_max / accel_max
-    return 1.0 / rate_max + accel_time, accel_time
+    with np.errstate(divide="ignore"):
+        rate_max = np.where(moving, limits.speed / distance, np.inf).min(axis=1)  # 1/s, max ṡ
+        accel_max = np.where(moving, limits.acceleration / distance, np.inf).min(axis=1)  # 1/s², max s̈
+    still = ~moving.any(axis=1)
+    triangle = rate_max * rate_max >= accel_max  # the speed limit is never reached
+    safe_accel = np.where(still, 1.0, accel_max)
+    safe_rate = np.where(still, 1.0, rate_max)
+    accel_time = np.where(triangle, 1.0 / np.sqrt(safe_accel), safe_rate / safe_accel)
+    total = np.where(triangle, 2.0 * accel_time, 1.0 / safe_rate + accel_time)
+    return np.where(still, 0.0, total), np.where(still, 0.0, accel_time)
+
+
+def _segment_timing(delta: np.ndarray, limits: JointLimits) -> tuple[float, float]:
+    """(duration T, acceleration time t_a) in s of the synchronised trapezoid for a move Δ (6,) rad
+    (`segment_timings` of one move). t_a = T / 2 for a triangle; (0, 0) for a move of zero length."""
+    total, accel_time = segment_timings(delta, limits)
+    return float(total[0]), float(accel_time[0])
+
+
+def rest_to_rest_moves(deltas: np.ndarray, limits: JointLimits = UR10_LIMITS) -> list[Trajectory]:
+    """The single moves from 0 by Δ (P, 6) rad, at once: each equal to ``time_path([0, Δ_p])``
+    (the representation reached ``_move_delta(0, Δ_p)``, its trapezoid by `segment_timings`),
+    without time_path's per-call checks — Δ are differences of configurations within the limits."""
+    deltas = np.asarray(deltas, dtype=np.float64).reshape(-1, 6)
+    reached = _move_delta(np.zeros_like(deltas), deltas, limits)
+    totals, accel_times = segment_timings(reached, limits)
+    zero = np.zeros(6)
+    return [
+        Trajectory(np.array([0.0, total]), np.stack([zero, end]), np.zeros(1), np.array([accel]))
+        for end, total, accel in zip(reached, totals, accel_times, strict=True)
+    ]
+
+
+def sample_moves(moves: Sequence[Trajectory], counts: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(Σ counts, 6) rad: rest-to-rest single moves from 0 (`rest_to_rest_moves`) sampled at
+    0, 1/rate, … (counts[p] samples of move p), stacked in order — each block equal to
+    ``moves[p].sample_many(np.arange(counts[p]) / rate_hz)``."""
+    counts = np.asarray(counts, dtype=np.int64)
+    owner = np.repeat(np.arange(len(moves)), counts)
+    starts = np.cumsum(counts) - counts
+    ts = (np.arange(int(counts.sum())) - starts[owner]) / float(rate_hz)
+    totals = np.array([m.times[1] for m in moves])[owner]
+    accel_times = np.array([m.accel_times[0] for m in moves])[owner]
+    ends = np.array([m.positions[1] for m in moves]).reshape(-1, 6)[owner]
+    progress, _ = _profile(np.clip(ts, 0.0, totals), totals, accel_times)
+    return progress[:, None] * ends
 
 
 def move_duration(q_from, q_to, limits: JointLimits = UR10_LIMITS) -> float:

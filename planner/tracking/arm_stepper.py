@@ -13,7 +13,15 @@ import numpy as np
 
 from planner.cell.arm_capsules import capsule_segments, swept_arm
 from planner.cell.arm_clearance import distance_to_capsules, near_motion, occupied_obstacles
-from planner.cell.motion_timing import JointLimits, Trajectory, move_delta, move_duration, time_path
+from planner.cell.joint_chain import camera_positions_in_world, joint_chain
+from planner.cell.motion_timing import (
+    JointLimits,
+    Trajectory,
+    move_deltas,
+    rest_to_rest_moves,
+    sample_moves,
+    segment_timings,
+)
 from planner.cell.swept_volume import DEFAULT_MARGIN, detour, holds_witness, remember_witness, sweep_collides
 from planner.cell.view_kinematics import robot_for
 from planner.perception.watch_region import WATCH_VOXEL
@@ -117,18 +125,42 @@ class Transits:
 
     def move(self, i: int, j: int) -> Move:
         if (i, j) not in self._moves:
-            q_from, q_to = self.kinematics.joints[i], self.kinematics.joints[j]
-            duration = move_duration(q_from, q_to, self.limits)
-            delta = move_delta(q_from, q_to, self.limits)
-            profile = time_path(np.stack([np.zeros(6), delta]), self.limits)
-            n_frames = int(np.ceil(duration * self.rate_hz - 1e-9)) if duration > 0 else 0
-            offsets = profile.sample_many(np.arange(max(n_frames, 1)) / self.rate_hz)
-            q = np.asarray(q_from, float) + offsets
-            positions = np.array([self.robot.camera_pose(qk)[:3, 3] for qk in q]).reshape(-1, 3)[:n_frames]
-            facets = np.concatenate([[i], nearest_facets(self.dome, positions[1:])]).astype(np.int64)[:n_frames]
-            path = camera_path_length(self.robot, np.asarray(q_from, float), delta)
-            self._moves[i, j] = Move(duration, delta, profile, facets, positions, path, offsets[:n_frames])
+            self.prepare([(i, j)])
         return self._moves[i, j]
+
+    def prepare(self, pairs) -> None:
+        """Compute the moves i → j of ``pairs`` not computed yet, all at once (one batched FK of
+        every sampled configuration: `planner.cell.joint_chain`)."""
+        todo = [(int(i), int(j)) for i, j in pairs if (int(i), int(j)) not in self._moves]
+        if not todo:
+            return
+        joints = np.asarray(self.kinematics.joints, dtype=np.float64)
+        q_from = joints[[i for i, _ in todo]]
+        q_to = joints[[j for _, j in todo]]
+        deltas = move_deltas(q_from, q_to, self.limits)  # (P, 6), the short way round
+        durations, _ = segment_timings(deltas, self.limits)
+        profiles = rest_to_rest_moves(deltas, self.limits)
+        n_frames = np.where(durations > 0, np.ceil(durations * self.rate_hz - 1e-9), 0).astype(np.int64)
+        samples = np.maximum(n_frames, 1)
+        offsets = sample_moves(profiles, samples, self.rate_hz)
+        owner = np.repeat(np.arange(len(todo)), samples)
+        chain = joint_chain(self.robot)
+        positions = camera_positions_in_world(chain, q_from[owner] + offsets)
+        facets = nearest_facets(self.dome, positions)
+        paths = camera_path_lengths(chain, q_from, deltas)
+        starts = np.cumsum(samples) - samples
+        for p, (i, j) in enumerate(todo):
+            n, block = int(n_frames[p]), slice(int(starts[p]), int(starts[p] + samples[p]))
+            move_facets = np.concatenate([[i], facets[block][1:]]).astype(np.int64)[:n]
+            self._moves[i, j] = Move(
+                float(durations[p]),
+                deltas[p].copy(),
+                profiles[p],
+                move_facets,
+                positions[block][:n],
+                float(paths[p]),
+                offsets[block][:n],
+            )
 
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
         """The moves over the reachable views in `planner.tracking.oracle_path.oracle_path`'s terms: (transit
@@ -139,7 +171,8 @@ class Transits:
         the DP dates at its first transit frame, one after the simulation's decision."""
         n = self.dome.n_views
         reachable = np.flatnonzero(self.kinematics.reachable)
-        moves = {(i, j): self.move(int(i), int(j)) for i in reachable for j in reachable if i != j}
+        self.prepare([(i, j) for i in reachable for j in reachable if i != j])
+        moves = {(int(i), int(j)): self.move(int(i), int(j)) for i in reachable for j in reachable if i != j}
         depth = max((len(m.facets) - 1 for m in moves.values()), default=1)
         frames = np.zeros((n, n), dtype=np.int64)
         views = np.full((n, n, max(depth, 1)), -1, dtype=np.int64)
@@ -486,9 +519,18 @@ def _safe_target(
 
 
 def camera_path_length(robot, q_from: np.ndarray, delta: np.ndarray, samples: int = 24) -> float:
-    """m the camera travels along the straight joint-space move (sampled FK)."""
-    positions = np.array([robot.camera_pose(q_from + s * delta)[:3, 3] for s in np.linspace(0.0, 1.0, samples)])
-    return float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum())
+    """m the camera travels along the straight joint-space move q_from (6,) + s·Δ (6,) rad, s ∈ [0, 1]
+    (FK at ``samples`` points)."""
+    return float(camera_path_lengths(joint_chain(robot), np.atleast_2d(q_from), np.atleast_2d(delta), samples)[0])
+
+
+def camera_path_lengths(chain, q_from: np.ndarray, deltas: np.ndarray, samples: int = 24) -> np.ndarray:
+    """(P,) m the camera travels along each straight joint-space move q_from (P, 6) + s·Δ (P, 6)
+    rad, s ∈ [0, 1] (FK at ``samples`` points of each, all at once)."""
+    s = np.linspace(0.0, 1.0, samples)
+    q = (q_from[:, None, :] + s[None, :, None] * deltas[:, None, :]).reshape(-1, 6)
+    positions = camera_positions_in_world(chain, q).reshape(len(q_from), samples, 3)
+    return np.linalg.norm(np.diff(positions, axis=1), axis=2).sum(axis=1)
 
 
 def nearest_facets(dome, positions_in_world: np.ndarray) -> np.ndarray:

@@ -245,6 +245,37 @@ def test_random_moves_property(q_a, q_b, speed_scale, accel_scale):
     assert trajectory.duration >= max(own) - 1e-9
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(configuration, configuration), min_size=1, max_size=6), st.floats(0.2, 1.0))
+def test_batched_moves_equal_one_at_a_time(pairs, speed_scale):
+    """move_deltas, segment_timings, rest_to_rest_moves and sample_moves (the oracle's and the
+    live tracker's set-up of every move at once) equal move_delta, move_duration, time_path([0, Δ])
+    and sample_many move by move, to the bit."""
+    limits = LIMITS.scaled(speed=speed_scale)
+    q_from, q_to = np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])
+    deltas = M.move_deltas(q_from, q_to, limits)
+    totals, _ = M.segment_timings(deltas, limits)
+    moves = M.rest_to_rest_moves(deltas, limits)
+    counts = np.arange(len(pairs)) % 3 + np.ceil(totals * 30.0).astype(np.int64) + 1
+    sampled = M.sample_moves(moves, counts, 30.0)
+    starts = np.cumsum(counts) - counts
+    for p, (a, b) in enumerate(pairs):
+        assert np.array_equal(deltas[p], M.move_delta(a, b, limits))
+        assert totals[p] == M.move_duration(a, b, limits)
+        one = M.time_path(np.stack([np.zeros(6), deltas[p]]), limits)
+        for name in ("times", "positions", "departures", "accel_times"):
+            assert np.array_equal(getattr(moves[p], name), getattr(one, name)), name
+        block = sampled[starts[p] : starts[p] + counts[p]]
+        assert np.array_equal(block, one.sample_many(np.arange(counts[p]) / 30.0))
+
+
+def test_batched_timing_of_a_zero_move_and_bad_input():
+    totals, accel = M.segment_timings(np.zeros((2, 6)), LIMITS)
+    assert totals.tolist() == [0.0, 0.0] and accel.tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError, match="q_to"):
+        M.move_deltas(np.zeros((2, 6)), np.full((2, 6), 99.0))
+
+
 # -- paths through the demo scene's views ----------------------------------------------------
 def test_path_through_views_reaches_each_view(scene, base_frame):
     kinematics = base_frame.kinematics

@@ -157,6 +157,17 @@ def test_joint_transforms_match_pinocchio(robot, arm):
             np.testing.assert_allclose(translations[k, j], transform_joint_to_world[:3, 3], atol=1e-12)
 
 
+def test_camera_positions_match_pinocchio(robot):
+    """joint_chain's batched FK of the camera frame (the moves' camera paths) equals UR10.camera_pose."""
+    from planner.cell.joint_chain import camera_positions_in_world, joint_chain
+
+    q = np.random.default_rng(2).uniform(-2.0 * np.pi, 2.0 * np.pi, (30, 6))
+    positions = camera_positions_in_world(joint_chain(robot), q)
+    expected = np.array([robot.camera_pose(qk)[:3, 3] for qk in q])
+    np.testing.assert_allclose(positions, expected, atol=1e-12)
+    np.testing.assert_allclose(camera_positions_in_world(joint_chain(robot), q[0]), expected[:1], atol=1e-12)
+
+
 # -- sampling -------------------------------------------------------------------------------
 @pytest.mark.parametrize("step_m", [0.01, 0.03])
 def test_no_link_point_moves_more_than_a_step_between_samples(base_frame, arm, step_m):
