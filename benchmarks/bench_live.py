@@ -336,6 +336,15 @@ def figures(repeats: int = 5) -> dict:
     }
 
 
+def _fresh_tracker(cell, rate_hz: float) -> None:
+    """A live tracker built as for a cell never seen: the process's moves forgotten first."""
+    from planner.tracking import arm_stepper
+    from planner.tracking.live_tracker import LiveTracker
+
+    arm_stepper.TRANSITS.clear()
+    LiveTracker(cell, "predictive", 10, rate_hz=rate_hz, record=False)
+
+
 def tracker_rows(repeats: int) -> list[tuple[str, float]]:
     """The live tracker end to end (`planner.tracking.live_tracker.LiveTracker.step`: read the frame, watch,
     choose, check a move's sweep, advance the arm) over the built dynamic sequence's frames (their
@@ -376,6 +385,11 @@ def tracker_rows(repeats: int) -> list[tuple[str, float]]:
             worst.setdefault(policy, []).append(float(np.percentile(list(times["rest"]) + list(times["transit"]), 95)))
     rest = {p: float(np.median(figures[p, "rest"])) for p in ("paper", "predictive")}
     out = [
+        (
+            "live tracker: set-up for a new cell (its labeller built, every move timed: what the live "
+            "node does on its first frame)",
+            median_ms(lambda: _fresh_tracker(cell, sequence.rate_hz), max(repeats // 2, 2)),
+        ),
         (
             f"live tracker, paper: a frame at rest, frame → arm state (p95 over all frames "
             f"{np.median(worst['paper']):.2f} ms)",

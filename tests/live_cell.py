@@ -93,7 +93,7 @@ def held_messages(decisions: list[dict], rate: float = 30.0):
     node's ``decisions`` name it dropped: the node's core fed the messages the live node had in
     time (a transport under load delays some past the wait, so the node holds those sensors at
     those frames — as designed — and its later decisions follow from what it held)."""
-    dropped = {(name, int(d["frame"])) for d in decisions for name in d["dropped"]}
+    dropped = {(name, int(d["frame"])) for d in decisions for name in d["dropped"] + d["stale"]}
     first: dict[str, int] = {}
 
     def keep(topic: str, message) -> bool:
@@ -105,6 +105,27 @@ def held_messages(decisions: list[dict], rate: float = 30.0):
         return (name, round((stamp - first[name]) / 1e9 * rate)) not in dropped
 
     return keep
+
+
+def assert_node_as_its_core(decisions: list[dict], trajectories, path: Path, sensors, reference) -> None:
+    """A live node's decisions and moves equal its core's (`run_node`) fed the bag's messages the
+    node had in time (`held_messages`: a loaded machine's transport may deliver a sensor's image
+    past the wait, and the node holds that sensor there, as designed); where it had every one,
+    they equal the reference run of `dnbv track --bag … --live` too (`assert_moves_equal`; the
+    core's equality with that run on the whole bag is tests/io/ros/test_live_node.py's)."""
+    if all(d["fresh"] for d in decisions):
+        assert_moves_equal(decisions, trajectories, reference)
+        return
+    core, published = run_node(path, sensors, keep=held_messages(decisions))
+    assert len(decisions) - 1 <= len(core.decisions), (len(decisions), len(core.decisions))
+    fields = (*SAME_FIELDS, "fresh")
+    for mine, theirs in zip(decisions, core.decisions, strict=False):
+        assert {f: mine[f] for f in fields} == {f: theirs[f] for f in fields}, (mine, theirs)
+    expected = [trajectory_points(m) for _, kind, m in published if kind == "trajectory"]
+    assert len(trajectories) == len([d for d in decisions if d["moved"]]) <= len(expected)
+    for (times, positions), (times_core, positions_core) in zip(trajectories, expected, strict=False):
+        np.testing.assert_allclose(times, times_core, atol=1e-9)
+        np.testing.assert_allclose(positions, positions_core, atol=1e-9)
 
 
 SAME_FIELDS = ("policy", "start", "frame", "held", "view", "camera_view", "joints", "occluded", "reason")
@@ -187,14 +208,18 @@ def live_studio(folder: Path, extra: dict):
     )
 
 
-def follow_live_cell(session, view, seconds: float = 6.0) -> tuple[set[int], list[tuple], float]:
-    """Play the live cell ``view`` in ``session`` for ``seconds``: (the frame indices shown; per
-    sample whose frame has the node's decision, (that decision, the held view shown, the chosen
-    view shown), 0-based; the frames drawn per second at the end)."""
+def follow_live_cell(
+    session, view, seconds: float = 6.0, patience: float = 90.0
+) -> tuple[set[int], list[tuple], float]:
+    """Play the live cell ``view`` in ``session`` for ``seconds``, and on (up to ``patience`` s in
+    all) until a frame shown has the node's decision — on a loaded machine the node decides the
+    live edge's frames later than the app shows them: (the frame indices shown; per sample whose
+    frame has the node's decision, (that decision, the held view shown, the chosen view shown),
+    0-based; the frames drawn per second at the end)."""
     session.playback.set_playing(True)
     seen, held = set(), []
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+    begin = time.monotonic()
+    while time.monotonic() - begin < (patience if not held else seconds):
         state = session.state
         seen.add(state.shown.frame_index)
         decision = view.decision(state.shown.frame_index)

@@ -467,11 +467,11 @@ def test_a_facet_clicked_on_a_sequence_frame_after_playback_labels_that_frame(ma
     session.labelling.refresh_files()
     session.labelling.set_truth("person-compared.json")
     play_the_stand_in_and_pause(page, session, 2500)
-    page.wait_for_timeout(500)
     state = session.state
     k, held = state.shown.frame_index, state.shown.view
-    status = page.inner_text("body")
-    assert f"frame {k} of 3" in status and "label (person-compared.json)" not in status
+    # the status line follows the paused frame (a loaded machine's page takes its time)
+    page.wait_for_function("(t) => document.body.innerText.includes(t)", arg=f"frame {k} of 3", timeout=30_000)
+    assert "label (person-compared.json)" not in page.inner_text("body")
     view = 33 if held != 32 else 35
     face_facet(client, session, view)
     click_canvas_centre(page)

@@ -22,7 +22,7 @@ import pytest
 from live_cell import (
     POLICY,
     START,
-    assert_moves_equal,
+    assert_node_as_its_core,
     follow_live_cell,
     live_studio,
     reference_run,
@@ -199,7 +199,7 @@ def test_the_ros1_node_moves_as_dnbv_track_bag_live(ros1_bag, master, tmp_path):
         for r in heard_now
         if "trajectory" in r
     ]
-    assert_moves_equal(decisions, moves, reference)
+    assert_node_as_its_core(decisions, moves, path, sensors, reference)
     assert json.loads(out.strip().splitlines()[-1])["frames"] == len(decisions)
 
 

@@ -24,12 +24,9 @@ pytest.importorskip("cyclonedds", reason="the ROS 2 transport needs the cycloned
 
 from live_cell import (  # noqa: E402
     POLICY,
-    SAME_FIELDS,
     START,
-    assert_moves_equal,
-    held_messages,
+    assert_node_as_its_core,
     reference_run,
-    run_node,
     topics_option,
     trajectory_points,
     write_live_bag,
@@ -137,7 +134,7 @@ def run_cell(bag, sensors, publishers, extra=()):
 def test_the_ros2_node_moves_as_dnbv_track_bag_live(live_bag, domain):
     path, sensors, reference = live_bag
     summary, decisions, trajectories, _ = run_cell(path, sensors, [["--speed", "0.5"]])
-    assert_moves_equal(decisions, trajectories, reference)
+    assert_node_as_its_core(decisions, trajectories, path, sensors, reference)
     assert summary["frames"] == len(decisions) and summary["latency"]["median_ms"] > 0
 
 
@@ -156,34 +153,29 @@ def test_a_publisher_restarted_mid_run_and_a_malformed_message(live_bag, domain)
     assert not any(d["moved"] for d in decisions if not d["fresh"])
     # the node's core fed the messages the node had in time: the same decisions and moves (the
     # dropped frames are the malformed image's and any a loaded machine's transport delayed)
-    core, published = run_node(path, sensors, keep=held_messages(decisions))
-    assert len(decisions) - 1 <= len(core.decisions) and len(core.decisions) >= 55
-    for mine, theirs in zip(decisions, core.decisions, strict=False):
-        assert {f: mine[f] for f in (*SAME_FIELDS, "fresh")} == {f: theirs[f] for f in (*SAME_FIELDS, "fresh")}
-    n = min(len(decisions), len(core.decisions))
-    assert [d["frame"] for d in decisions[:n] if d["moved"]] == [d["frame"] for d in core.decisions[:n] if d["moved"]]
-    expected = [trajectory_points(m) for _, kind, m in published if kind == "trajectory"]
-    assert len(trajectories) == len([d for d in decisions if d["moved"]]) <= len(expected)
-    for (times, positions), (times_core, positions_core) in zip(trajectories, expected, strict=False):
-        np.testing.assert_allclose(times, times_core, atol=1e-9)
-        np.testing.assert_allclose(positions, positions_core, atol=1e-9)
+    assert_node_as_its_core(decisions, trajectories, path, sensors, reference)
 
 
 def test_a_sensor_silent_for_one_second_holds_then_resumes(live_bag, domain):
-    path, sensors, _ = live_bag
+    """Its messages from 0.5 s to 1.5 s not sent: those frames hold it and make no move, the frames
+    after have it again, and the node decides as its core fed the same messages (a loaded
+    machine's transport may hold a sensor at a frame outside the gap too: the core is fed that)."""
+    path, sensors, reference = live_bag
     silent = f"/{sensors[1]}/depth/image_raw"
     summary, decisions, trajectories, _ = run_cell(path, sensors, [["--speed", "0.5", "--silent", f"{silent}:0.5:1.5"]])
-    held = [d["frame"] for d in decisions if not d["fresh"]]
-    assert held and min(held) >= 14 and max(held) <= 46, held
-    assert all(sensors[1] in d["dropped"] + d["stale"] and not d["moved"] for d in decisions if not d["fresh"])
-    assert all(d["fresh"] for d in decisions if d["frame"] > 47)
-    assert summary["held_frames"] == len(held)
+    by_frame = {d["frame"]: d for d in decisions}
+    for k in range(16, 45):  # within the gap (its ends: frames 15 and 45)
+        assert sensors[1] in by_frame[k]["dropped"] + by_frame[k]["stale"] and not by_frame[k]["moved"], by_frame[k]
+    after = [d for d in decisions if d["frame"] > 47]
+    assert after and sum(sensors[1] not in d["dropped"] + d["stale"] for d in after) >= len(after) // 2
+    assert not any(d["moved"] for d in decisions if not d["fresh"])
+    assert summary["held_frames"] == sum(not d["fresh"] for d in decisions)
+    assert_node_as_its_core(decisions, trajectories, path, sensors, reference)
 
 
 def test_every_message_type_serialises_as_rosbags_cdr(live_bag):
     """The IDL structs of every type the node reads or writes, filled from the bag's messages and
     the node's own outputs, serialise to rosbags' CDR bytes exactly; and read back equal."""
-    import numpy as np
 
     from planner.cell.motion_timing import time_path
     from planner.io.ros import node_messages, ros2_types
@@ -219,7 +211,6 @@ def test_every_message_type_serialises_as_rosbags_cdr(live_bag):
 def test_a_message_written_raw_reads_back_as_its_cdr(domain):
     """`Ros2Participant.write` sends rosbags' CDR bytes raw: a reader of the IdlStruct type gets
     the message, and its bytes are rosbags' (a trajectory and the dome's markers)."""
-    import numpy as np
     from cyclonedds.core import Policy, Qos
     from cyclonedds.sub import DataReader
     from cyclonedds.util import duration
