@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.base.errors import InputError
+from planner.cell.arm_capsules import link_capsules
 from planner.cell.motion_timing import DEFAULT_TOPIC
 from planner.cell.scene_spec import Scene, Sensor
 from planner.core.decision import occluded_views
@@ -228,6 +229,11 @@ class LiveNode:
         self._last_tick_report = -math.inf
         self._heading: int | None = None
         self._shown: tuple | None = None  # the dome last published: held, heading, occluded views
+        if on_frame is None:
+            # what needs no cell, done before the transport subscribes: the arm's capsules fitted
+            # to its meshes (1–2 s, once per process), so the first frames wait only for the cell's
+            # own set-up (its labeller, every move timed: `LiveTracker`)
+            link_capsules()
 
     # ------------------------------------------------------------ messages in
 
