@@ -219,6 +219,9 @@ def test_bad_topics_are_one_line_errors():
         ("cloud", None),
         ("depth", "/cam/info"),
     ]
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(InputError, match="ended_after_s: expected seconds > 0"):
+            NodeSettings("world", sensors, ended_after_s=bad)
 
 
 @pytest.mark.parametrize(
