@@ -1,8 +1,8 @@
 """A second DDS participant publishing a bag's messages at their stamps on ROS 2's wire (the ROS 2
 transport's tests): ``python tests/ros2_publisher.py BAG [--speed S] [--part first|second|all]``.
 
-Waits for the node's readers, publishes /tf_static and each CameraInfo's first message, waits
-for the node to say it tracks (`node_ready`) and ``--settle`` s more, then every message in log
+Waits for the node's readers, publishes /tf_static and each CameraInfo's first message (again
+every 0.5 s until the node says it tracks: `node_ready`), waits ``--settle`` s more, then every message in log
 order at its stamp (÷ speed).
 ``--part``: the messages before the middle of the bag, after it, or all (a publisher restarted
 mid-run: two processes). ``--silent TOPIC:A:B``: that topic's messages from A s to B s after
@@ -20,19 +20,26 @@ from planner.io.ros.bag_messages import open_reader
 from planner.io.ros.ros2_transport import Ros2Participant
 
 
-def node_ready(dds: Ros2Participant, timeout_s: float = 60.0) -> bool:
+def node_ready(dds: Ros2Participant, resend, timeout_s: float = 60.0) -> bool:
     """Whether the node, which has the cell (CameraInfo, tf), says it is tracking with no sensor
     data yet: a decision "no frame: silent …" on /dnbv/decisions (its start-up, a few seconds,
-    over; else the first images would wait in its readers and the oldest be overwritten)."""
+    over; else the first images would wait in its readers and the oldest be overwritten).
+    ``resend()`` every 0.5 s meanwhile (the start-up messages again, as a camera driver publishes
+    its CameraInfo with every image): a writer's match may be another reader's — the app's
+    watcher — before the node's readers are up, and a message sent then never reaches the node."""
     import json
 
     reader = dds.reader("/dnbv/decisions", "std_msgs/msg/String")
     deadline = time.monotonic() + timeout_s
+    last = time.monotonic()
     while time.monotonic() < deadline:
         for sample in reader.take(N=64):
             data = getattr(sample, "data", None)
             if data and str(json.loads(data).get("reason", "")).startswith("no frame"):
                 return True
+        if time.monotonic() - last > 0.5:
+            resend()
+            last = time.monotonic()
         time.sleep(0.05)
     return False
 
@@ -68,12 +75,17 @@ def main(argv=None) -> int:
     else:
         print("publisher: no reader matched", file=sys.stderr)
         return 1
-    firsts = {}
+    firsts: list[tuple[str, object]] = []  # every /tf_static message, each CameraInfo topic's first
     for topic, msgtype, _, message in messages:
-        if topic == "/tf_static" or (msgtype.endswith("CameraInfo") and topic not in firsts):
-            firsts[topic] = True
+        if topic == "/tf_static" or (msgtype.endswith("CameraInfo") and topic not in {t for t, _ in firsts}):
+            firsts.append((topic, message))
+
+    def send_firsts() -> None:
+        for topic, message in firsts:
             dds.write(topic, message)
-    if not node_ready(dds):
+
+    send_firsts()
+    if not node_ready(dds, send_firsts):
         print("publisher: the node did not start (no 'no frame' decision in 60 s)", file=sys.stderr)
         return 1
     time.sleep(args.settle)
