@@ -518,12 +518,6 @@ def _safe_target(
     return (at if way is None else way.views[1]), 0
 
 
-def camera_path_length(robot, q_from: np.ndarray, delta: np.ndarray, samples: int = 24) -> float:
-    """m the camera travels along the straight joint-space move q_from (6,) + s·Δ (6,) rad, s ∈ [0, 1]
-    (FK at ``samples`` points)."""
-    return float(camera_path_lengths(joint_chain(robot), np.atleast_2d(q_from), np.atleast_2d(delta), samples)[0])
-
-
 def camera_path_lengths(chain, q_from: np.ndarray, deltas: np.ndarray, samples: int = 24) -> np.ndarray:
     """(P,) m the camera travels along each straight joint-space move q_from (P, 6) + s·Δ (P, 6)
     rad, s ∈ [0, 1] (FK at ``samples`` points of each, all at once)."""
