@@ -15,7 +15,7 @@ import numpy as np
 from dnbv_viz.controllers.context import Context
 from dnbv_viz.sources import Prepared, describe_error
 from dnbv_viz.state import PAPER_M0, AppState, PlanInputs, Shown
-from planner.base.errors import InputError
+from planner.base.errors import FrameNotKept, InputError
 from planner.core.decision import Decision, next_view
 from planner.core.objective import WEIGHT_NAMES, Weights
 from planner.learning.weight_training import PAPER_ALPHAS
@@ -65,6 +65,9 @@ def keep_sum(weights_raw, index: int, value: float) -> np.ndarray:
     return w
 
 
+LIVE_OPEN_ATTEMPTS = 5  # a live cell's newest frame taken again when the view dropped it while preparing
+
+
 class PlanningController:
     def __init__(self, ctx: Context):
         self.ctx = ctx
@@ -81,10 +84,7 @@ class PlanningController:
             progress = self.ctx.progress("scene")
             if entry.kind == "sequence":
                 sequence = self.library.sequence(name, progress)
-                k0 = live_edge(sequence) if is_live(sequence) else 0  # a live cell opens on its newest frame
-                prepared = self.library.light_frame(name, sequence, k0)
-                scene0 = sequence.frame(k0)
-                prepared = Prepared(replace(prepared.frame, scene=scene0), prepared.camera_poses)
+                k0, prepared = self.opening_frame(name, sequence)
                 starts = [s - 1 for s in sequence.starts]
                 preferred = next((s for s in starts if s in reachable_views(prepared)), None)
             else:
@@ -118,6 +118,23 @@ class PlanningController:
             self.replan()
             self.store.edit("shown", switch_ms=(time.perf_counter() - started) * 1e3)
         return True
+
+    def opening_frame(self, name: str, sequence) -> tuple[int, Prepared]:
+        """The frame a sequence opens on and its prepared frame: the first; for a live cell its
+        newest decided, taken again when the view dropped it while it was being prepared (a
+        loaded machine can take longer than the `KEEP` frames the view holds)."""
+        attempts = LIVE_OPEN_ATTEMPTS if is_live(sequence) else 1
+        for attempt in range(attempts):
+            k0 = live_edge(sequence) if is_live(sequence) else 0
+            try:
+                prepared = self.library.light_frame(name, sequence, k0)
+                scene0 = sequence.frame(k0)
+            except FrameNotKept:
+                if attempt == attempts - 1:
+                    raise
+                continue
+            return k0, Prepared(replace(prepared.frame, scene=scene0), prepared.camera_poses)
+        raise AssertionError("unreachable: the last attempt raises")
 
     def step_scene(self, step: int) -> None:
         names = self.library.catalog.names

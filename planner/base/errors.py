@@ -11,3 +11,8 @@ class InputError(ValueError):
         if "\n" in text or "\r" in text:
             text = text.replace("\r", "\\r").replace("\n", "\\n")
         super().__init__(text, *args)
+
+
+class FrameNotKept(InputError):
+    """A frame of a growing source (a live cell) asked for after the source dropped it: it keeps
+    only its newest frames, so the caller may ask again for a newer one."""

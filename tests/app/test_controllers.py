@@ -24,7 +24,13 @@ from dnbv_viz.controllers.context import Context
 from dnbv_viz.controllers.fitting import PRESETS_SCHEMA, FittingController, presets_path, read_presets
 from dnbv_viz.controllers.inspect import InspectController
 from dnbv_viz.controllers.labelling import LabellingController, disagreement_moves, truth_next
-from dnbv_viz.controllers.planning import PlanningController, keep_sum, opening_start, reachable_views
+from dnbv_viz.controllers.planning import (
+    LIVE_OPEN_ATTEMPTS,
+    PlanningController,
+    keep_sum,
+    opening_start,
+    reachable_views,
+)
 from dnbv_viz.controllers.playback import PlaybackController
 from dnbv_viz.panels.inspect import chart_data
 from dnbv_viz.panels.labelling import notes_markdown
@@ -34,7 +40,7 @@ from dnbv_viz.scene_view import paths_shown
 from dnbv_viz.sources import Catalog, Library, Prepared
 from dnbv_viz.state import PAPER_M0, TOPICS, AppState, Display, PlanInputs, Store
 from dnbv_viz.worker import Worker
-from planner.base.errors import InputError
+from planner.base.errors import FrameNotKept, InputError
 from planner.core.decision import next_view
 from planner.core.objective import WEIGHT_NAMES, Weights
 from planner.learning.evaluation import label_agreement
@@ -450,6 +456,56 @@ def test_a_scene_that_fails_keeps_the_scene_shown(app):
     assert not app.planning.select_scene("no-such-scene")
     assert app.notes[-1][0] == "error" and "unknown scene" in app.notes[-1][2]
     assert app.planning.select_scene("other")  # the other scenes stay usable
+
+
+class DroppingLiveCell:
+    """The stand-in sequence as a live cell whose view drops the newest frame while the app
+    prepares it (as on a loaded machine), ``drops`` times, a newer frame having come each time."""
+
+    live = True
+
+    def __init__(self, sequence, drops: int):
+        self.sequence, self.drops, self.edge = sequence, drops, 1
+        self.name, self.rate_hz, self.keyframes, self.starts = "stand-in", sequence.rate_hz, (), sequence.starts
+        self.asked: list[int] = []
+
+    def __getattr__(self, name):
+        return getattr(self.sequence, name)
+
+    @property
+    def n_frames(self) -> int:
+        return self.edge + 1
+
+    def newest_decided(self) -> int:
+        return self.edge
+
+    def decision(self, k: int) -> None:
+        return None
+
+    def frame(self, k: int):
+        if k != self.edge:  # the library's own reads (the cell from frame 0)
+            return self.sequence.frame(k)
+        self.asked.append(int(k))
+        if self.drops > 0:
+            self.drops -= 1
+            self.edge = min(self.edge + 1, self.sequence.n_frames - 1)
+            raise FrameNotKept(f"live stand-in: frame {k} not kept")
+        return self.sequence.frame(k)
+
+
+def test_a_live_cell_that_drops_its_newest_frame_while_opening_opens_on_a_newer_one(app):
+    cell = DroppingLiveCell(app.sequence, drops=2)
+    k0, prepared = app.planning.opening_frame("stand-in", cell)
+    assert cell.asked == [1, 2, 3] and k0 == 3
+    assert prepared.frame.scene.name == app.sequence.frame(3).name
+    assert np.array_equal(
+        prepared.frame.occluders, app.library.light_frame("stand-in", app.sequence, 3).frame.occluders
+    )
+    # a view that keeps dropping is the view's one-line error after the attempts
+    always = DroppingLiveCell(app.sequence, drops=LIVE_OPEN_ATTEMPTS)
+    with pytest.raises(FrameNotKept, match="not kept"):
+        app.planning.opening_frame("stand-in", always)
+    assert len(always.asked) == LIVE_OPEN_ATTEMPTS
 
 
 def test_step_scene_wraps_around_the_catalogue(app):

@@ -7,7 +7,7 @@ The node (`dnbv live`) runs in its own process; the watcher subscribes to what i
 a tracker) and to its decisions topic, so the app never blocks the node and plans nothing the
 node decides. Frames are numbered as the node numbers them when both see the same first
 messages; a decision is matched to a frame by its stamp. Only the last `KEEP` frames' messages
-are kept (0.4 MB an image): an older frame is an InputError. A frame's images are decoded when
+are kept (0.4 MB an image): an older frame is a `FrameNotKept` (an InputError). A frame's images are decoded when
 the app asks for it (it draws about one in three), not as they come.
 
 The sequence interface (`planner.io.datasets.Sequence`'s, as `planner.io.ros.replay.BagSequence`):
@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from planner.base.errors import InputError
+from planner.base.errors import FrameNotKept, InputError
 from planner.cell.scene_spec import Scene, sequence_frame_name
 from planner.io.ros.frame_sync import SyncedFrame
 from planner.io.ros.live_node import LiveNode, NodeSettings
@@ -112,7 +112,7 @@ class LiveView:
             found = self._frames.get(int(k))
             first = next(iter(self._frames), None)
         if found is None:
-            raise InputError(
+            raise FrameNotKept(
                 f"live {self.name}: frame {k!r} not kept (frames {first}..{self.n_frames - 1} are; "
                 f"the last {self._keep})"
             )
