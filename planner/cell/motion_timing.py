@@ -293,6 +293,17 @@ def sample_moves(moves: Sequence[Trajectory], counts: np.ndarray, rate_hz: float
     return progress[:, None] * ends
 
 
+def move_progress(move: Trajectory, ts) -> tuple[np.ndarray, np.ndarray]:
+    """A single rest-to-rest move's normalised progress along its joint path at times ts (M,) s:
+    (s (M,) ∈ [0, 1], ṡ (M,) 1/s), q(t) = positions[0] + s·(positions[1] − positions[0])."""
+    if move.n_waypoints != 2:
+        raise ValueError(f"move_progress: expected a single move (2 waypoints), got {move.n_waypoints}")
+    ts = np.asarray(ts, dtype=np.float64).reshape(-1)
+    total = np.full(len(ts), move.times[1] - move.departures[0])
+    tau = np.clip(ts - move.departures[0], 0.0, total)
+    return _profile(tau, total, np.full(len(ts), move.accel_times[0]))
+
+
 def move_duration(q_from, q_to, limits: JointLimits = UR10_LIMITS) -> float:
     """Duration (s) of the synchronised rest-to-rest move from ``q_from`` to ``q_to`` ((6,) rad).
 
@@ -555,6 +566,18 @@ def trajectory_message(trajectory: Trajectory, rate_hz: float = TRAJECTORY_RATE_
     ]
     header = Header(stamp=Time(sec=0, nanosec=0), frame_id="")
     return JointTrajectory(header=header, joint_names=list(JOINT_NAMES), points=points)
+
+
+def stop_message():
+    """The ``trajectory_msgs/msg/JointTrajectory`` that stops the arm: ``JOINT_NAMES`` and no points
+    (a joint_trajectory_controller told an empty trajectory on its topic drops what it was doing
+    and holds where it is). Header stamp 0."""
+    from rosbags.typesys.stores.ros2_humble import builtin_interfaces__msg__Time as Time
+    from rosbags.typesys.stores.ros2_humble import std_msgs__msg__Header as Header
+    from rosbags.typesys.stores.ros2_humble import trajectory_msgs__msg__JointTrajectory as JointTrajectory
+
+    header = Header(stamp=Time(sec=0, nanosec=0), frame_id="")
+    return JointTrajectory(header=header, joint_names=list(JOINT_NAMES), points=[])
 
 
 def check_bag_place(path: Path | str, overwrite: bool = False) -> Path:

@@ -18,15 +18,21 @@ from planner.cell.motion_timing import (
     JointLimits,
     Trajectory,
     move_deltas,
+    move_progress,
     rest_to_rest_moves,
     sample_moves,
     segment_timings,
 )
+from planner.cell.protective_stop import StopModel
 from planner.cell.swept_volume import DEFAULT_MARGIN, detour, holds_witness, remember_witness, sweep_collides
 from planner.cell.view_kinematics import robot_for
 from planner.perception.watch_region import WATCH_VOXEL
 from planner.tracking.predict.fronts import Fronts, fresh_voxels
 from planner.tracking.sequence_tracking import SequenceFrames
+
+#: m, the clearance a moving arm keeps from what the sensors see before it stops (`ArmStepper`): the
+#: sweep's margin plus one 2 cm voxel, what a hand at 0.6 m/s covers in a frame at 30 Hz.
+STOP_MARGIN = DEFAULT_MARGIN + 0.02
 
 Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
 
@@ -92,7 +98,8 @@ class Move:
     """One rest-to-rest move i → j of the arm (`planner.cell.motion_timing`'s synchronised trapezoids).
 
     duration: s; delta: (6,) rad, the joint motion (short way round); profile: its timing from 0
-    to delta; facets: (d,) int64, d = ceil(duration · rate), the view the camera is judged on at
+    to delta (None for a protective stop's braking, `ArmStepper`: not a rest-to-rest move);
+    facets: (d,) int64, d = ceil(duration · rate), the view the camera is judged on at
     each frame of the move — the frame of departure on i, then the facet nearest the camera's
     actual direction, interpolated along the joint trajectory; positions_in_world: (d, 3) m, the
     camera's actual position at those frames (FK); path_m: m the camera travels; offsets: (d, 6)
@@ -100,7 +107,7 @@ class Move:
 
     duration: float
     delta: np.ndarray
-    profile: Trajectory
+    profile: Trajectory | None
     facets: np.ndarray
     positions_in_world: np.ndarray
     path_m: float
@@ -135,32 +142,48 @@ class Transits:
         if not todo:
             return
         joints = np.asarray(self.kinematics.joints, dtype=np.float64)
-        q_from = joints[[i for i, _ in todo]]
-        q_to = joints[[j for _, j in todo]]
+        made = self._timed(joints[[i for i, _ in todo]], joints[[j for _, j in todo]], [i for i, _ in todo])
+        self._moves.update(zip(todo, made, strict=True))
+
+    def move_from(self, q_from: np.ndarray, j: int) -> Move:
+        """The rest-to-rest move from the configuration ``q_from`` (6,) rad — where a protective
+        stop left the arm — to view j (not kept: each stop leaves it elsewhere). Its facets start
+        with the one nearest the camera at q_from."""
+        q_to = np.asarray(self.kinematics.joints, dtype=np.float64)[[int(j)]]
+        return self._timed(np.asarray(q_from, dtype=np.float64).reshape(1, 6), q_to, None)[0]
+
+    def _timed(self, q_from: np.ndarray, q_to: np.ndarray, origins: list[int] | None) -> list[Move]:
+        """The moves q_from (P, 6) → q_to (P, 6) rad, timed and sampled at once; origins: the view
+        each leaves from (its departure frame's facet), or None (the facet nearest the camera)."""
         deltas = move_deltas(q_from, q_to, self.limits)  # (P, 6), the short way round
         durations, _ = segment_timings(deltas, self.limits)
         profiles = rest_to_rest_moves(deltas, self.limits)
         n_frames = np.where(durations > 0, np.ceil(durations * self.rate_hz - 1e-9), 0).astype(np.int64)
         samples = np.maximum(n_frames, 1)
         offsets = sample_moves(profiles, samples, self.rate_hz)
-        owner = np.repeat(np.arange(len(todo)), samples)
+        owner = np.repeat(np.arange(len(q_from)), samples)
         chain = joint_chain(self.robot)
         positions = camera_positions_in_world(chain, q_from[owner] + offsets)
         facets = nearest_facets(self.dome, positions)
         paths = camera_path_lengths(chain, q_from, deltas)
         starts = np.cumsum(samples) - samples
-        for p, (i, j) in enumerate(todo):
+        made = []
+        for p in range(len(q_from)):
             n, block = int(n_frames[p]), slice(int(starts[p]), int(starts[p] + samples[p]))
-            move_facets = np.concatenate([[i], facets[block][1:]]).astype(np.int64)[:n]
-            self._moves[i, j] = Move(
-                float(durations[p]),
-                deltas[p].copy(),
-                profiles[p],
-                move_facets,
-                positions[block][:n],
-                float(paths[p]),
-                offsets[block][:n],
+            first = facets[block][:1] if origins is None else [origins[p]]
+            move_facets = np.concatenate([first, facets[block][1:]]).astype(np.int64)[:n]
+            made.append(
+                Move(
+                    float(durations[p]),
+                    deltas[p].copy(),
+                    profiles[p],
+                    move_facets,
+                    positions[block][:n],
+                    float(paths[p]),
+                    offsets[block][:n],
+                )
             )
+        return made
 
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
         """The moves over the reachable views in `planner.tracking.oracle_path.oracle_path`'s terms: (transit
@@ -214,7 +237,9 @@ class ArmStep:
     detour's first view); collided: the move made here sweeps through the frame's voxels
     (``avoid`` off only); chosen: the policy's choice at rest before the sweep check, −1 in transit;
     contact: the arm's motion since the previous frame met this frame's occupied voxels (in transit,
-    or arriving: a hand came into the path of a move checked free when it left)."""
+    or arriving: a hand came into the path of a move checked free when it left); stop: "stop" when
+    a protective stop was asked for at this frame (the arm brakes from here), "resume" when the
+    stopped arm went on to its target, else "" (`ArmStepper`)."""
 
     k: int
     held: int
@@ -226,6 +251,7 @@ class ArmStep:
     collided: bool = False
     chosen: int = -1
     contact: bool = False
+    stop: str = ""
 
 
 class ArmStepper:
@@ -241,7 +267,19 @@ class ArmStepper:
     frame's motion against that frame's (`transit_contact`: counted in ``contacts``, frames). avoid:
     a colliding move is detoured through the first free intermediate view (the arm goes there
     first), or not made; else it is made. ``collisions``: the moves that met occupied voxels, when
-    they left (``avoid`` off) or on the way."""
+    they left (``avoid`` off) or on the way.
+
+    stop: the arm's protective stop (`planner.cell.protective_stop.StopModel`), or None (none).
+    With it, each frame in transit the arm looks one frame ahead: if going on for a frame and then
+    braking from there would bring it within ``STOP_MARGIN`` of the frame's lasting voxels
+    (`lasting_voxels`, self-filtered), it brakes now (the stop's reaction, then its deceleration
+    along the path; `ArmStep.stop` "stop"). Stopped, it stays until the rest of the way to its
+    target is clear of the frame's voxels by the same margin, then goes on from where it stopped
+    (a rest-to-rest move, `Transits.move_from`; "resume"): the move is still one decision, the
+    frames meanwhile are in transit. A stopped arm meets nothing in ``contacts`` (no motion: a
+    person who comes to a stopped arm is not a moving arm's contact, as in speed and separation
+    monitoring). ``halts``: (frame the stop was asked, frame the arm went on or −1, where it
+    stopped (6,) rad) per stop."""
 
     def __init__(
         self,
@@ -251,11 +289,17 @@ class ArmStepper:
         rate_hz: float,
         occupied: Sequence[np.ndarray] | None = None,
         avoid: bool = True,
+        stop: StopModel | None = None,
     ):
         self.transits, self.frame, self.rate_hz = transits, frame, float(rate_hz)
-        self.occupied, self.avoid = occupied, avoid
+        self.occupied, self.avoid, self.stop = occupied, avoid, stop
         self.at, self.rest_since = int(start), -np.inf  # at rest since before frame 0: no dwell to wait out
         self.move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
+        self._origin = np.asarray(frame.kinematics.joints[self.at], dtype=np.float64)  # the move under way's start
+        self._leaves_view = True  # the move under way left a view (not a braking, not a resumption)
+        self._braking = False  # the move under way is a protective stop's braking
+        self._stopped: tuple[np.ndarray, int, np.ndarray, int] | None = None  # (q (6,) rad, to, camera, facet)
+        self.halts: list[tuple[int, int, np.ndarray]] = []
         self.moves: list[tuple[int, int, int, float]] = []
         self.path_m, self.joint_rad, self.collisions = 0.0, 0.0, 0
         self.contacts = 0  # frames in transit whose arm motion met that frame's occupied voxels
@@ -264,25 +308,35 @@ class ArmStepper:
 
     def step(self, k: int, choose: Chooser) -> ArmStep:
         """Frame k (0, 1, … in order): the arm's motion since the last frame checked against this
-        frame's voxels, arrive if the move is over, choose at rest, report the pose."""
+        frame's voxels, arrive if the move is over, choose at rest, stop or go on in transit,
+        report the pose."""
         t = k / self.rate_hz
-        contact = False
+        contact, lasting = False, None
         if self.move is not None and self.occupied is not None and k > self.move[1]:
+            lasting = lasting_voxels(self.occupied, k, self.frame.grid.voxel_size)
             contact = transit_contact(
-                self.transits.robot, self.joints_at(k - 1), self.joints_at(k), self.occupied, k, self.frame
+                self.transits.robot, self.joints_at(k - 1), self.joints_at(k), self.occupied, k, self.frame, lasting
             )
             self.contacts += contact
             if contact and not self._met:
                 self.collisions, self._met = self.collisions + 1, True
         if self.move is not None and k - self.move[1] >= len(self.move[0].facets):
             arrived, left, target = self.move
-            self.at, self.rest_since, self.move = target, left / self.rate_hz + arrived.duration, None
-        plan_ms, started, collided, chosen = math.nan, None, False, -1
+            if self._braking:  # at rest on the way: stopped
+                self._stop_at(self._origin + arrived.delta, target)
+            else:
+                self.at, self.rest_since, self.move = target, left / self.rate_hz + arrived.duration, None
+        plan_ms, started, collided, chosen, event = math.nan, None, False, -1, ""
         clock = time.perf_counter()
         if isinstance(choose, WatchingChooser):
             choose.observe(k)  # every frame, at rest or not: no frame pays for a transit's catching up
             plan_ms = (time.perf_counter() - clock) * 1e3
-        if self.move is None:
+        if self._stopped is not None:
+            if not self._go_on(k):
+                q, _, position, facet = self._stopped
+                return ArmStep(k, -1, facet, position, q.copy(), plan_ms, contact=contact)
+            event = "resume"
+        elif self.move is None:
             target = chosen = int(choose(k, self.at, t - self.rest_since))
             plan_ms = (time.perf_counter() - clock) * 1e3
             if target != self.at and self.occupied is not None:
@@ -297,25 +351,98 @@ class ArmStepper:
                 self.path_m += made.path_m
                 self.joint_rad += float(np.linalg.norm(made.delta))
                 self.move = (made, k, target)
+                self._origin = np.asarray(self.frame.kinematics.joints[self.at], dtype=np.float64)
+                self._leaves_view, self._braking = True, False
                 started = (self.at, target, made)
                 self._met = bool(collided)
+        elif self.stop is not None and lasting is not None and not self._braking and self._stop_needed(k, lasting):
+            self._brake(k)
+            event = "stop"
         joints = self.joints_at(k)
-        if self.move is None or k == self.move[1]:  # at rest, or at the frame the move leaves
+        if self.move is None or (k == self.move[1] and self._leaves_view):  # at rest, or leaving a view
             position = self.frame.dome.positions_in_world[self.at]
-            return ArmStep(k, self.at, self.at, position, joints, plan_ms, started, bool(collided), chosen, contact)
+            return ArmStep(
+                k, self.at, self.at, position, joints, plan_ms, started, bool(collided), chosen, contact, event
+            )
         under_way, left, _ = self.move
         step = k - left
         position = under_way.positions_in_world[step]
-        return ArmStep(k, -1, int(under_way.facets[step]), position, joints, plan_ms, contact=contact)
+        return ArmStep(k, -1, int(under_way.facets[step]), position, joints, plan_ms, contact=contact, stop=event)
+
+    @property
+    def heading(self) -> int:
+        """The view (0-based) the arm is on, or heading to in transit and when stopped on the way."""
+        if self._stopped is not None:
+            return self._stopped[1]
+        return self.at if self.move is None else self.move[2]
 
     def joints_at(self, k: int) -> np.ndarray:
-        """(6,) rad: the arm's configuration at frame k (≥ the last stepped frame): the joint
-        trajectory of the move under way sampled there (its end once over), else the held view's."""
-        q_at = np.asarray(self.frame.kinematics.joints[self.at], dtype=np.float64)
+        """(6,) rad: the arm's configuration at frame k (≥ the last stepped frame): the move under
+        way's (a braking's, a resumption's) sampled there (its end once over), where it stopped,
+        else the held view's."""
+        if self._stopped is not None:
+            return self._stopped[0]
         if self.move is None:
-            return q_at
-        chosen, left, _ = self.move
-        return q_at + chosen.profile.sample(min((k - left) / self.rate_hz, chosen.duration))
+            return np.asarray(self.frame.kinematics.joints[self.at], dtype=np.float64)
+        under_way, left, _ = self.move
+        step = k - left
+        return self._origin + (under_way.offsets[step] if step < len(under_way.offsets) else under_way.delta)
+
+    def _progress(self, steps) -> tuple[np.ndarray, np.ndarray]:
+        """(s, ṡ 1/s) of the move under way (rest-to-rest) at its frames ``steps`` after leaving."""
+        assert self.move is not None and self.move[0].profile is not None
+        return move_progress(self.move[0].profile, np.asarray(steps, dtype=np.float64) / self.rate_hz)
+
+    def _stop_needed(self, k: int, lasting: list[tuple[np.ndarray, float]]) -> bool:
+        """Whether going on to frame k + 1 and braking from there would come within ``STOP_MARGIN``
+        of frame k's lasting voxels (the arm's path from now to where it would be at rest)."""
+        assert self.stop is not None and self.move is not None and self.occupied is not None
+        under_way, left, _ = self.move
+        step = k - left
+        s, rate = self._progress([step, step + 1])
+        end = min(1.0, float(s[1]) + self.stop.braking_distance(float(rate[1]), under_way.delta))
+        if end >= 1.0:
+            return False  # the move ends before a stop could: its end was checked free when it left
+        q_end = self._origin + end * under_way.delta
+        robot = self.transits.robot
+        return motion_meets(robot, self.joints_at(k), q_end, lasting, self.occupied, k, self.frame, margin=STOP_MARGIN)
+
+    def _brake(self, k: int) -> None:
+        """A protective stop asked for at frame k: the move under way becomes its braking (the
+        frames from k until at rest, `StopModel.braking_progress`), along the same path."""
+        assert self.stop is not None and self.move is not None
+        under_way, left, target = self.move
+        s, rate = self._progress([k - left])
+        ahead = self.stop.braking_progress(float(s[0]), float(rate[0]), under_way.delta, self.rate_hz)
+        progress = np.r_[s[0], ahead[:-1]]  # frames k … k + n − 1; at rest at frame k + n
+        offsets = progress[:, None] * under_way.delta
+        chain = joint_chain(self.transits.robot)
+        positions = camera_positions_in_world(chain, self._origin + offsets)
+        facets = nearest_facets(self.transits.dome, positions)
+        brake = Move(len(ahead) / self.rate_hz, ahead[-1] * under_way.delta, None, facets, positions, 0.0, offsets)
+        self.move, self._leaves_view, self._braking = (brake, k, target), False, True
+        self.halts.append((k, -1, self._origin + brake.delta))
+
+    def _stop_at(self, q: np.ndarray, target: int) -> None:
+        """At rest on the way to ``target`` at ``q`` (6,) rad, after a protective stop."""
+        position = camera_positions_in_world(joint_chain(self.transits.robot), q[None])[0]
+        self._stopped = (q, target, position, int(nearest_facets(self.transits.dome, position)[0]))
+        self.move, self._braking = None, False
+
+    def _go_on(self, k: int) -> bool:
+        """Stopped: go on to the target (a rest-to-rest move from here, leaving at frame k) if the
+        rest of the way is clear of frame k's voxels by ``STOP_MARGIN``; whether it went."""
+        assert self._stopped is not None and self.occupied is not None
+        q, target, _, _ = self._stopped
+        robot, q_target = self.transits.robot, self.frame.kinematics.joints[target]
+        obstacles = frame_obstacles(robot, q, self.occupied, k, self.frame)
+        if sweep_collides(robot, q, q_target, obstacles, margin=STOP_MARGIN).collides:
+            return False
+        self.move, self._origin = (self.transits.move_from(q, target), k, target), q
+        self._leaves_view, self._stopped = False, None
+        stopped_at, _, where = self.halts[-1]
+        self.halts[-1] = (stopped_at, k, where)
+        return True
 
 
 def _voxel_sets(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
@@ -377,12 +504,18 @@ def move_collides(
     return result.collides
 
 
-def transit_contact(robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame):
+def transit_contact(
+    robot, q_before: np.ndarray, q_now: np.ndarray, occupied: Sequence[np.ndarray], k: int, frame, lasting=None
+) -> bool:
     """Whether the arm's motion from ``q_before`` (frame k − 1's configuration, rad) to ``q_now``
-    (frame k's) meets frame k's occupied voxels that frame k − 1 had too (`lasting_voxels`),
-    self-filtered at q_now: a move checked safe when it left can still meet a hand that came into
-    its path since."""
-    return motion_meets(robot, q_before, q_now, lasting_voxels(occupied, k, frame.grid.voxel_size), occupied, k, frame)
+    (frame k's) meets frame k's occupied voxels that frame k − 1 had too (`lasting_voxels`, or
+    ``lasting`` when the caller has them), self-filtered at q_now: a move checked safe when it left
+    can still meet a hand that came into its path since. No motion meets nothing (a stopped arm)."""
+    if np.array_equal(q_before, q_now):
+        return False
+    if lasting is None:
+        lasting = lasting_voxels(occupied, k, frame.grid.voxel_size)
+    return motion_meets(robot, q_before, q_now, lasting, occupied, k, frame)
 
 
 def lasting_voxels(occupied: Sequence[np.ndarray], k: int, voxel: float) -> list[tuple[np.ndarray, float]]:
@@ -406,13 +539,15 @@ def motion_meets(
     k: int,
     frame,
     segments=None,
+    margin: float = DEFAULT_MARGIN,
 ) -> bool:
-    """Whether the arm's motion from ``q_before`` to ``q_now`` ((6,) rad, one frame apart) meets the
-    voxel sets ``lasting`` (frame k's, `lasting_voxels`), self-filtered at q_now; segments: the
-    arm's capsules at both (`planner.cell.arm_clearance.near_motion`), or None."""
+    """Whether the arm's motion from ``q_before`` to ``q_now`` ((6,) rad, one frame apart; or the
+    rest of a braking) comes within ``margin`` m of the voxel sets ``lasting`` (frame k's,
+    `lasting_voxels`), self-filtered at q_now; segments: the arm's capsules at both
+    (`planner.cell.arm_clearance.near_motion`), or None."""
     voxel = frame.grid.voxel_size
-    # only what the arm could reach in one frame's motion: the obstacles' trees stay small
-    reach = DEFAULT_MARGIN + 0.5 * math.sqrt(3.0) * max((size for _, size in lasting), default=voxel)
+    # only what the arm could reach in this motion: the obstacles' trees stay small
+    reach = margin + 0.5 * math.sqrt(3.0) * max((size for _, size in lasting), default=voxel)
     together = np.concatenate([c for c, _ in lasting]) if lasting else np.zeros((0, 3))
     within = np.split(
         near_motion(together, robot, q_before, q_now, reach, segments), np.cumsum([len(c) for c, _ in lasting])[:-1]
@@ -421,7 +556,7 @@ def motion_meets(
     if not nearby:
         return False  # nothing lasting within reach: no trees to build, no sweep
     obstacles = frame_obstacles(robot, q_now, occupied, k, frame, nearby)
-    return sweep_collides(robot, q_before, q_now, obstacles).collides
+    return sweep_collides(robot, q_before, q_now, obstacles, margin=margin).collides
 
 
 def transit_meets(

@@ -42,7 +42,7 @@ from planner.cell.scene_spec import Scene
 from planner.core.decision import occluded_views
 from planner.perception.live_planner import FrameOccupancy, LivePlanner, SensorFrame
 from planner.tracking.arm_stepper import ArmStep, ArmStepper, Occupancy, WatchingChooser, transits_for
-from planner.tracking.policies import PolicySettings, Run, avoids_collisions, causal_chooser
+from planner.tracking.policies import PolicySettings, Run, avoids_collisions, causal_chooser, stops_in_transit
 from planner.tracking.sequence_tracking import SequenceFrames
 
 LIVE_POLICIES = ("paper", "hysteresis", "predictive")
@@ -117,7 +117,9 @@ class TrackerStep:
     eq. 7); counts: m_t (N,); sense_ms: ms reading the frame (labelling, counting, the watch
     region), beyond_ms: ms reading the space beyond the cone for a sweep check (0 if none);
     command: the joint trajectory of a move that leaves at this frame (absolute, rad; time 0 =
-    this frame), else None."""
+    this frame) — a decided move's, or the rest of the way after a protective stop — else None;
+    halt: a protective stop asked for at this frame (the driver is told to stop: the braking is
+    the robot's)."""
 
     k: int
     stamp: float
@@ -127,6 +129,7 @@ class TrackerStep:
     sense_ms: float
     beyond_ms: float
     command: Trajectory | None
+    halt: bool = False
 
 
 class LiveTracker:
@@ -230,7 +233,8 @@ class LiveTracker:
             frames = self._frames_of(self._frames)
             self._choose = causal_chooser(self.policy, frames, self.settings, self.occupancy)
             avoid = avoids_collisions(self.policy)
-            self._arm = ArmStepper(self.transits, planner_frame, self.start, self.rate_hz, self.occupancy, avoid)
+            stop = self.settings.stop if stops_in_transit(self.policy) else None
+            self._arm = ArmStepper(self.transits, planner_frame, self.start, self.rate_hz, self.occupancy, avoid, stop)
         assert self._choose is not None
         arm = self._arm.step(k, _holding(self._choose) if hold else self._choose)
         beyond_ms = self._beyond[2] if self._beyond is not None and self._beyond[0] == k else 0.0
@@ -239,9 +243,20 @@ class LiveTracker:
         if arm.started is not None:
             i, j, _ = arm.started
             command = time_path(np.stack([cell.kinematics.joints[i], cell.kinematics.joints[j]]), self.settings.limits)
+        elif arm.stop == "resume":  # from where the arm stopped to the target it was heading to
+            target = cell.kinematics.joints[self._arm.heading]
+            command = time_path(np.stack([arm.joints, target]), self.settings.limits)
         occluded = bool(occluded_views(planner_frame, self.settings.m0)[arm.camera_view])
         result = TrackerStep(
-            k, float(frame.stamp), arm, occluded, sensed.occupancy.counts, sensed.ms, beyond_ms, command
+            k,
+            float(frame.stamp),
+            arm,
+            occluded,
+            sensed.occupancy.counts,
+            sensed.ms,
+            beyond_ms,
+            command,
+            arm.stop == "stop",
         )
         if self.record:
             self.steps.append(result)
@@ -266,6 +281,7 @@ class LiveTracker:
             self._arm.collisions,
             np.array([s.arm.camera_position_in_world for s in steps]).reshape(-1, 3),
             self._arm.contacts,
+            tuple(self._arm.halts),
         )
 
     def trajectory(self) -> Trajectory:

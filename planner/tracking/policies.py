@@ -46,6 +46,7 @@ import numpy as np
 
 from planner.base.errors import InputError
 from planner.cell.motion_timing import UR10_LIMITS, JointLimits, Trajectory, time_path
+from planner.cell.protective_stop import StopModel
 from planner.core.decision import next_view, occluded_views
 from planner.core.objective import PAPER_M0, Weights
 from planner.perception.live_planner import planner_for, sequence_sensor_frame
@@ -132,6 +133,9 @@ class PolicySettings:
     #: on the recorded people it added occluded frames and plan time without fewer collisions
     #: (docs/results/tracking.md).
     avoid_fronts: bool = False
+    #: the arm's protective stop in transit (`planner.tracking.arm_stepper.ArmStepper`) for the
+    #: causal policies that avoid collisions (`stops_in_transit`); None: the arm never stops on the way.
+    stop: StopModel | None = field(default_factory=StopModel)
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,7 +147,8 @@ class Run:
     (that facet occluded in the frame); moves: (frame decided, from, to, duration s); plan_ms: (K,)
     ms the policy took at each frame: choosing at rest, watching in transit (NaN if it does not);
     camera_positions_in_world: (K, 3) m, where the camera is at each frame (the view's position at
-    rest, FK in transit)."""
+    rest, FK in transit); halts: the protective stops on the way (`ArmStepper.halts`: frame asked,
+    frame the arm went on or −1, where it stopped (6,) rad)."""
 
     policy: str
     start: int
@@ -158,14 +163,32 @@ class Run:
     collisions: int = -1  # moves that met occupied voxels, leaving (paper) or on the way; −1: not checked
     camera_positions_in_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     contacts: int = -1  # frames in transit whose arm motion met that frame's occupied voxels; −1: not checked
+    halts: tuple[tuple[int, int, np.ndarray], ...] = ()
 
     def trajectory(self, joints: np.ndarray, limits: JointLimits = UR10_LIMITS) -> Trajectory:
         """The run's UR10 joint trajectory (`planner.cell.motion_timing.time_path`): from the start through each
         move's target (``joints``: (N, 6) rad per view), each move leaving at the frame it was
-        decided — the motion the simulation's camera makes, for a robot's driver."""
-        views = [self.start] + [to for _, _, to, _ in self.moves]
-        decided = [k / self.rate_hz for k, _, _, _ in self.moves]
-        return time_path(np.asarray(joints, dtype=np.float64)[views], limits, not_before=decided)
+        decided — the motion the simulation's camera makes, for a robot's driver. A protective
+        stop is a waypoint where the arm stopped, left when it went on: the braking there is the
+        robot's (its controller's stop), so this times it as a rest-to-rest move to that point."""
+        joints = np.asarray(joints, dtype=np.float64)
+        waypoints, leaves = [joints[self.start]], []
+        for index, (k, _, to, _) in enumerate(self.moves):
+            next_move = self.moves[index + 1][0] if index + 1 < len(self.moves) else len(self.held)
+            leave, stopped = k / self.rate_hz, False
+            for asked, went, where in self.halts:
+                if k < asked < next_move:  # a stop on this move's way
+                    waypoints.append(where)
+                    leaves.append(leave)
+                    stopped = went < 0
+                    if stopped:  # still stopped at the run's end
+                        break
+                    leave = went / self.rate_hz
+            if stopped:
+                break
+            waypoints.append(joints[to])
+            leaves.append(leave)
+        return time_path(np.asarray(waypoints), limits, not_before=leaves)
 
     def decision_records(self, joints: np.ndarray) -> list[dict]:
         """One record per frame for JSON Lines (`dnbv track --policy/--live --decisions`), as
@@ -213,6 +236,7 @@ class Run:
             "transit_frames": int((self.held < 0).sum()),
             "collisions": self.collisions if self.collisions >= 0 else None,
             "transit_contacts": self.contacts if self.contacts >= 0 else None,
+            "protective_stops": len(self.halts),
             "plan_ms_per_frame": float(np.nanmedian(decided)) if np.isfinite(decided).any() else 0.0,
             # all the policy's work over all the frames (a predictor's watching in transit included)
             "plan_ms_mean": float(np.nansum(self.plan_ms) / k) if k else 0.0,
@@ -231,7 +255,8 @@ def simulate(
     """Run the arm through the frames (`ArmStepper`) and judge each frame's occlusion at the
     camera's actual pose: the facet nearest the camera, occluded in that frame (eq. 7 at m0)."""
     first = frames.frames[0]
-    arm = ArmStepper(transits_for(frames, settings.limits), first, start, frames.rate_hz, occluders, avoid)
+    stop = settings.stop if stops_in_transit(policy) else None
+    arm = ArmStepper(transits_for(frames, settings.limits), first, start, frames.rate_hz, occluders, avoid, stop)
     steps = [arm.step(k, choose) for k in range(len(frames.frames))]
     camera_view = np.array([s.camera_view for s in steps], dtype=np.int64)
     occluded = np.array([occluded_views(f, settings.m0)[v] for f, v in zip(frames.frames, camera_view, strict=True)])
@@ -249,6 +274,7 @@ def simulate(
         arm.collisions if occluders is not None else -1,
         np.array([s.camera_position_in_world for s in steps], dtype=np.float64).reshape(-1, 3),
         arm.contacts if occluders is not None else -1,
+        tuple(arm.halts),
     )
 
 
@@ -514,6 +540,14 @@ def causal_chooser(policy: str, frames: SequenceFrames, settings: PolicySettings
     assert policy == "predictive" and occupied is not None, policy
     watch = occupied.watch if isinstance(occupied, Occupancy) else None
     return predictive_chooser(frames, occupied, settings, watch)
+
+
+def stops_in_transit(policy: str) -> bool:
+    """The causal policies that avoid collisions (hysteresis, predictive) also stop the arm on the
+    way when a hand comes near its path (`PolicySettings.stop`). Not the paper's (it moves into
+    occupied space and counts it), not the oracle's (it knows which moves a hand will come into,
+    and plans with the moves' nominal timing)."""
+    return policy in ("hysteresis", "predictive")
 
 
 def avoids_collisions(policy: str) -> bool:

@@ -255,16 +255,74 @@ def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_g
     blob, nothing = middle + offsets, np.zeros((0, 3))
     d = len(transits_for(frames, PolicySettings().limits).move(a, b).facets)
     stays = [nothing if k < left + 3 else blob for k in range(len(frames.frames))]
-    hit = run_policy("hysteresis", frames, a, occluders=stays)
+    unstopped = PolicySettings(stop=None)  # the arm never stops on the way: it meets the blob
+    hit = run_policy("hysteresis", frames, a, unstopped, occluders=stays)
     assert hit.moves[0][:3] == (left, a, b)  # free when it left
-    assert hit.contacts >= 1 and hit.collisions == 1
+    assert hit.contacts >= 1 and hit.collisions == 1 and hit.halts == ()
     oracle = run_policy("oracle", frames, a, occluders=stays)
     assert oracle.contacts == 0 and oracle.collisions == 0
     passing = [np.zeros((0, 3))] * len(frames.frames)
     for k in range(left + 1, left + d):  # a speck on one frame, wherever the arm is: never twice running
         speck = list(passing)
         speck[k] = blob
-        assert run_policy("hysteresis", frames, a, occluders=speck).contacts == 0
+        assert run_policy("hysteresis", frames, a, unstopped, occluders=speck).contacts == 0
+
+
+def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_on_once_it_is_gone(base_frame):
+    """The longest move from view a leaves at frame 5 with its path free; 3 frames later a blob of
+    SEEN voxels comes round the camera's position 60 % along the path. With the protective stop
+    (the default) the arm brakes short of it (no contact, no collision) and stays stopped, every
+    blob voxel beyond the self-filter's padding of it, while the blob stays; it goes on to b the
+    frame the blob has gone and arrives. The run's trajectory passes through where it stopped,
+    leaving it then. A blob that stays to the end leaves it stopped (a halt never resumed); with
+    no stop the arm meets the blob."""
+    from planner.cell.arm_capsules import capsule_segments, swept_arm
+    from planner.cell.arm_clearance import DEFAULT_SELF_PADDING, distance_to_capsules
+    from planner.cell.motion_timing import move_delta
+    from planner.cell.view_kinematics import robot_for
+    from planner.tracking.arm_stepper import ArmStepper, transits_for
+
+    views = reachable(base_frame)
+    a, left = views[0], 5
+    frames = frames_with(base_frame, [[]] * 180)
+    transits = transits_for(frames, PolicySettings().limits)
+    b = max((v for v in views if v != a), key=lambda v: transits.move(a, v).duration)
+    robot = robot_for(base_frame.scene.mount)
+    q_a, q_b = base_frame.kinematics.joints[a], base_frame.kinematics.joints[b]
+    ahead = robot.camera_pose(q_a + 0.6 * move_delta(q_a, q_b))[:3, 3]
+    offsets = np.stack(np.meshgrid(*[np.arange(-3, 4) * 0.01] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    blob, nothing = ahead + offsets, np.zeros((0, 3))
+    gone = left + 90  # long after the arm has stopped
+    stays = [blob if left + 3 <= k < gone else nothing for k in range(len(frames.frames))]
+
+    def chooser(k, held, rested):
+        return b if k == left else held
+
+    arm = ArmStepper(transits, base_frame, a, frames.rate_hz, stays, True, PolicySettings().stop)
+    steps = [arm.step(k, chooser) for k in range(len(frames.frames))]
+    assert arm.contacts == 0 and arm.collisions == 0 and len(arm.halts) == 1
+    asked, went, where = arm.halts[0]
+    assert left + 3 < asked < gone and went == gone
+    assert steps[asked].stop == "stop" and steps[went].stop == "resume" and steps[left].started is not None
+    radius = np.asarray(swept_arm(robot).capsules.radius)
+    for step in steps[left + 3 : gone]:  # the blob there: never taken for the arm itself
+        starts, ends = capsule_segments(swept_arm(robot), step.joints[None])
+        assert (distance_to_capsules(blob, starts[0], ends[0]) - radius).min() > DEFAULT_SELF_PADDING
+    stopped = [s.k for s in steps if np.array_equal(s.joints, where)]
+    assert stopped == list(range(stopped[0], went + 1)) and all(steps[k].held == -1 for k in stopped)
+    arrived = next(s.k for s in steps[went:] if s.held == b)
+    assert arrived - went == len(transits.move_from(where, b).facets)
+    run = simulate(frames, a, chooser, PolicySettings(), "hysteresis", stays, avoid=True)
+    assert run.contacts == 0 and len(run.halts) == 1 and run.metrics()["protective_stops"] == 1
+    trajectory = run.trajectory(base_frame.kinematics.joints)
+    assert len(trajectory.positions) == 3 and np.allclose(trajectory.positions[1], where)
+    assert trajectory.departures[1] == pytest.approx(went / frames.rate_hz)
+    forever = [blob if k >= left + 3 else nothing for k in range(len(frames.frames))]
+    held = simulate(frames, a, chooser, PolicySettings(), "hysteresis", forever, avoid=True)
+    assert held.contacts == 0 and held.halts[0][1] == -1 and (held.held[held.halts[0][0] :] == -1).all()
+    assert len(held.trajectory(base_frame.kinematics.joints).positions) == 2  # to where it stopped
+    unstopped = simulate(frames, a, chooser, PolicySettings(stop=None), "hysteresis", forever, avoid=True)
+    assert unstopped.contacts >= 1 and unstopped.halts == ()
 
 
 def test_a_move_meets_the_fronts_heading_into_its_path_and_not_those_heading_away(base_frame):

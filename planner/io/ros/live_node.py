@@ -16,7 +16,9 @@ sensors' poses and the robot base pose are read then and kept (the cell's sensor
 as a bag's first frame fixes them); later ``/tf`` is not read.
 
 Topics out: the move as ``trajectory_msgs/JointTrajectory`` on the trajectory topic (header
-stamp 0: "start now"; the UR drivers' controllers execute it on arrival); each frame's decision
+stamp 0: "start now"; the UR drivers' controllers execute it on arrival), and a protective stop
+on the way (`planner.tracking.arm_stepper.ArmStepper`) as an empty one there (the controller stops
+the arm and holds it), then the rest of the way once it is clear; each frame's decision
 as ``std_msgs/String`` holding one JSON object (`decision`); the dome as
 ``visualization_msgs/MarkerArray``, published when its colours change (the held view, the view
 headed to, the occluded views).
@@ -62,7 +64,7 @@ from planner.io.ros.bag_messages import (
 )
 from planner.io.ros.cell_template import recorded_cell
 from planner.io.ros.frame_sync import LiveFrameSync, SyncedFrame, interpolate_joints
-from planner.io.ros.node_messages import decision_message, dome_markers, move_message
+from planner.io.ros.node_messages import decision_message, dome_markers, halt_message, move_message
 from planner.io.ros.tf_tree import Poses, TfTree, add_tf_message
 from planner.perception.live_planner import SensorFrame
 from planner.tracking.live_tracker import LiveTracker, TrackerStep
@@ -407,6 +409,8 @@ class LiveNode:
         fresh = not synced.report.held
         step = tracker.step(frame, hold=not fresh)
         moved = step.command is not None and not self.settings.dry_run
+        if step.halt and not self.settings.dry_run:  # a protective stop: the driver stops the arm
+            self.publish(self.settings.trajectory_topic, "trajectory", halt_message())
         if moved:
             assert step.command is not None
             self.publish(self.settings.trajectory_topic, "trajectory", move_message(step.command))

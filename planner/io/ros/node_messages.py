@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.cell.motion_timing import Trajectory, trajectory_message
+from planner.cell.motion_timing import Trajectory, stop_message, trajectory_message
 
 STRING = "std_msgs/msg/String"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
@@ -79,6 +79,12 @@ def move_message(command: Trajectory):
     """The JointTrajectory of a move (`planner.cell.motion_timing.trajectory_message`: header
     stamp 0, "start now"; the URDF joint names; points at 125 Hz from the arm's configuration)."""
     return trajectory_message(command)
+
+
+def halt_message():
+    """The JointTrajectory of a protective stop (`planner.cell.motion_timing.stop_message`: no points,
+    the controller holds the arm where it is; its braking is the robot's)."""
+    return stop_message()
 
 
 def decision_message(decision: dict):
