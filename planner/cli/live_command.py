@@ -15,6 +15,7 @@ LIVE_POLICY_NAMES = ("paper", "hysteresis", "predictive")  # planner.tracking.li
 
 def node_settings(args):
     """The `planner.io.ros.live_node.NodeSettings` of the command line (InputError: one line)."""
+    from planner.cell.protective_stop import StopModel
     from planner.core.objective import Weights
     from planner.io.ros import live_node
     from planner.io.ros.cell_template import load_cell_template
@@ -44,7 +45,7 @@ def node_settings(args):
         decisions_topic=args.decisions_topic,
         markers_topic=args.markers_topic,
         dry_run=args.dry_run,
-        policy_settings=PolicySettings(weights=weights, m0=args.m0),
+        policy_settings=PolicySettings(weights=weights, m0=args.m0, stop=StopModel() if args.stop == "on" else None),
     )
 
 
@@ -117,4 +118,11 @@ def add_parser(sub) -> None:
         "--wait", type=float, default=0.05, help="s past the tolerance a late sensor is waited for (default 0.05)"
     )
     live.add_argument("--dry-run", action="store_true", help="publish decisions and markers, no trajectory")
+    live.add_argument(
+        "--stop",
+        choices=("on", "off"),
+        default="off",
+        help="hysteresis and predictive stop the arm on the way when a hand comes near its path (on: an empty "
+        "trajectory stops it, the UR10 brakes; moves leave 7 cm clear) or not (off, the default)",
+    )
     live.set_defaults(run=command_live)

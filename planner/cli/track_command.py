@@ -8,6 +8,7 @@ import functools
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from planner.base.checkout import DATASETS_DIR
@@ -90,6 +91,7 @@ def track_options() -> dict[str, tuple[str, ...]]:
         "mocap": ("benchmark mocap",),
         "duration": ("benchmark mocap",),
         "history": ("policy", "policy --bag", "live", "live --bag", *_BENCHMARKS),  # the policies' settings
+        "stop": ("policy", "policy --bag", "live", "live --bag", *_BENCHMARKS),
         "policy": ("policy", "policy --bag", "live", "live --bag", *_BENCHMARKS),
         "live": ("live", "live --bag"),
         "labeller": _EVERY_MODE,  # raycast: a built sequence's frames only (TRACK_CHOICES)
@@ -262,13 +264,16 @@ def _print_splits(summary) -> None:
 
 def policy_settings(args, weights, default_history_s: float = 0.0):
     """The tracking policies' settings of `dnbv track`'s options: the weights, --m0 and --history
-    (predictive's per-view occlusion history, s; ``default_history_s`` where not given)."""
+    (predictive's per-view occlusion history, s; ``default_history_s`` where not given), --stop
+    (the protective stop in transit; off unless on)."""
+    from planner.cell.protective_stop import StopModel
     from planner.tracking import policies
 
     history = default_history_s if args.history is None else float(args.history)
     if not (math.isfinite(history) and 0 <= history <= 3600):
         raise InputError(f"--history {args.history}: expected seconds in [0, 3600] (0: off)")
-    return policies.PolicySettings(weights=weights, m0=args.m0, history_s=history)
+    settings = policies.PolicySettings(weights=weights, m0=args.m0, history_s=history)
+    return replace(settings, stop=StopModel()) if getattr(args, "stop", None) == "on" else settings
 
 
 def _track_mocap_benchmark(args, weights) -> int:
@@ -476,6 +481,12 @@ def add_parser(sub) -> None:
         metavar="S",
         help="predictive's per-view occlusion history over the last S seconds (0: off; default 30 for "
         "--benchmark mocap, chosen on its tuning split, 0 elsewhere)",
+    )
+    track.add_argument(
+        "--stop",
+        choices=("on", "off"),
+        help="hysteresis and predictive stop the arm on the way when a hand comes near its path (on: the "
+        "UR10's protective stop, moves leave 7 cm clear) or not (off, the default)",
     )
     track.add_argument(
         "--duration",

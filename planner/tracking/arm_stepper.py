@@ -30,9 +30,11 @@ from planner.perception.watch_region import WATCH_VOXEL
 from planner.tracking.predict.fronts import Fronts, fresh_voxels
 from planner.tracking.sequence_tracking import SequenceFrames
 
-#: m, the clearance a moving arm keeps from what the sensors see before it stops (`ArmStepper`): the
-#: sweep's margin plus one 2 cm voxel, what a hand at 0.6 m/s covers in a frame at 30 Hz.
-STOP_MARGIN = DEFAULT_MARGIN + 0.02
+#: m, the clearance from what the sensors see that a stopping arm keeps (`ArmStepper` with a stop):
+#: its moves leave with it, it stops short of it, it goes on with it. The sweep's 2 cm plus 5 cm, a
+#: hand at 1.5 m/s over a frame at 30 Hz: with 2 cm more (4 cm) hands still met a braking arm on
+#: the mocap benchmark (docs/results/tracking.md).
+STOP_MARGIN = DEFAULT_MARGIN + 0.05
 
 Chooser = Callable[[int, int, float], int]  # (frame, held view, s at rest) → target view
 
@@ -270,13 +272,14 @@ class ArmStepper:
     they left (``avoid`` off) or on the way.
 
     stop: the arm's protective stop (`planner.cell.protective_stop.StopModel`), or None (none).
-    With it, each frame in transit the arm looks one frame ahead: if going on for a frame and then
-    braking from there would bring it within ``STOP_MARGIN`` of the frame's lasting voxels
-    (`lasting_voxels`, self-filtered), it brakes now (the stop's reaction, then its deceleration
-    along the path; `ArmStep.stop` "stop"). Stopped, it stays until the rest of the way to its
-    target is clear of the frame's voxels by the same margin, then goes on from where it stopped
-    (a rest-to-rest move, `Transits.move_from`; "resume"): the move is still one decision, the
-    frames meanwhile are in transit. A stopped arm meets nothing in ``contacts`` (no motion: a
+    With it, moves leave only when their sweep clears the frame's voxels by ``stop_margin`` (m,
+    `STOP_MARGIN`), and each frame in transit the arm looks one frame ahead: if going on for a
+    frame and then braking from there would come within that margin of the frame's voxels (all
+    of them, self-filtered), it brakes now (the stop's reaction, then its deceleration along the
+    path; `ArmStep.stop` "stop"). Stopped, it goes on to its target, or else back to the view it
+    left, as soon as that way clears the frame's voxels by the margin (a rest-to-rest move from
+    where it stopped, `Transits.move_from`; "resume"): the move is still one decision, the frames
+    meanwhile are in transit. A stopped arm meets nothing in ``contacts`` (no motion: a
     person who comes to a stopped arm is not a moving arm's contact, as in speed and separation
     monitoring). ``halts``: (frame the stop was asked, frame the arm went on or −1, where it
     stopped (6,) rad) per stop."""
@@ -290,9 +293,10 @@ class ArmStepper:
         occupied: Sequence[np.ndarray] | None = None,
         avoid: bool = True,
         stop: StopModel | None = None,
+        stop_margin: float = STOP_MARGIN,
     ):
         self.transits, self.frame, self.rate_hz = transits, frame, float(rate_hz)
-        self.occupied, self.avoid, self.stop = occupied, avoid, stop
+        self.occupied, self.avoid, self.stop, self.stop_margin = occupied, avoid, stop, float(stop_margin)
         self.at, self.rest_since = int(start), -np.inf  # at rest since before frame 0: no dwell to wait out
         self.move: tuple[Move, int, int] | None = None  # (the move, frame it left, to)
         self._origin = np.asarray(frame.kinematics.joints[self.at], dtype=np.float64)  # the move under way's start
@@ -341,8 +345,18 @@ class ArmStepper:
             plan_ms = (time.perf_counter() - clock) * 1e3
             if target != self.at and self.occupied is not None:
                 kin = self.frame.kinematics
+                margin = DEFAULT_MARGIN if self.stop is None else self.stop_margin  # as far as it would stop
                 target, collided = _safe_target(
-                    self.transits.robot, kin, self.at, target, self.occupied, k, self.frame, self.avoid, self._witnesses
+                    self.transits.robot,
+                    kin,
+                    self.at,
+                    target,
+                    self.occupied,
+                    k,
+                    self.frame,
+                    self.avoid,
+                    self._witnesses,
+                    margin,
                 )
                 self.collisions += collided
             if target != self.at:
@@ -355,7 +369,7 @@ class ArmStepper:
                 self._leaves_view, self._braking = True, False
                 started = (self.at, target, made)
                 self._met = bool(collided)
-        elif self.stop is not None and lasting is not None and not self._braking and self._stop_needed(k, lasting):
+        elif self.stop is not None and lasting is not None and not self._braking and self._stop_needed(k):
             self._brake(k)
             event = "stop"
         joints = self.joints_at(k)
@@ -393,9 +407,10 @@ class ArmStepper:
         assert self.move is not None and self.move[0].profile is not None
         return move_progress(self.move[0].profile, np.asarray(steps, dtype=np.float64) / self.rate_hz)
 
-    def _stop_needed(self, k: int, lasting: list[tuple[np.ndarray, float]]) -> bool:
+    def _stop_needed(self, k: int) -> bool:
         """Whether going on to frame k + 1 and braking from there would come within ``STOP_MARGIN``
-        of frame k's lasting voxels (the arm's path from now to where it would be at rest)."""
+        of frame k's voxels (the arm's path from now to where it would be at rest). All of them,
+        fresh ones too: a voxel new in this frame that stays is a contact in the next."""
         assert self.stop is not None and self.move is not None and self.occupied is not None
         under_way, left, _ = self.move
         step = k - left
@@ -405,7 +420,10 @@ class ArmStepper:
             return False  # the move ends before a stop could: its end was checked free when it left
         q_end = self._origin + end * under_way.delta
         robot = self.transits.robot
-        return motion_meets(robot, self.joints_at(k), q_end, lasting, self.occupied, k, self.frame, margin=STOP_MARGIN)
+        sets = _voxel_sets(self.occupied, k, self.frame.grid.voxel_size)
+        return motion_meets(
+            robot, self.joints_at(k), q_end, sets, self.occupied, k, self.frame, margin=self.stop_margin
+        )
 
     def _brake(self, k: int) -> None:
         """A protective stop asked for at frame k: the move under way becomes its braking (the
@@ -430,15 +448,22 @@ class ArmStepper:
         self.move, self._braking = None, False
 
     def _go_on(self, k: int) -> bool:
-        """Stopped: go on to the target (a rest-to-rest move from here, leaving at frame k) if the
-        rest of the way is clear of frame k's voxels by ``STOP_MARGIN``; whether it went."""
+        """Stopped: go on to the target, or else back to the view it left (a rest-to-rest move from
+        here, leaving at frame k), the first whose way is clear of frame k's voxels by the stop
+        margin; whether it went."""
         assert self._stopped is not None and self.occupied is not None
         q, target, _, _ = self._stopped
-        robot, q_target = self.transits.robot, self.frame.kinematics.joints[target]
+        robot, joints = self.transits.robot, self.frame.kinematics.joints
         obstacles = frame_obstacles(robot, q, self.occupied, k, self.frame)
-        if sweep_collides(robot, q, q_target, obstacles, margin=STOP_MARGIN).collides:
+        ways = (
+            v
+            for v in (target, self.at)
+            if not sweep_collides(robot, q, joints[v], obstacles, self.stop_margin).collides
+        )
+        way = next(ways, None)
+        if way is None:
             return False
-        self.move, self._origin = (self.transits.move_from(q, target), k, target), q
+        self.move, self._origin = (self.transits.move_from(q, way), k, way), q
         self._leaves_view, self._stopped = False, None
         stopped_at, _, where = self.halts[-1]
         self.halts[-1] = (stopped_at, k, where)
@@ -487,18 +512,19 @@ def move_collides(
     frame,
     witnesses: dict | None = None,
     obstacles: tuple | None = None,
+    margin: float = DEFAULT_MARGIN,
 ) -> bool:
     """Whether the move at → target's swept volume (the links' capsules) meets frame k's occupied
     voxels (`frame_obstacles`; ``obstacles`` when the caller has them, e.g. for every move from ``at``).
     witnesses: a memo over frames of the obstacles the move met (as `_safe_target`'s): while frame
     k holds one, it collides without a sweep."""
 
-    key = ("movej", at, target)
+    key = ("movej", at, target, float(margin))
     if witnesses is not None and key in witnesses and holds_witness(frame_balls(occupied, k, frame), witnesses[key]):
         return True
     if obstacles is None:
         obstacles = frame_obstacles(robot, kinematics.joints[at], occupied, k, frame)
-    result = sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles)
+    result = sweep_collides(robot, kinematics.joints[at], kinematics.joints[target], obstacles, margin)
     if witnesses is not None:
         remember_witness(witnesses, key, result)
     return result.collides
@@ -637,19 +663,21 @@ def _safe_target(
     frame,
     avoid: bool,
     witnesses: dict | None = None,
+    margin: float = DEFAULT_MARGIN,
 ):
-    """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0).
+    """(the view to move to, 1 if the chosen move's sweep meets frame k's voxels else 0), the
+    sweep within ``margin`` m.
     witnesses: the caller's memo over frames of the obstacle each path met
     (`planner.cell.swept_volume.detour`): a blocked arm retrying every frame sweeps again only
     when that obstacle is gone."""
 
     memo = {} if witnesses is None else witnesses
     obstacles = frame_obstacles(robot, kinematics.joints[at], occupied, k, frame)  # once: the detour sweeps the same
-    if not move_collides(robot, kinematics, at, target, occupied, k, frame, memo, obstacles):
+    if not move_collides(robot, kinematics, at, target, occupied, k, frame, memo, obstacles, margin):
         return target, 0
     if not avoid:
         return target, 1
-    way = detour(robot, at, target, kinematics, obstacles, max_vias=8, witnesses=memo)
+    way = detour(robot, at, target, kinematics, obstacles, margin, max_vias=8, witnesses=memo)
     return (at if way is None else way.views[1]), 0
 
 

@@ -234,7 +234,10 @@ class LiveTracker:
             self._choose = causal_chooser(self.policy, frames, self.settings, self.occupancy)
             avoid = avoids_collisions(self.policy)
             stop = self.settings.stop if stops_in_transit(self.policy) else None
-            self._arm = ArmStepper(self.transits, planner_frame, self.start, self.rate_hz, self.occupancy, avoid, stop)
+            margin = self.settings.stop_margin
+            self._arm = ArmStepper(
+                self.transits, planner_frame, self.start, self.rate_hz, self.occupancy, avoid, stop, margin
+            )
         assert self._choose is not None
         arm = self._arm.step(k, _holding(self._choose) if hold else self._choose)
         beyond_ms = self._beyond[2] if self._beyond is not None and self._beyond[0] == k else 0.0

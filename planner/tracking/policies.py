@@ -51,6 +51,7 @@ from planner.core.decision import next_view, occluded_views
 from planner.core.objective import PAPER_M0, Weights
 from planner.perception.live_planner import planner_for, sequence_sensor_frame
 from planner.tracking.arm_stepper import (
+    STOP_MARGIN,
     ArmStepper,
     Chooser,
     Occupancy,
@@ -133,9 +134,15 @@ class PolicySettings:
     #: on the recorded people it added occluded frames and plan time without fewer collisions
     #: (docs/results/tracking.md).
     avoid_fronts: bool = False
-    #: the arm's protective stop in transit (`planner.tracking.arm_stepper.ArmStepper`) for the
-    #: causal policies that avoid collisions (`stops_in_transit`); None: the arm never stops on the way.
-    stop: StopModel | None = field(default_factory=StopModel)
+    #: the arm's protective stop in transit (`planner.tracking.arm_stepper.ArmStepper`; e.g.
+    #: `planner.cell.protective_stop.StopModel()`) for the causal policies that avoid collisions
+    #: (`stops_in_transit`); None (default): the arm never stops on the way. Off by default: on the
+    #: mocap benchmark's held-out people it took predictive to 0 collisions and 0 contacts but from
+    #: 92 to 325 occluded frames (paper: 178; docs/results/tracking.md).
+    stop: StopModel | None = None
+    #: m, the clearance from what the sensors see that a stopping arm keeps: its moves leave with
+    #: it, it stops short of it, it goes on with it (`planner.tracking.arm_stepper.STOP_MARGIN`).
+    stop_margin: float = STOP_MARGIN
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,7 +263,8 @@ def simulate(
     camera's actual pose: the facet nearest the camera, occluded in that frame (eq. 7 at m0)."""
     first = frames.frames[0]
     stop = settings.stop if stops_in_transit(policy) else None
-    arm = ArmStepper(transits_for(frames, settings.limits), first, start, frames.rate_hz, occluders, avoid, stop)
+    transits = transits_for(frames, settings.limits)
+    arm = ArmStepper(transits, first, start, frames.rate_hz, occluders, avoid, stop, settings.stop_margin)
     steps = [arm.step(k, choose) for k in range(len(frames.frames))]
     camera_view = np.array([s.camera_view for s in steps], dtype=np.int64)
     occluded = np.array([occluded_views(f, settings.m0)[v] for f, v in zip(frames.frames, camera_view, strict=True)])

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from sequence_bag import write_sequence_bag
 
+from planner.cell.protective_stop import StopModel
 from planner.cli import main as cli
 from planner.cli import track_command
 from planner.io import benchmark_scenes as dynamic_benchmark
@@ -141,6 +142,7 @@ def sample(dest: str, world, out: Path) -> list[str]:
         "mocap": ["--mocap", str(out / "mocap")],
         "duration": ["--duration", "2"],
         "history": ["--history", "12"],
+        "stop": ["--stop", "on"],
         "policy": ["--policy", "hysteresis"],
         "live": ["--live"],
         "world_frame": ["--world-frame", "world"],
@@ -375,6 +377,8 @@ def check_effect(dest: str, mode: str, world, out: Path, result, calls, labeller
         assert calls["run_mocap_benchmark"][0]["mocap_dir"] == str(out / "mocap")
     elif dest == "history":
         assert all(s.history_s == 12.0 for s in settings_of(mode, calls))
+    elif dest == "stop":
+        assert all(isinstance(s.stop, StopModel) for s in settings_of(mode, calls))
     elif dest == "duration":
         assert calls["run_mocap_benchmark"][0]["duration_s"] == 2.0
     elif dest == "policy":

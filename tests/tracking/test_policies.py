@@ -268,17 +268,18 @@ def test_a_hand_that_comes_into_a_moving_arms_path_is_a_collision_unless_it_is_g
         assert run_policy("hysteresis", frames, a, unstopped, occluders=speck).contacts == 0
 
 
-def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_on_once_it_is_gone(base_frame):
+def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_back_or_on_once_a_way_is_clear(base_frame):
     """The longest move from view a leaves at frame 5 with its path free; 3 frames later a blob of
-    SEEN voxels comes round the camera's position 60 % along the path. With the protective stop
-    (the default) the arm brakes short of it (no contact, no collision) and stays stopped, every
-    blob voxel beyond the self-filter's padding of it, while the blob stays; it goes on to b the
-    frame the blob has gone and arrives. The run's trajectory passes through where it stopped,
-    leaving it then. A blob that stays to the end leaves it stopped (a halt never resumed); with
-    no stop the arm meets the blob."""
+    SEEN voxels comes round the camera's position 60 % along the path and stays 90 frames. With
+    the protective stop (`PolicySettings.stop`) the arm brakes short of it (no contact, no
+    collision; every blob voxel beyond the self-filter's padding of it) and, the way back being
+    clear, goes back to a. With a second blob round a's camera position from the frame after the
+    stop, it stays stopped until both have gone, then goes on to b; the run's trajectory passes
+    through where it stopped, leaving it then. With no stop (the default) the arm meets the blob."""
     from planner.cell.arm_capsules import capsule_segments, swept_arm
     from planner.cell.arm_clearance import DEFAULT_SELF_PADDING, distance_to_capsules
     from planner.cell.motion_timing import move_delta
+    from planner.cell.protective_stop import StopModel
     from planner.cell.view_kinematics import robot_for
     from planner.tracking.arm_stepper import ArmStepper, transits_for
 
@@ -289,39 +290,44 @@ def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_on_once_it_is_gone(b
     b = max((v for v in views if v != a), key=lambda v: transits.move(a, v).duration)
     robot = robot_for(base_frame.scene.mount)
     q_a, q_b = base_frame.kinematics.joints[a], base_frame.kinematics.joints[b]
-    ahead = robot.camera_pose(q_a + 0.6 * move_delta(q_a, q_b))[:3, 3]
     offsets = np.stack(np.meshgrid(*[np.arange(-3, 4) * 0.01] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    blob, nothing = ahead + offsets, np.zeros((0, 3))
+    blob = robot.camera_pose(q_a + 0.6 * move_delta(q_a, q_b))[:3, 3] + offsets
     gone = left + 90  # long after the arm has stopped
-    stays = [blob if left + 3 <= k < gone else nothing for k in range(len(frames.frames))]
+    stays = [blob if left + 3 <= k < gone else np.zeros((0, 3)) for k in range(len(frames.frames))]
+    stopping = PolicySettings(stop=StopModel())
 
     def chooser(k, held, rested):
         return b if k == left else held
 
-    arm = ArmStepper(transits, base_frame, a, frames.rate_hz, stays, True, PolicySettings().stop)
-    steps = [arm.step(k, chooser) for k in range(len(frames.frames))]
+    def stepped(occupied):
+        arm = ArmStepper(transits, base_frame, a, frames.rate_hz, occupied, True, stopping.stop)
+        return arm, [arm.step(k, chooser) for k in range(len(frames.frames))]
+
+    arm, steps = stepped(stays)
     assert arm.contacts == 0 and arm.collisions == 0 and len(arm.halts) == 1
     asked, went, where = arm.halts[0]
-    assert left + 3 < asked < gone and went == gone
-    assert steps[asked].stop == "stop" and steps[went].stop == "resume" and steps[left].started is not None
+    assert left + 3 < asked < went < gone and steps[asked].stop == "stop" and steps[went].stop == "resume"
+    assert steps[-1].held == a  # back where it came from
     radius = np.asarray(swept_arm(robot).capsules.radius)
     for step in steps[left + 3 : gone]:  # the blob there: never taken for the arm itself
         starts, ends = capsule_segments(swept_arm(robot), step.joints[None])
         assert (distance_to_capsules(blob, starts[0], ends[0]) - radius).min() > DEFAULT_SELF_PADDING
+    behind = base_frame.dome.positions_in_world[a] + offsets  # the way back blocked too
+    boxed = [np.concatenate([c, behind]) if asked < k < gone else c for k, c in enumerate(stays)]
+    arm, steps = stepped(boxed)
+    assert arm.contacts == 0 and len(arm.halts) == 1 and arm.halts[0][0] == asked
+    _, went, where = arm.halts[0]
+    assert went == gone and np.array_equal(steps[asked].joints, stepped(stays)[1][asked].joints)
     stopped = [s.k for s in steps if np.array_equal(s.joints, where)]
     assert stopped == list(range(stopped[0], went + 1)) and all(steps[k].held == -1 for k in stopped)
     arrived = next(s.k for s in steps[went:] if s.held == b)
     assert arrived - went == len(transits.move_from(where, b).facets)
-    run = simulate(frames, a, chooser, PolicySettings(), "hysteresis", stays, avoid=True)
+    run = simulate(frames, a, chooser, stopping, "hysteresis", boxed, avoid=True)
     assert run.contacts == 0 and len(run.halts) == 1 and run.metrics()["protective_stops"] == 1
     trajectory = run.trajectory(base_frame.kinematics.joints)
     assert len(trajectory.positions) == 3 and np.allclose(trajectory.positions[1], where)
     assert trajectory.departures[1] == pytest.approx(went / frames.rate_hz)
-    forever = [blob if k >= left + 3 else nothing for k in range(len(frames.frames))]
-    held = simulate(frames, a, chooser, PolicySettings(), "hysteresis", forever, avoid=True)
-    assert held.contacts == 0 and held.halts[0][1] == -1 and (held.held[held.halts[0][0] :] == -1).all()
-    assert len(held.trajectory(base_frame.kinematics.joints).positions) == 2  # to where it stopped
-    unstopped = simulate(frames, a, chooser, PolicySettings(stop=None), "hysteresis", forever, avoid=True)
+    unstopped = simulate(frames, a, chooser, PolicySettings(), "hysteresis", stays, avoid=True)
     assert unstopped.contacts >= 1 and unstopped.halts == ()
 
 

@@ -5,6 +5,7 @@ malformed message is logged once per topic and skipped; --dry-run publishes no t
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 
@@ -309,3 +310,31 @@ def test_the_last_frame_is_decided_when_the_stream_ends(live_bag):
     }
     sync = LiveFrameSync("ab", 30.0, 16_000_000, 50_000_000, steady=None)
     assert sync.flush() == []  # nothing came: nothing to decide
+
+
+def test_a_protective_stop_is_an_empty_trajectory_on_the_trajectory_topic(live_bag, monkeypatch):
+    """A frame whose tracker step asks for a protective stop (`TrackerStep.halt`, here set on frame
+    10's real step) makes the node publish a JointTrajectory with the joint names and no points
+    there, in order with the moves; with --dry-run it publishes none."""
+    from dataclasses import replace
+
+    from planner.cell.motion_timing import JOINT_NAMES
+    from planner.tracking.live_tracker import LiveTracker
+
+    step = LiveTracker.step
+
+    def halting(self, frame, sensed=None, hold=False):
+        result = step(self, frame, sensed, hold)
+        return replace(result, halt=True) if result.k == 10 else result
+
+    monkeypatch.setattr(LiveTracker, "step", halting)
+    path, sensors, _ = live_bag
+    node, published = run_node(path, sensors)
+    trajectories = [m for _, kind, m in published if kind == "trajectory"]
+    stops = [m for m in trajectories if len(m.points) == 0]
+    assert len(stops) == 1 and list(stops[0].joint_names) == list(JOINT_NAMES)
+    at = next(i for i, (_, kind, m) in enumerate(published) if kind == "trajectory" and len(m.points) == 0)
+    following = next(json.loads(m.data) for _, kind, m in published[at:] if kind == "decision")
+    assert following["frame"] == 10  # published with frame 10's decision
+    node, published = run_node(path, sensors, dry_run=True)
+    assert not [p for p in published if p[1] == "trajectory"]
