@@ -282,7 +282,7 @@ class ArmStepper:
     meanwhile are in transit. A stopped arm meets nothing in ``contacts`` (no motion: a
     person who comes to a stopped arm is not a moving arm's contact, as in speed and separation
     monitoring). ``halts``: (frame the stop was asked, frame the arm went on or −1, where it
-    stopped (6,) rad) per stop."""
+    stopped (6,) rad, the view it went on to or −1) per stop."""
 
     def __init__(
         self,
@@ -303,7 +303,7 @@ class ArmStepper:
         self._leaves_view = True  # the move under way left a view (not a braking, not a resumption)
         self._braking = False  # the move under way is a protective stop's braking
         self._stopped: tuple[np.ndarray, int, np.ndarray, int] | None = None  # (q (6,) rad, to, camera, facet)
-        self.halts: list[tuple[int, int, np.ndarray]] = []
+        self.halts: list[tuple[int, int, np.ndarray, int]] = []
         self.moves: list[tuple[int, int, int, float]] = []
         self.path_m, self.joint_rad, self.collisions = 0.0, 0.0, 0
         self.contacts = 0  # frames in transit whose arm motion met that frame's occupied voxels
@@ -439,7 +439,7 @@ class ArmStepper:
         facets = nearest_facets(self.transits.dome, positions)
         brake = Move(len(ahead) / self.rate_hz, ahead[-1] * under_way.delta, None, facets, positions, 0.0, offsets)
         self.move, self._leaves_view, self._braking = (brake, k, target), False, True
-        self.halts.append((k, -1, self._origin + brake.delta))
+        self.halts.append((k, -1, self._origin + brake.delta, -1))
 
     def _stop_at(self, q: np.ndarray, target: int) -> None:
         """At rest on the way to ``target`` at ``q`` (6,) rad, after a protective stop."""
@@ -465,8 +465,8 @@ class ArmStepper:
             return False
         self.move, self._origin = (self.transits.move_from(q, way), k, way), q
         self._leaves_view, self._stopped = False, None
-        stopped_at, _, where = self.halts[-1]
-        self.halts[-1] = (stopped_at, k, where)
+        stopped_at, _, where, _ = self.halts[-1]
+        self.halts[-1] = (stopped_at, k, where, way)
         return True
 
 

@@ -265,6 +265,11 @@ class LiveTracker:
             self.steps.append(result)
         return result
 
+    @property
+    def heading(self) -> int:
+        """The view (0-based) the arm is on, or heading to (in transit, or stopped on the way)."""
+        return self.start if self._arm is None else self._arm.heading
+
     def run(self) -> Run:
         """The frames so far as a `planner.tracking.policies.Run` (its metrics, as `simulate`'s)."""
         if self._arm is None or not self.record:

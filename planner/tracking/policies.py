@@ -155,7 +155,8 @@ class Run:
     ms the policy took at each frame: choosing at rest, watching in transit (NaN if it does not);
     camera_positions_in_world: (K, 3) m, where the camera is at each frame (the view's position at
     rest, FK in transit); halts: the protective stops on the way (`ArmStepper.halts`: frame asked,
-    frame the arm went on or −1, where it stopped (6,) rad)."""
+    frame the arm went on or −1, where it stopped (6,) rad, the view it went on to — the move's
+    target or back to the view it left — or −1)."""
 
     policy: str
     start: int
@@ -170,30 +171,31 @@ class Run:
     collisions: int = -1  # moves that met occupied voxels, leaving (paper) or on the way; −1: not checked
     camera_positions_in_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     contacts: int = -1  # frames in transit whose arm motion met that frame's occupied voxels; −1: not checked
-    halts: tuple[tuple[int, int, np.ndarray], ...] = ()
+    halts: tuple[tuple[int, int, np.ndarray, int], ...] = ()
 
     def trajectory(self, joints: np.ndarray, limits: JointLimits = UR10_LIMITS) -> Trajectory:
         """The run's UR10 joint trajectory (`planner.cell.motion_timing.time_path`): from the start through each
         move's target (``joints``: (N, 6) rad per view), each move leaving at the frame it was
         decided — the motion the simulation's camera makes, for a robot's driver. A protective
-        stop is a waypoint where the arm stopped, left when it went on: the braking there is the
-        robot's (its controller's stop), so this times it as a rest-to-rest move to that point."""
+        stop is a waypoint where the arm stopped, left when it went on (to the target, or back):
+        the braking there is the robot's (its controller's stop), so this times it as a
+        rest-to-rest move to that point."""
         joints = np.asarray(joints, dtype=np.float64)
         waypoints, leaves = [joints[self.start]], []
         for index, (k, _, to, _) in enumerate(self.moves):
             next_move = self.moves[index + 1][0] if index + 1 < len(self.moves) else len(self.held)
-            leave, stopped = k / self.rate_hz, False
-            for asked, went, where in self.halts:
+            leave, stopped, end = k / self.rate_hz, False, to
+            for asked, went, where, way in self.halts:
                 if k < asked < next_move:  # a stop on this move's way
                     waypoints.append(where)
                     leaves.append(leave)
                     stopped = went < 0
                     if stopped:  # still stopped at the run's end
                         break
-                    leave = went / self.rate_hz
+                    leave, end = went / self.rate_hz, way
             if stopped:
                 break
-            waypoints.append(joints[to])
+            waypoints.append(joints[end])
             leaves.append(leave)
         return time_path(np.asarray(waypoints), limits, not_before=leaves)
 
@@ -207,11 +209,14 @@ class Run:
         in the camera, and the reason: stay / held view occluded / better view / in transit."""
         joints = np.asarray(joints, dtype=np.float64)
         leaving = {k: to for k, _, to, _ in self.moves}
+        going_on = {went: way for _, went, _, way in self.halts if went >= 0}  # after a stop: on, or back
         records, heading = [], self.start
         for k in range(len(self.held)):
             held = int(self.held[k])
             if held >= 0:
                 heading = leaving.get(k, held)
+            elif k in going_on:
+                heading = going_on[k]
             records.append(
                 {
                     "policy": self.policy,

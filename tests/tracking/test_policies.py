@@ -305,9 +305,13 @@ def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_back_or_on_once_a_wa
 
     arm, steps = stepped(stays)
     assert arm.contacts == 0 and arm.collisions == 0 and len(arm.halts) == 1
-    asked, went, where = arm.halts[0]
+    asked, went, where, way = arm.halts[0]
     assert left + 3 < asked < went < gone and steps[asked].stop == "stop" and steps[went].stop == "resume"
-    assert steps[-1].held == a  # back where it came from
+    assert way == a and steps[-1].held == a  # back where it came from
+    back = simulate(frames, a, chooser, stopping, "hysteresis", stays, avoid=True).trajectory(
+        base_frame.kinematics.joints
+    )
+    assert np.allclose(back.positions[[0, 2]], [q_a, q_a]) and np.allclose(back.positions[1], where)
     radius = np.asarray(swept_arm(robot).capsules.radius)
     for step in steps[left + 3 : gone]:  # the blob there: never taken for the arm itself
         starts, ends = capsule_segments(swept_arm(robot), step.joints[None])
@@ -316,8 +320,8 @@ def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_back_or_on_once_a_wa
     boxed = [np.concatenate([c, behind]) if asked < k < gone else c for k, c in enumerate(stays)]
     arm, steps = stepped(boxed)
     assert arm.contacts == 0 and len(arm.halts) == 1 and arm.halts[0][0] == asked
-    _, went, where = arm.halts[0]
-    assert went == gone and np.array_equal(steps[asked].joints, stepped(stays)[1][asked].joints)
+    _, went, where, way = arm.halts[0]
+    assert went == gone and way == b and np.array_equal(steps[asked].joints, stepped(stays)[1][asked].joints)
     stopped = [s.k for s in steps if np.array_equal(s.joints, where)]
     assert stopped == list(range(stopped[0], went + 1)) and all(steps[k].held == -1 for k in stopped)
     arrived = next(s.k for s in steps[went:] if s.held == b)

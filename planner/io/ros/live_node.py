@@ -442,6 +442,8 @@ class LiveNode:
         held = int(step.arm.held)
         if step.arm.started is not None:
             self._heading = int(step.arm.started[1])
+        elif step.arm.stop == "resume":  # on to the target, or back to the view it left
+            self._heading = tracker.heading
         elif held >= 0:
             self._heading = held
         heading = self._heading if self._heading is not None else tracker.start
