@@ -308,10 +308,11 @@ def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_back_or_on_once_a_wa
     asked, went, where, way = arm.halts[0]
     assert left + 3 < asked < went < gone and steps[asked].stop == "stop" and steps[went].stop == "resume"
     assert way == a and steps[-1].held == a  # back where it came from
-    back = simulate(frames, a, chooser, stopping, "hysteresis", stays, avoid=True).trajectory(
-        base_frame.kinematics.joints
-    )
+    went_back = simulate(frames, a, chooser, stopping, "hysteresis", stays, avoid=True)
+    back = went_back.trajectory(base_frame.kinematics.joints)
     assert np.allclose(back.positions[[0, 2]], [q_a, q_a]) and np.allclose(back.positions[1], where)
+    records = went_back.decision_records(base_frame.kinematics.joints)
+    assert {r["view"] for r in records[left:went]} == {b + 1} and {r["view"] for r in records[went:]} == {a + 1}
     radius = np.asarray(swept_arm(robot).capsules.radius)
     for step in steps[left + 3 : gone]:  # the blob there: never taken for the arm itself
         starts, ends = capsule_segments(swept_arm(robot), step.joints[None])
