@@ -254,3 +254,17 @@ def test_the_app_watches_a_live_ros1_cell(ros1_bag, master, tmp_path, monkeypatc
         listener.send_signal(signal.SIGINT)
         listener.wait(timeout=20)
     assert node.returncode == 0
+
+
+def test_a_protective_stop_is_an_empty_rospy_joint_trajectory():
+    """The node's stop (`node_messages.halt_message`) as ROS 1 sends it: a trajectory_msgs/JointTrajectory
+    with the six joint names and no points, which serialises."""
+    import io
+
+    from planner.io.ros import ros1_transport  # it appends Debian's ROS 1 packages to sys.path
+    from planner.io.ros.node_messages import halt_message
+
+    message = ros1_transport.to_rospy(halt_message(), ros1_transport.ROLE_CLASSES["trajectory"])
+    wire = io.BytesIO()
+    message.serialize(wire)
+    assert len(message.points) == 0 and len(message.joint_names) == 6 and len(wire.getvalue()) > 0

@@ -191,6 +191,7 @@ def test_every_message_type_serialises_as_rosbags_cdr(live_bag):
     command = time_path(np.array([[0.0, -1.5, 1.2, -1.0, -1.57, 0.0], [0.3, -1.2, 1.0, -0.9, -1.5, 0.2]]))
     mine = [
         node_messages.move_message(command),
+        node_messages.halt_message(),  # a protective stop: no points
         node_messages.decision_message({"frame": 3, "reason": "better view"}),
         node_messages.dome_markers(np.random.default_rng(0).random((20, 3)), np.arange(20) % 3 == 0, 2, 5, "world", 7),
     ]
