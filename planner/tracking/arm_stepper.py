@@ -310,10 +310,11 @@ class ArmStepper:
         self._met = False  # the move under way has met occupied voxels (counted once in collisions)
         self._witnesses: dict = {}  # path → the obstacle it last met (`_safe_target`)
 
-    def step(self, k: int, choose: Chooser) -> ArmStep:
+    def step(self, k: int, choose: Chooser, hold: bool = False) -> ArmStep:
         """Frame k (0, 1, … in order): the arm's motion since the last frame checked against this
         frame's voxels, arrive if the move is over, choose at rest, stop or go on in transit,
-        report the pose."""
+        report the pose. hold: a stopped arm does not go on at this frame (a live frame without
+        fresh data from every sensor commands no motion; the caller's chooser keeps the view)."""
         t = k / self.rate_hz
         contact, lasting = False, None
         if self.move is not None and self.occupied is not None and k > self.move[1]:
@@ -336,7 +337,7 @@ class ArmStepper:
             choose.observe(k)  # every frame, at rest or not: no frame pays for a transit's catching up
             plan_ms = (time.perf_counter() - clock) * 1e3
         if self._stopped is not None:
-            if not self._go_on(k):
+            if hold or not self._go_on(k):
                 q, _, position, facet = self._stopped
                 return ArmStep(k, -1, facet, position, q.copy(), plan_ms, contact=contact)
             event = "resume"

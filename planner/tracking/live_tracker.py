@@ -239,7 +239,7 @@ class LiveTracker:
                 self.transits, planner_frame, self.start, self.rate_hz, self.occupancy, avoid, stop, margin
             )
         assert self._choose is not None
-        arm = self._arm.step(k, _holding(self._choose) if hold else self._choose)
+        arm = self._arm.step(k, _holding(self._choose) if hold else self._choose, hold)
         beyond_ms = self._beyond[2] if self._beyond is not None and self._beyond[0] == k else 0.0
         self._current, self._beyond, self._beyond_before = None, None, self._beyond  # its images are not kept
         command = None

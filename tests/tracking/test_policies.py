@@ -299,15 +299,18 @@ def test_the_arm_stops_short_of_a_hand_in_its_path_and_goes_back_or_on_once_a_wa
     def chooser(k, held, rested):
         return b if k == left else held
 
-    def stepped(occupied):
+    def stepped(occupied, hold_from=None):
         arm = ArmStepper(transits, base_frame, a, frames.rate_hz, occupied, True, stopping.stop)
-        return arm, [arm.step(k, chooser) for k in range(len(frames.frames))]
+        holding = hold_from if hold_from is not None else len(frames.frames)
+        return arm, [arm.step(k, chooser, hold=k >= holding) for k in range(len(frames.frames))]
 
     arm, steps = stepped(stays)
     assert arm.contacts == 0 and arm.collisions == 0 and len(arm.halts) == 1
     asked, went, where, way = arm.halts[0]
     assert left + 3 < asked < went < gone and steps[asked].stop == "stop" and steps[went].stop == "resume"
     assert way == a and steps[-1].held == a  # back where it came from
+    held, _ = stepped(stays, hold_from=asked)  # no fresh frames since the stop: it never goes on
+    assert held.halts[0][1] == -1 and held.heading == b
     went_back = simulate(frames, a, chooser, stopping, "hysteresis", stays, avoid=True)
     back = went_back.trajectory(base_frame.kinematics.joints)
     assert np.allclose(back.positions[[0, 2]], [q_a, q_a]) and np.allclose(back.positions[1], where)
