@@ -232,3 +232,55 @@ def test_dnbv_track_live_refuses_what_it_cannot_do_in_one_line(built_datasets, t
         assert bad.returncode == 2 and expected in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
         assert len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_live_trackers_protective_stop_and_going_on_are_its_commands(dynamic):
+    """A live hysteresis tracker with the protective stop (`PolicySettings.stop`), fed its own
+    reading of the first frame with the held view occluded, leaves it; 3 frames later a blob of
+    SEEN voxels comes round the camera's position 60 % along the move and stays 57 frames. The
+    tracker asks for a stop (`TrackerStep.halt`) with no command at once, stays stopped while the
+    blob is within the stop's margin of it (every way from there is), and when the blob has gone
+    commands the rest of the way: a trajectory from where the arm stopped to the view it was
+    heading to, which the following frames follow."""
+    from planner.cell.motion_timing import move_delta
+    from planner.cell.protective_stop import StopModel
+    from planner.cell.view_kinematics import robot_for
+    from planner.tracking.live_tracker import Sensed
+
+    sequence, frames, _ = dynamic
+    start, rate = STARTS[0], sequence.rate_hz
+    tracker = LiveTracker(sequence.frame(0), "hysteresis", start, PolicySettings(stop=StopModel()), rate)
+    first = sequence_sensor_frame(sequence, 0)
+    reading = tracker.sense(first)
+    counts = np.zeros_like(reading.occupancy.counts)
+    counts[start] = 1000  # the held view occluded: hysteresis leaves it
+    nothing = np.zeros((0, 3))
+
+    def sensed(k: int, cone: np.ndarray) -> tuple:
+        frame = replace(first, stamp=k / rate)
+        occupancy = replace(reading.occupancy, counts=counts, cone=cone, beyond=nothing, watch=nothing)
+        return frame, Sensed(frame, reading.depths, occupancy, 0.0)
+
+    steps = [tracker.step(*sensed(0, nothing))]
+    assert steps[0].command is not None
+    i, j, _ = steps[0].arm.started
+    kinematics = tracker.planner.cell.kinematics
+    robot = robot_for(sequence.frame(0).mount)
+    q_i, q_j = kinematics.joints[i], kinematics.joints[j]
+    offsets = np.stack(np.meshgrid(*[np.arange(-3, 4) * 0.01] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    blob = robot.camera_pose(q_i + 0.6 * move_delta(q_i, q_j))[:3, 3] + offsets
+    gone = 60
+    for k in range(1, 150):
+        steps.append(tracker.step(*sensed(k, blob if 3 <= k < gone else nothing)))
+    halted = [s.k for s in steps if s.halt]
+    assert halted == [3] and steps[3].command is None  # the blob's first frame: it reads every voxel
+    going_on = [s for s in steps[1:] if s.command is not None]
+    assert len(going_on) == 1 and going_on[0].k == gone and going_on[0].arm.stop == "resume"
+    command, at = going_on[0].command, going_on[0].k
+    assert all(np.array_equal(s.arm.joints, steps[at - 1].arm.joints) for s in steps[at - 20 : at + 1])  # stopped
+    assert np.allclose(command.sample(0.0), steps[at - 1].arm.joints)  # from where it stopped
+    assert np.allclose(command.sample(command.duration), q_j) and tracker.heading == j
+    assert steps[-1].arm.held == j
+    for later in steps[at + 1 : at + 10]:
+        assert np.allclose(later.arm.joints, command.sample((later.k - at) / rate), atol=1e-9)
+    assert tracker.run().contacts == 0 and len(tracker.run().halts) == 1
