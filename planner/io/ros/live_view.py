@@ -143,10 +143,12 @@ class LiveView:
         except InputError:
             return None
         key = round(time_ns / 1e6)
+        half = max(int(self.period_ms / 2), 1)  # ms: the node's and the watcher's frame times may differ
         with self._lock:
-            for at in (key, key - 1, key + 1):
-                if at in self._decisions:
-                    return self._decisions[at]
+            for offset in range(half + 1):  # the nearest first
+                for at in (key - offset, key + offset):
+                    if at in self._decisions:
+                        return self._decisions[at]
         return None
 
     def newest_decided(self) -> int | None:

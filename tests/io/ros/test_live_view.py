@@ -86,3 +86,24 @@ def test_serve_live_bad_options_are_one_line(tmp_path):
             timeout=120,
         )
         assert done.returncode == 2 and expected in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_a_decision_is_matched_to_the_frame_within_half_a_period():
+    """The node's decision for a frame is found by its stamp within half a frame period of the
+    watcher's frame time (the nearest first), not beyond: the two syncs can date a frame a few ms
+    apart when a message reaches one of them late."""
+    import json
+    from types import SimpleNamespace
+
+    from planner.io.ros.live_node import NodeSettings, parse_sensor_topics
+    from planner.io.ros.live_view import LiveView
+
+    settings = NodeSettings("world", parse_sensor_topics("k1=/k1/depth/image_raw"), POLICY, START - 1, rate_hz=30.0)
+    view = LiveView(settings)
+    for index, ms in enumerate((1000, 1033, 1067)):
+        view._on_frame(SimpleNamespace(index=index, time_ns=ms * 1_000_000, items=()), None)
+    for frame, stamp_ms in ((0, 1000 + 9), (1, 1033 - 14), (2, 1067 + 20)):  # the last beyond half (16.7 ms)
+        message = SimpleNamespace(data=json.dumps({"frame": frame, "stamp": stamp_ms / 1e3}))
+        view.on_message(settings.decisions_topic, message)
+    assert view.decision(0)["frame"] == 0 and view.decision(1)["frame"] == 1
+    assert view.decision(2) is None
