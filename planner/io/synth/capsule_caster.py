@@ -23,37 +23,39 @@ from planner.cell.scene_spec import Sensor
 
 
 @njit(cache=True, nogil=True)
-def _sphere_hit(o, d, cx, cy, cz, r):  # pragma: no cover - jitted
+def _sphere_hit(ox, oy, oz, dx, dy, dz, cx, cy, cz, r):  # pragma: no cover - jitted
     """(t, nx, ny, nz) of the ray o + t·d's first hit (t > 0) of the sphere (c, r); t = inf: none."""
-    ocx, ocy, ocz = o[0] - cx, o[1] - cy, o[2] - cz
-    dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    half_b = d[0] * ocx + d[1] * ocy + d[2] * ocz
+    ocx, ocy, ocz = ox - cx, oy - cy, oz - cz
+    dd = dx * dx + dy * dy + dz * dz
+    half_b = dx * ocx + dy * ocy + dz * ocz
     h = half_b * half_b - dd * (ocx * ocx + ocy * ocy + ocz * ocz - r * r)
     if h < 0.0:
         return np.inf, 0.0, 0.0, 0.0
     t = (-half_b - math.sqrt(h)) / dd
     if t <= 0.0:
         return np.inf, 0.0, 0.0, 0.0
-    return t, (o[0] + t * d[0] - cx) / r, (o[1] + t * d[1] - cy) / r, (o[2] + t * d[2] - cz) / r
+    return t, (ox + t * dx - cx) / r, (oy + t * dy - cy) / r, (oz + t * dz - cz) / r
 
 
 @njit(cache=True, nogil=True)
-def _capsule_hit(o, d, a, b, r):  # pragma: no cover - jitted
-    """(t, nx, ny, nz) of the ray o + t·d's first hit of the capsule a–b of radius r (t = inf: none)."""
-    bax, bay, baz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    oax, oay, oaz = o[0] - a[0], o[1] - a[1], o[2] - a[2]
+def _capsule_hit(ox, oy, oz, dx, dy, dz, ax, ay, az, bx, by, bz, r):  # pragma: no cover - jitted
+    """(t, nx, ny, nz) of the ray o + t·d's first hit of the capsule a–b of radius r (t = inf:
+    none). Scalars in, scalars out: array slices per ray (reference-counted views) made the cast
+    several times slower."""
+    bax, bay, baz = bx - ax, by - ay, bz - az
+    oax, oay, oaz = ox - ax, oy - ay, oz - az
     baba = bax * bax + bay * bay + baz * baz
     if baba <= 1e-18:
-        return _sphere_hit(o, d, a[0], a[1], a[2], r)
-    bard = bax * d[0] + bay * d[1] + baz * d[2]
+        return _sphere_hit(ox, oy, oz, dx, dy, dz, ax, ay, az, r)
+    bard = bax * dx + bay * dy + baz * dz
     baoa = bax * oax + bay * oay + baz * oaz
-    rdoa = d[0] * oax + d[1] * oay + d[2] * oaz
+    rdoa = dx * oax + dy * oay + dz * oaz
     oaoa = oax * oax + oay * oay + oaz * oaz
-    dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    dd = dx * dx + dy * dy + dz * dz
     qa = baba * dd - bard * bard
     if qa <= 1e-12 * baba * dd:  # along the axis: an end sphere first
-        first = _sphere_hit(o, d, a[0], a[1], a[2], r)
-        second = _sphere_hit(o, d, b[0], b[1], b[2], r)
+        first = _sphere_hit(ox, oy, oz, dx, dy, dz, ax, ay, az, r)
+        second = _sphere_hit(ox, oy, oz, dx, dy, dz, bx, by, bz, r)
         return first if first[0] <= second[0] else second
     qb = baba * rdoa - baoa * bard
     qc = baba * oaoa - baoa * baoa - r * r * baba
@@ -64,13 +66,13 @@ def _capsule_hit(o, d, a, b, r):  # pragma: no cover - jitted
     y = baoa + t * bard
     if 0.0 < y < baba and t > 0.0:
         s = y / baba
-        nx = o[0] + t * d[0] - a[0] - s * bax
-        ny = o[1] + t * d[1] - a[1] - s * bay
-        nz = o[2] + t * d[2] - a[2] - s * baz
+        nx = ox + t * dx - ax - s * bax
+        ny = oy + t * dy - ay - s * bay
+        nz = oz + t * dz - az - s * baz
         return t, nx / r, ny / r, nz / r
     if y <= 0.0:
-        return _sphere_hit(o, d, a[0], a[1], a[2], r)
-    return _sphere_hit(o, d, b[0], b[1], b[2], r)
+        return _sphere_hit(ox, oy, oz, dx, dy, dz, ax, ay, az, r)
+    return _sphere_hit(ox, oy, oz, dx, dy, dz, bx, by, bz, r)
 
 
 @njit(cache=True, nogil=True)
@@ -79,12 +81,17 @@ def _cast_capsules(rays, x, y, windows, bounds, starts, ends, radii, t, normals,
     bounds (x0, x1, y0, y1): a nearer hit than t written into t, normals, ids (c + offset)."""
     w = x.shape[1]
     for c in range(starts.shape[0]):
+        ax, ay, az = starts[c, 0], starts[c, 1], starts[c, 2]
+        bx, by, bz = ends[c, 0], ends[c, 1], ends[c, 2]
+        r = radii[c]
         for i in range(windows[c, 0], windows[c, 1]):
             for j in range(windows[c, 2], windows[c, 3]):
                 if not (bounds[c, 0] <= x[i, j] <= bounds[c, 1] and bounds[c, 2] <= y[i, j] <= bounds[c, 3]):
                     continue
                 p = i * w + j
-                hit, nx, ny, nz = _capsule_hit(rays[p, :3], rays[p, 3:], starts[c], ends[c], radii[c])
+                hit, nx, ny, nz = _capsule_hit(
+                    rays[p, 0], rays[p, 1], rays[p, 2], rays[p, 3], rays[p, 4], rays[p, 5], ax, ay, az, bx, by, bz, r
+                )
                 if hit < t[p]:
                     t[p] = hit
                     normals[p, 0], normals[p, 1], normals[p, 2] = nx, ny, nz

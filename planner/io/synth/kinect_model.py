@@ -93,76 +93,76 @@ def _kinect_kernel(
     axial,
     depth,
     flying,
-    index,
+    computed,
 ):
-    """The Kinect V2 model per pixel (module docstring), in two passes over the pixels ``index``.
+    """The Kinect V2 model per pixel (module docstring), in two passes over the pixels ``computed``.
 
     t: (H, W) hit distance = depth along the jittered ray (inf: no hit); normals: (H, W, 3) of the
     hit triangles; rays: the jittered rays; x0, y0: the pixels' own normalised coordinates;
-    index: (P,) int64 the flat pixels computed (all: arange(H·W)); the others are no return.
-    Writes depth (m, 0 = no return) and flying (bool)."""
+    computed: (H, W) bool, the pixels computed (all, or a `PixelSubset`'s cast pixels); the others
+    are no return. Writes depth (m, 0 = no return) and flying (bool). The pixels are visited row
+    by row (no flat index divided per pixel) and z^1.5 of σ_z (`axial_sigma`) is z·√z: the two
+    took half the kernel's time."""
     h, w = t.shape
     z = np.full((h, w), np.inf)
     theta = np.zeros((h, w))
     usable = np.zeros((h, w), dtype=np.bool_)  # a hit that is not at grazing incidence
     half_pi = 0.5 * np.pi
+    r00, r01, r02 = rotation[0, 0], rotation[0, 1], rotation[0, 2]
+    r10, r11, r12 = rotation[1, 0], rotation[1, 1], rotation[1, 2]
+    r20, r21, r22 = rotation[2, 0], rotation[2, 1], rotation[2, 2]
     for i in range(h):
         for j in range(w):
             depth[i, j] = 0.0
             flying[i, j] = False
-    for r in range(index.shape[0]):
-        i, j = index[r] // w, index[r] % w
-        tij = t[i, j]
-        if not np.isfinite(tij):
-            z[i, j] = np.inf
-            theta[i, j] = 0.0
-            continue
-        nx, ny, nz = normals[i, j, 0], normals[i, j, 1], normals[i, j, 2]
-        dx, dy, dz = rays[i, j, 3], rays[i, j, 4], rays[i, j, 5]
-        facing = nx * dx + ny * dy + nz * dz
-        cosine = abs(facing) / np.sqrt(dx * dx + dy * dy + dz * dz)
-        theta[i, j] = np.arccos(min(cosine, 1.0))
-        zij = tij
-        if jitter:  # the pixel's own ray on the tangent plane of the surface the jittered ray hit
-            ox = x0[i, j] * rotation[0, 0] + y0[i, j] * rotation[0, 1] + rotation[0, 2]
-            oy = x0[i, j] * rotation[1, 0] + y0[i, j] * rotation[1, 1] + rotation[1, 2]
-            oz = x0[i, j] * rotation[2, 0] + y0[i, j] * rotation[2, 1] + rotation[2, 2]
-            own = nx * ox + ny * oy + nz * oz
-            if abs(own) > 1e-6:
-                candidate = tij * facing / own
-                if abs(candidate - tij) < 0.1 * tij:
-                    zij = candidate
-        z[i, j] = zij
-        usable[i, j] = cosine >= grazing_cos
-    for r in range(index.shape[0]):
-        i, j = index[r] // w, index[r] % w
-        if not usable[i, j]:
-            depth[i, j] = 0.0
-            continue
-        zij, angle = z[i, j], theta[i, j]
-        if flying_on:
-            low, high = np.inf, -np.inf
-            for a in range(max(i - 1, 0), min(i + 2, h)):
-                for b in range(max(j - 1, 0), min(j + 2, w)):
-                    v = z[a, b]
-                    if np.isfinite(v):
-                        low = min(low, v)
-                        high = max(high, v)
-            jump = high - low
-            if jump > max(flying_jump, 0.03 * zij) and fly_draw[i, j] < flying_probability:
-                zij = low + fly_mix[i, j] * jump
-                angle = 0.0
-                flying[i, j] = True
-        angle = min(angle, half_pi - 1e-6)
-        sigma_mm = 1.5 - 0.5 * zij + 0.3 * zij * zij + 0.1 * zij**1.5 * angle * angle / (half_pi - angle) ** 2
-        zij += axial[i, j] * sigma_mm * 1e-3
-        if quantization > 0:
-            zij = np.round(zij / quantization) * quantization
-        if zij >= min_range and zij <= max_range:
-            depth[i, j] = zij
-        else:
-            depth[i, j] = 0.0
-            flying[i, j] = False
+            tij = t[i, j]
+            if not computed[i, j] or not np.isfinite(tij):
+                continue
+            nx, ny, nz = normals[i, j, 0], normals[i, j, 1], normals[i, j, 2]
+            dx, dy, dz = rays[i, j, 3], rays[i, j, 4], rays[i, j, 5]
+            facing = nx * dx + ny * dy + nz * dz
+            cosine = abs(facing) / np.sqrt(dx * dx + dy * dy + dz * dz)
+            theta[i, j] = np.arccos(min(cosine, 1.0))
+            zij = tij
+            if jitter:  # the pixel's own ray on the tangent plane of the surface the jittered ray hit
+                ox = x0[i, j] * r00 + y0[i, j] * r01 + r02
+                oy = x0[i, j] * r10 + y0[i, j] * r11 + r12
+                oz = x0[i, j] * r20 + y0[i, j] * r21 + r22
+                own = nx * ox + ny * oy + nz * oz
+                if abs(own) > 1e-6:
+                    candidate = tij * facing / own
+                    if abs(candidate - tij) < 0.1 * tij:
+                        zij = candidate
+            z[i, j] = zij
+            usable[i, j] = cosine >= grazing_cos
+    for i in range(h):
+        for j in range(w):
+            if not usable[i, j]:
+                continue
+            zij, angle = z[i, j], theta[i, j]
+            if flying_on:
+                low, high = np.inf, -np.inf
+                for a in range(max(i - 1, 0), min(i + 2, h)):
+                    for b in range(max(j - 1, 0), min(j + 2, w)):
+                        v = z[a, b]
+                        if np.isfinite(v):
+                            low = min(low, v)
+                            high = max(high, v)
+                jump = high - low
+                if jump > max(flying_jump, 0.03 * zij) and fly_draw[i, j] < flying_probability:
+                    zij = low + fly_mix[i, j] * jump
+                    angle = 0.0
+                    flying[i, j] = True
+            angle = min(angle, half_pi - 1e-6)
+            sigma_mm = 1.5 - 0.5 * zij + 0.3 * zij * zij + 0.1 * zij * np.sqrt(zij) * angle * angle / (half_pi - angle) ** 2
+            zij += axial[i, j] * sigma_mm * 1e-3
+            if quantization > 0:
+                zij = np.round(zij / quantization) * quantization
+            if zij >= min_range and zij <= max_range:
+                depth[i, j] = zij
+            else:
+                depth[i, j] = 0.0
+                flying[i, j] = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,12 +173,15 @@ class PixelSubset:
 
     wanted: np.ndarray
     cast: np.ndarray
+    #: (H, W) bool, the pixels ``cast`` as a mask
+    computed: np.ndarray
 
 
 def pixel_subset(wanted: np.ndarray) -> PixelSubset:
     """The `PixelSubset` of a (H, W) bool mask."""
     wanted = np.asarray(wanted, dtype=bool)
-    return PixelSubset(wanted, np.flatnonzero(dilated(wanted)))
+    computed = dilated(wanted)
+    return PixelSubset(wanted, np.flatnonzero(computed), computed)
 
 
 def dilated(pixels: np.ndarray) -> np.ndarray:
@@ -344,7 +347,7 @@ def ray_cast_depth(
             axial,
             depth,
             flying,
-            np.arange(t.size, dtype=np.int64) if subset is None else subset.cast,
+            np.ones(shape, dtype=bool) if subset is None else subset.computed,
         )
     else:
         z = t.astype(np.float64)
