@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from planner.base.errors import InputError
 from planner.cell.pinhole_camera import pixel_rays_in_world
@@ -114,12 +115,31 @@ class WatchRegion:
     def voxels(self, depths: Mapping[str, np.ndarray]) -> np.ndarray:
         """(V, 3) world m: the centres of the region's voxels holding a measured point, each once
         (a lattice of ``voxel_size`` m with a corner at ``centre``), those with their centre in the
-        target's clearance left out."""
-        cells = np.floor(self._points_from_centre(depths) * np.float32(1.0 / self.voxel_size)).astype(np.int32)
-        span = int(np.ceil(self.radius / self.voxel_size)) + 1  # cells lie in [−span, span): int32 keys
+        target's clearance left out. In the order of their cells' keys (x, then y, then z)."""
+        span = int(np.ceil(self.radius / self.voxel_size)) + 1  # cells lie in [−span, span)
         side = 2 * span
-        key = np.sort(((cells[:, 0] + span) * side + cells[:, 1] + span) * side + cells[:, 2] + span)
-        key = key[np.concatenate(([True], key[1:] != key[:-1]))] if len(key) else key  # sorted: 10× np.unique's hash
+        seen = np.zeros(side**3 // 8 + 1, dtype=np.uint8)  # bit k: the cell of key k already taken (a bit,
+        # not a byte, a cell: fewer fresh pages to zero, which cost more than the pass itself)
+        found = []
+        for name, depth in depths.items():
+            sensor = self.sensors.get(name)
+            if sensor is None:
+                raise InputError(f"depth image for {name!r}: no such sensor (known: {', '.join(self.sensors)})")
+            keys = np.empty(len(sensor.pixel), dtype=np.int64)
+            n = _new_cells(
+                np.asarray(depth, dtype=np.float32).reshape(-1),
+                sensor.pixel,
+                sensor.rays,
+                sensor.origin_from_centre,
+                sensor.depth_min,
+                sensor.depth_max,
+                np.float32(1.0 / self.voxel_size),
+                span,
+                seen,
+                keys,
+            )
+            found.append(keys[:n])
+        key = np.sort(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
         cells = np.stack([key // (side * side), key // side % side, key % side], axis=1) - span
         centres = self.centre + (cells + 0.5) * self.voxel_size
         to_target = centres - self.target
@@ -136,6 +156,33 @@ class WatchRegion:
             ok = np.flatnonzero((d >= sensor.depth_min) & (d <= sensor.depth_max))
             parts.append(sensor.origin_from_centre + d[ok, None] * sensor.rays[ok])
         return np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
+
+
+@njit(cache=True, nogil=True)
+def _new_cells(depth, pixel, rays, origin, depth_min, depth_max, inverse_voxel, span, seen, keys):  # pragma: no cover
+    """One sensor's points in the region snapped to cells, the cells not yet ``seen`` appended to
+    ``keys`` (((x + span)·side + y + span)·side + z + span, side = 2·span) and marked (a bit per
+    key); how many.
+
+    depth: (H·W,) float32 m; pixel, rays, origin, depth_min, depth_max: the sensor's `SensorRays`;
+    inverse_voxel: float32 1/m. A point is origin + d·ray and its cell floor(p·inverse_voxel), in
+    float32 as numpy computes them (`points`): one pass and no sort of every point."""
+    side = 2 * span
+    n = 0
+    for r in range(pixel.shape[0]):
+        d = depth[pixel[r]]
+        if not (d >= depth_min[r] and d <= depth_max[r]):
+            continue
+        x = np.int64(np.floor((origin[0] + d * rays[r, 0]) * inverse_voxel))
+        y = np.int64(np.floor((origin[1] + d * rays[r, 1]) * inverse_voxel))
+        z = np.int64(np.floor((origin[2] + d * rays[r, 2]) * inverse_voxel))
+        key = ((x + span) * side + y + span) * side + z + span
+        byte, bit = key >> 3, np.uint8(1 << (key & 7))
+        if not seen[byte] & bit:
+            seen[byte] |= bit
+            keys[n] = key
+            n += 1
+    return n
 
 
 # The 26 neighbours of a voxel, as cell offsets.

@@ -215,12 +215,15 @@ def ensure_built(
     out_dir = generated_dir(folder)
     paths = [(s, out_dir / f"{s.name}.npz") for s in sequences]
     with dataset_lock(folder, exclusive=True):
-        jobs = []
+        jobs, last = [], {}
         for sequence, path in paths:
             digest = sequence_digest(sequence, mocap, duration_s)
             record = read_record(path)
             if record is None or record.get("digest") != digest or record.get("code") != code:
                 jobs.append((sequence, str(mocap.root), str(path), float(duration_s), digest, code))
+                last[sequence.name] = (record or {}).get("build_s", len(sequence.actors))
+        # the longest first (its last build's time; else its people): no worker idles at the end
+        jobs.sort(key=lambda job: -float(last[job[0].name]))
         if jobs:
             if progress:
                 progress(f"building {len(jobs)} mocap sequence(s)", 0.0)
