@@ -129,6 +129,9 @@ class PolicySettings:
     history_s: float = 0.0
     #: s beyond the predictions' window a candidate counts visible for its expected share (1 − history).
     history_horizon_s: float = 3.0
+    #: the held view's history share (occluded) from which a free, unthreatened predictive camera
+    #: weighs leaving it for a view the recent work left alone (as when threatened); 1: never.
+    history_leave: float = 1.0
     #: a predictive move is not made when the moving fronts would meet it on its way and staying
     #: would not (`planner.tracking.arm_stepper.move_meets_fronts`): the next best, or staying. Off:
     #: on the recorded people it added occluded frames and plan time without fewer collisions
@@ -398,7 +401,8 @@ def predictive_chooser(
             predicted |= front_counts >= settings.fronts.min_voxels
         if hazard is not None and not decision.occluded[held] and not threatened:
             threatened = bool(hazardous(k, [held], decision.occluded)[0])
-        if not decision.occluded[held] and not threatened:
+        wary = history is not None and rested >= settings.dwell_s and history.shares()[held] >= settings.history_leave
+        if not decision.occluded[held] and not threatened and not wary:
             return held  # free and not threatened soon: later predictions are not trusted to leave on
         candidates = [held] + [int(v) for v in decision.ranking()[: settings.candidates] if v != held]
         if hazard is not None:  # a hazardous candidate (or the held view) is lost from hazard_from_s on

@@ -89,3 +89,20 @@ def test_predictive_leaves_for_the_view_the_recent_work_left_alone(base_frame):
     assert remembering.occluded.sum() < 0.5 * without.occluded.sum()
     assert len(remembering.moves) < len(without.moves)
     assert remembering.held[-1] not in busy  # it settled on an untouched view
+
+
+@pytest.mark.parametrize(("leave", "goes"), [(0.0, True), (0.4, True), (0.6, False), (1.0, False)])
+def test_a_free_view_the_recent_work_occluded_is_left_from_its_leave_share(base_frame, leave, goes):
+    """The held view was occluded for the first 30 of 60 frames (its share 0.5), no other view
+    ever: free and unthreatened now, predictive weighs leaving it only from ``history_leave`` ≤
+    its share, and then leaves (the recent work left the others alone)."""
+    from planner.tracking.policies import predictive_chooser
+
+    held = reachable(base_frame)[0]
+    frames = frames_with(base_frame, [[held]] * 30 + [[]] * 31)
+    settings = PolicySettings(hazard=None, tracks=True, history_s=20.0, history_horizon_s=30.0, history_leave=leave)
+    choose = predictive_chooser(frames, [np.zeros((0, 3))] * 61, settings)
+    chosen = choose(60, held, 10.0)
+    assert (chosen != held) == goes
+    if goes:
+        assert frames.frames[60].kinematics.reachable[chosen]
