@@ -32,7 +32,7 @@ def test_prediction_lead_never_loads_a_held_out_sequence(monkeypatch, tmp_path):
     from planner.io import mocap_benchmark
 
     lead = load_benchmark("prediction_lead")
-    tuning, held_out = (next(s for s in mocap_benchmark.SEQUENCES if s.split == split) for split in ("tuning", "held-out"))
+    tuning, held_out = (next(s for s in mocap_benchmark.SEQUENCES if s.split == x) for x in ("tuning", "held-out"))
     built = [(tuning, tmp_path / "tuning.npz"), (held_out, tmp_path / "held-out.npz")]
     monkeypatch.setattr(mocap_benchmark, "ensure_built", lambda folder, mocap_dir: built)
     loaded = []

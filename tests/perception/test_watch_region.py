@@ -289,9 +289,17 @@ def test_isolated_voxels_have_no_occupied_neighbour(seed, count):
     assert isolated_voxels(np.zeros((0, 3)), EDGE).shape == (0,)
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 10_000), st.integers(0, 50), st.integers(0, 50), st.booleans())
-def test_fresh_voxels_are_those_no_voxel_before_had_nor_touched(seed, n_now, n_before, faces):
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(0, 10_000),
+    st.integers(0, 50),
+    st.integers(0, 50),
+    st.booleans(),
+    st.sampled_from([0.0, 0.5, 0.137]),
+)
+def test_fresh_voxels_are_those_no_voxel_before_had_nor_touched(seed, n_now, n_before, faces, corner):
+    """On a lattice whose corner is anywhere, a half cell off zero too (its centres on
+    floor(p / edge)'s cell boundaries: the mocap cell's)."""
     from planner.tracking.predict.fronts import fresh_voxels
 
     rng = np.random.default_rng(seed)
@@ -301,6 +309,6 @@ def test_fresh_voxels_are_those_no_voxel_before_had_nor_touched(seed, n_now, n_b
     occupied = {tuple(c) for c in before.tolist()}
     steps = [(0, 0, 0)] + ([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)] if faces else [])
     expected = [not any((x + a, y + b, z + c) in occupied for a, b, c in steps) for x, y, z in now.tolist()]
-    centres = lambda cells: (cells + 0.5) * EDGE  # noqa: E731 - voxel centres of the cells
+    centres = lambda cells: (cells + 0.5 + corner) * EDGE  # noqa: E731 - voxel centres of the cells
     got = fresh_voxels(centres(now).reshape(-1, 3), centres(before).reshape(-1, 3), EDGE, faces)
     np.testing.assert_array_equal(got, np.array(expected, dtype=bool).reshape(-1))

@@ -154,7 +154,9 @@ def _kinect_kernel(
                     angle = 0.0
                     flying[i, j] = True
             angle = min(angle, half_pi - 1e-6)
-            sigma_mm = 1.5 - 0.5 * zij + 0.3 * zij * zij + 0.1 * zij * np.sqrt(zij) * angle * angle / (half_pi - angle) ** 2
+            sigma_mm = (
+                1.5 - 0.5 * zij + 0.3 * zij * zij + 0.1 * zij * np.sqrt(zij) * angle * angle / (half_pi - angle) ** 2
+            )
             zij += axial[i, j] * sigma_mm * 1e-3
             if quantization > 0:
                 zij = np.round(zij / quantization) * quantization

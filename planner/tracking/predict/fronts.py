@@ -95,13 +95,19 @@ _FACE_OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1
 
 def fresh_voxels(now: np.ndarray, before: np.ndarray, voxel_size: float, faces: bool = True) -> np.ndarray:
     """(M,) bool: the voxels of ``now`` (M, 3) m not occupied in ``before`` (B, 3) m (one lattice of
-    edge ``voxel_size``, its cells floor(p / voxel_size)) — and with ``faces`` none of their six face
-    neighbours occupied in it either. A dense grid over both sets' bounding box (a border of one
-    cell), gathered at the voxel and its six offsets: no hashing, no sorting."""
-    cells_now = np.floor(np.asarray(now, dtype=np.float64).reshape(-1, 3) / voxel_size).astype(np.int64)
-    cells_before = np.floor(np.asarray(before, dtype=np.float64).reshape(-1, 3) / voxel_size).astype(np.int64)
-    if len(cells_now) == 0 or len(cells_before) == 0:
-        return np.ones(len(cells_now), dtype=bool)
+    edge ``voxel_size``, its cells counted from half a cell below a voxel of ``before``) — and with
+    ``faces`` none of their six face neighbours occupied in it either. A dense grid over both sets'
+    bounding box (a border of one cell), gathered at the voxel and its six offsets: no hashing, no
+    sorting."""
+    now = np.asarray(now, dtype=np.float64).reshape(-1, 3)
+    before = np.asarray(before, dtype=np.float64).reshape(-1, 3)
+    if len(now) == 0 or len(before) == 0:
+        return np.ones(len(now), dtype=bool)
+    # Cells counted from a voxel of the lattice, not from 0: floor(p / voxel_size) splits a lattice
+    # whose centres lie on cell boundaries (a centre at 0.45 m on 2 cm: 22.5 cells) unevenly.
+    origin = before[0] - 0.5 * voxel_size
+    cells_now = np.floor((now - origin) / voxel_size).astype(np.int64)
+    cells_before = np.floor((before - origin) / voxel_size).astype(np.int64)
     # per column: a reduction over axis 0 of an (M, 3) array is several times slower
     low = [min(int(cells_now[:, i].min()), int(cells_before[:, i].min())) - 1 for i in range(3)]
     high = [max(int(cells_now[:, i].max()), int(cells_before[:, i].max())) + 1 for i in range(3)]
