@@ -401,7 +401,12 @@ def predictive_chooser(
             predicted |= front_counts >= settings.fronts.min_voxels
         if hazard is not None and not decision.occluded[held] and not threatened:
             threatened = bool(hazardous(k, [held], decision.occluded)[0])
-        wary = history is not None and rested >= settings.dwell_s and history.shares()[held] >= settings.history_leave
+        wary = (  # 1 (the default) never: a view free now has a share below 1, so skip the shares
+            history is not None
+            and settings.history_leave < 1.0
+            and rested >= settings.dwell_s
+            and history.shares()[held] >= settings.history_leave
+        )
         if not decision.occluded[held] and not threatened and not wary:
             return held  # free and not threatened soon: later predictions are not trusted to leave on
         candidates = [held] + [int(v) for v in decision.ranking()[: settings.candidates] if v != held]
